@@ -1,0 +1,149 @@
+"""A small array namespace so that one expression serves NumPy and CasADi.
+
+Model code takes ``xp`` (:data:`NP` or :data:`CA`) and builds matrices only with
+the functions here; the same physics then evaluates numerically and symbolically.
+"""
+
+import numpy as np
+
+
+class _Numpy:
+    """NumPy namespace; entries and blocks may carry leading batch dimensions."""
+
+    name = "numpy"
+
+    @staticmethod
+    def zeros(n, m):
+        return np.zeros((n, m))
+
+    @staticmethod
+    def eye(n):
+        return np.eye(n)
+
+    @staticmethod
+    def block(rows):
+        rows = [[np.asarray(b, dtype=float) for b in r] for r in rows]
+        batch = np.broadcast_shapes(*[b.shape[:-2] for r in rows for b in r])
+        return np.concatenate([np.concatenate([np.broadcast_to(b, batch + b.shape[-2:]) for b in r], -1)
+                               for r in rows], -2)
+
+    @staticmethod
+    def matrix(rows):
+        items = [np.asarray(e, dtype=float) for r in rows for e in r]
+        batch = np.broadcast_shapes(*[e.shape for e in items])
+        flat = np.stack([np.broadcast_to(e, batch) for e in items], -1)
+        return flat.reshape(batch + (len(rows), len(rows[0])))
+
+    @staticmethod
+    def diag(v):
+        items = [np.asarray(e, dtype=float) for e in v]
+        batch = np.broadcast_shapes(*[e.shape for e in items])
+        out = np.zeros(batch + (len(items), len(items)))
+        for i, e in enumerate(items):
+            out[..., i, i] = e
+        return out
+
+    @staticmethod
+    def transpose(a):
+        return np.swapaxes(np.asarray(a), -1, -2)
+
+    @staticmethod
+    def solve(a, b):
+        return np.linalg.solve(a, b)
+
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    sqrt = staticmethod(np.sqrt)
+    log = staticmethod(np.log)
+
+    @staticmethod
+    def entry(a, i, j):
+        return a[..., i, j]
+
+    @staticmethod
+    def sub(a, rows, cols):
+        return a[..., rows, cols]
+
+
+class _Casadi:
+    name = "casadi"
+
+    def __init__(self):
+        import casadi as ca
+        self.ca = ca
+
+    def zeros(self, n, m):
+        return self.ca.DM.zeros(n, m)
+
+    def eye(self, n):
+        return self.ca.DM.eye(n)
+
+    def block(self, rows):
+        return self.ca.vertcat(*[self.ca.horzcat(*r) for r in rows])
+
+    def matrix(self, rows):
+        return self.ca.vertcat(*[self.ca.horzcat(*r) for r in rows])
+
+    def diag(self, v):
+        return self.ca.diag(self.ca.vertcat(*v) if isinstance(v, (list, tuple)) else v)
+
+    def transpose(self, a):
+        return a.T
+
+    def solve(self, a, b):
+        return self.ca.solve(a, b)
+
+    def sin(self, x):
+        return self.ca.sin(x)
+
+    def cos(self, x):
+        return self.ca.cos(x)
+
+    def sqrt(self, x):
+        return self.ca.sqrt(x)
+
+    def log(self, x):
+        return self.ca.log(x)
+
+    @staticmethod
+    def entry(a, i, j):
+        return a[i, j]
+
+    @staticmethod
+    def sub(a, rows, cols):
+        return a[rows, cols]
+
+
+NP = _Numpy()
+_CA = None
+
+
+def casadi_namespace():
+    """The CasADi namespace (imports casadi on first use)."""
+    global _CA
+    if _CA is None:
+        _CA = _Casadi()
+    return _CA
+
+
+def rot(axis, angle, xp=NP):
+    """Elementary counter-clockwise rotation (3, 3) about ``axis`` in namespace ``xp``."""
+    c, s = xp.cos(angle), xp.sin(angle)
+    if axis == "z":
+        return xp.matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    if axis == "x":
+        return xp.matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return xp.matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    raise ValueError(f"unknown axis {axis!r}")
+
+
+def skew(v, xp=NP):
+    """Cross-product matrix of a 3-sequence in namespace ``xp``."""
+    x, y, z = v[0], v[1], v[2]
+    return xp.matrix([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+
+
+def mat_bs(gimbal, xp=NP):
+    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` from a 3-sequence of gimbal angles [rad]."""
+    return rot("z", gimbal[0], xp) @ rot("x", gimbal[1], xp) @ rot("y", gimbal[2], xp)

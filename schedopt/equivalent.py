@@ -1,0 +1,202 @@
+"""Equivalent inertial-sensor errors in the navigation frame (paper eqs. 2, 4, 8-13).
+
+With the IMU turning through a schedule, the IMU-frame errors reach the
+navigation frame through ``C_s^n(t) = C_b^n C_s^b(t)``:
+
+* gyro:  ``dw^n = C_s^n [(dKg + dG) w_is^s + eps^s]``
+* accel: ``df^n = C_s^n [(dKa + dA) f^s + nabla^s]``
+
+with ``w_is^s = C_n^s w_ie^n + w_bs^s`` (the rotation rate couples into the gyro
+scale factor and misalignment during rotations) and ``f^s = C_n^s [0, 0, g]``.
+
+Time integrals are exact to rounding: dwells are constant, and every rotation
+phase is cut into pieces of at most a quarter turn integrated by 24-point
+Gauss-Legendre quadrature, which is exact to machine precision for integrands
+that are trigonometric in an angle changing by at most pi/2.
+"""
+
+import numpy as np
+
+from .schedule import mat_bs_from_gimbal
+
+_GL_N = 24
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(_GL_N)
+_MAX_PIECE_ANGLE = np.pi / 2
+
+
+def time_nodes(schedule):
+    """Quadrature nodes and weights covering the schedule exactly.
+
+    Returns
+    -------
+    t : ndarray, shape (K,)
+        Node times [s] (strictly inside segments).
+    w : ndarray, shape (K,)
+        Weights [s]; ``sum(w) == schedule.total``.
+    """
+    ts, ws = [], []
+    for kind, k, t0, t1 in schedule.segments():
+        if t1 <= t0:
+            continue
+        if kind == "dwell":
+            ts.append(np.array([0.5 * (t0 + t1)]))
+            ws.append(np.array([t1 - t0]))
+            continue
+        tr = schedule.transitions[k]
+        start = t0
+        for dur, rate0, acc in tr.phases():
+            if dur <= 0:
+                continue
+            swept = abs(rate0) * dur + 0.5 * abs(acc) * dur**2
+            pieces = max(1, int(np.ceil(swept / _MAX_PIECE_ANGLE)))
+            edges = start + dur * np.arange(pieces + 1) / pieces
+            a, b = edges[:-1, None], edges[1:, None]
+            ts.append((0.5 * (b - a) * _GL_X + 0.5 * (a + b)).ravel())
+            ws.append((0.5 * (b - a) * _GL_W).ravel())
+            start += dur
+    return np.concatenate(ts), np.concatenate(ws)
+
+
+def mat_ns(schedule, mat_nb, t):
+    """``C_s^n = C_b^n C_s^b(t)`` at times ``t`` [s], shape (..., 3, 3)."""
+    return np.asarray(mat_nb) @ schedule.mat_bs(t)
+
+
+def drift_integral_matrix(schedule, mat_nb):
+    """Integrated drift matrix ``M = int C_s^n(t) dt`` over the schedule.
+
+    Parameters
+    ----------
+    schedule : Schedule
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rows E, N, U; columns IMU x, y, z [s]. ``M @ eps`` is the integral of the
+        equivalent constant drift ``eps`` [rad/s] over the schedule [rad].
+    """
+    t, w = time_nodes(schedule)
+    return np.einsum("k,kij->ij", w, mat_ns(schedule, mat_nb, t))
+
+
+def horizontal_drift_residual(drift_matrix, total_time):
+    """``r = ||M[E,N rows, :]||_F / (T sqrt(2))``.
+
+    1 for a single position of any attitude (the rows of a rotation are unit
+    vectors), 0 when the horizontal equivalent drift cancels over the schedule.
+
+    Parameters
+    ----------
+    drift_matrix : array_like, shape (3, 3)
+        ``M`` [s].
+    total_time : float
+        ``T`` [s].
+    """
+    m = np.asarray(drift_matrix)
+    return float(np.linalg.norm(m[:2, :]) / (total_time * np.sqrt(2.0)))
+
+
+def _sensor_matrix(scale_factor, misalignment):
+    """``dK + dM`` (3, 3): diagonal scale factors [-] plus a misalignment matrix [rad]."""
+    e = np.diag(np.asarray(scale_factor, dtype=float)) if np.ndim(scale_factor) == 1 \
+        else np.asarray(scale_factor, dtype=float)
+    if misalignment is not None:
+        e = e + np.asarray(misalignment, dtype=float)
+    return e
+
+
+def rate_is_s(schedule, mat_nb, rate_ie_n, t):
+    """Angular rate of s relative to inertial space, resolved in s [rad/s], (..., 3)."""
+    c_ns = mat_ns(schedule, mat_nb, t)
+    return np.einsum("...ji,j->...i", c_ns, rate_ie_n) + schedule.rate_bs_s(t)
+
+
+def specific_force_s(schedule, mat_nb, gravity_n, t):
+    """Specific force sensed on the static base, resolved in s [m/s^2], (..., 3)."""
+    c_ns = mat_ns(schedule, mat_nb, t)
+    return np.einsum("...ji,j->...i", c_ns, -np.asarray(gravity_n))
+
+
+def equivalent_gyro_drift(schedule, mat_nb, rate_ie_n, t, bias, scale_factor=(0, 0, 0), misalignment=None):
+    """Equivalent gyro drift ``dw^n(t)`` [rad/s], shape (..., 3).
+
+    Parameters
+    ----------
+    schedule : Schedule
+    mat_nb : array_like, shape (3, 3)
+    rate_ie_n : array_like, shape (3,)
+        Earth rate in n [rad/s].
+    t : array_like
+        Times [s].
+    bias : array_like, shape (3,)
+        Constant drift in s [rad/s].
+    scale_factor : array_like, shape (3,) or (3, 3)
+        Scale-factor errors [-].
+    misalignment : array_like, shape (3, 3), optional
+        Misalignment matrix (zero diagonal) [rad].
+    """
+    e = _sensor_matrix(scale_factor, misalignment)
+    w = rate_is_s(schedule, mat_nb, rate_ie_n, t)
+    err_s = w @ e.T + np.asarray(bias, dtype=float)
+    return np.einsum("...ij,...j->...i", mat_ns(schedule, mat_nb, t), err_s)
+
+
+def equivalent_accel_bias(schedule, mat_nb, gravity_n, t, bias, scale_factor=(0, 0, 0), misalignment=None):
+    """Equivalent accelerometer bias ``df^n(t)`` [m/s^2], shape (..., 3).
+
+    Same parameters as :func:`equivalent_gyro_drift` with ``gravity_n`` [m/s^2]
+    and the bias in [m/s^2].
+    """
+    e = _sensor_matrix(scale_factor, misalignment)
+    f = specific_force_s(schedule, mat_nb, gravity_n, t)
+    err_s = f @ e.T + np.asarray(bias, dtype=float)
+    return np.einsum("...ij,...j->...i", mat_ns(schedule, mat_nb, t), err_s)
+
+
+def integrate(schedule, func):
+    """Exact time integral over the schedule of ``func(t)`` -> (K, ...) arrays."""
+    t, w = time_nodes(schedule)
+    return np.tensordot(w, func(t), axes=(0, 0))
+
+
+def integrated_gyro_drift(schedule, mat_nb, rate_ie_n, bias, scale_factor=(0, 0, 0), misalignment=None):
+    """``int dw^n dt`` over the schedule [rad], shape (3,)."""
+    return integrate(schedule, lambda t: equivalent_gyro_drift(
+        schedule, mat_nb, rate_ie_n, t, bias, scale_factor, misalignment))
+
+
+def integrated_accel_bias(schedule, mat_nb, gravity_n, bias, scale_factor=(0, 0, 0), misalignment=None):
+    """``int df^n dt`` over the schedule [m/s], shape (3,)."""
+    return integrate(schedule, lambda t: equivalent_accel_bias(
+        schedule, mat_nb, gravity_n, t, bias, scale_factor, misalignment))
+
+
+def drift_summary(schedule, problem):
+    """Drift matrix, residual and totals of a schedule for a problem.
+
+    Returns
+    -------
+    dict
+        ``drift_integral_matrix_s`` (3x3 list [s]), ``horizontal_drift_residual`` [-],
+        ``total_s``, ``rotation_s`` [s], and the integrated horizontal equivalent drift
+        and bias of the problem's 1-sigma errors (``integrated_drift_en_rad``,
+        ``integrated_bias_en_mps``), rotations and scale factors included.
+    """
+    mat_nb = problem.attitude.mat_nb
+    m = drift_integral_matrix(schedule, mat_nb)
+    g = problem.imu.gyro
+    a = problem.imu.accel
+    dg = integrated_gyro_drift(schedule, mat_nb, problem.site.rate_n, g.bias, g.scale_factor,
+                               g.misalignment_matrix)
+    da = integrated_accel_bias(schedule, mat_nb, problem.site.gravity_n, a.bias, a.scale_factor,
+                               a.misalignment_matrix)
+    return {
+        "drift_integral_matrix_s": m.tolist(),
+        "horizontal_drift_residual": horizontal_drift_residual(m, schedule.total),
+        "total_s": schedule.total,
+        "rotation_s": schedule.rotation_time,
+        "integrated_drift_en_rad": dg[:2].tolist(),
+        "integrated_bias_en_mps": da[:2].tolist(),
+    }

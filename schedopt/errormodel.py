@@ -1,0 +1,235 @@
+"""Error-state model of static-base alignment with the IMU turning through a schedule.
+
+One model, written once over the array namespace of :mod:`schedopt._xp`, serves the
+observability analysis, the covariance prediction, the CasADi designer and the
+Kalman filter of the simulator.
+
+States (package convention)::
+
+    basic:         dV_E dV_N dV_U | phi_E phi_N phi_U | eps_x eps_y eps_z | nab_x nab_y nab_z
+    scale_factor:  basic + kg_x kg_y kg_z | ka_x ka_y ka_z
+
+with drifts, biases and scale factors in the IMU frame ``s``. On the static base
+(velocity zero, navigation rate ``w_in^n = w_ie^n``):
+
+* ``phi' = -[w_ie x] phi + dw_in - C_s^n (eps + diag(w_is^s) kg) - C_s^n w_g``
+  with ``dw_in = [-dV_N / (R_M + h), dV_E / (R_N + h), dV_E tan L / (R_N + h)]``;
+* ``dV'  = [f^n x] phi - [2 w_ie x] dV + C_s^n (nab + diag(f^s) ka) + C_s^n w_a``;
+* biases and scale factors are random constants.
+
+``w_g`` and ``w_a`` are white with root PSD ARW [rad/sqrt(s)] and VRW [m/s/sqrt(s)].
+The measurement is the velocity, ``z = H x + v``, ``H = [I3 0 ...]``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import earth
+from ._xp import NP, skew
+
+BASIC_STATES = ("dV_E", "dV_N", "dV_U", "phi_E", "phi_N", "phi_U",
+                "eps_x", "eps_y", "eps_z", "nabla_x", "nabla_y", "nabla_z")
+SCALE_FACTOR_STATES = ("kg_x", "kg_y", "kg_z", "ka_x", "ka_y", "ka_z")
+IDX_VEL = slice(0, 3)
+IDX_PHI = slice(3, 6)
+IDX_EPS = slice(6, 9)
+IDX_NABLA = slice(9, 12)
+IDX_KG = slice(12, 15)
+IDX_KA = slice(15, 18)
+
+
+@dataclass(frozen=True)
+class ModelConstants:
+    """Site constants of the error model (SI).
+
+    Attributes
+    ----------
+    rate_ie_n : ndarray (3,)
+        Earth rate in n [rad/s].
+    force_n : ndarray (3,)
+        Specific force in n on the static base, ``[0, 0, g]`` [m/s^2].
+    r_m, r_n : float
+        Meridian and prime-vertical radii plus height [m].
+    tan_lat : float
+        tan(latitude) [-].
+    arw, vrw : float
+        Gyro and accelerometer white-noise root PSD [rad/sqrt(s)], [m/s/sqrt(s)].
+    states : tuple of str
+        State names.
+    """
+
+    rate_ie_n: np.ndarray
+    force_n: np.ndarray
+    r_m: float
+    r_n: float
+    tan_lat: float
+    arw: float
+    vrw: float
+    states: tuple
+
+    @property
+    def n_states(self):
+        return len(self.states)
+
+    @property
+    def extended(self):
+        return len(self.states) > 12
+
+
+def constants(problem, states=None):
+    """:class:`ModelConstants` of a problem (``states``: ``"basic"`` or ``"scale_factor"``,
+    default the problem's ``alignment.states``)."""
+    kind = states or problem.alignment.states
+    lat, h = problem.site.latitude, problem.site.height
+    rm, rn = earth.principal_radii(lat)
+    names = BASIC_STATES + (SCALE_FACTOR_STATES if kind == "scale_factor" else ())
+    return ModelConstants(rate_ie_n=earth.rate_n(lat), force_n=-earth.gravity_n(lat, h),
+                          r_m=float(rm + h), r_n=float(rn + h), tan_lat=float(np.tan(lat)),
+                          arw=problem.imu.gyro.noise, vrw=problem.imu.accel.noise, states=names)
+
+
+def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
+    """Continuous system matrix ``F`` (n, n) for IMU orientation ``C_s^n``.
+
+    Parameters
+    ----------
+    c : ModelConstants
+    mat_ns : (..., 3, 3) array or CasADi matrix
+        ``C_s^n``; NumPy input may carry batch dimensions.
+    rate_bs_s : 3-sequence
+        Rotation rate of s relative to b, in s [rad/s] (enters the gyro scale
+        factor); entries may be arrays matching the batch.
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+    """
+    z3 = xp.zeros(3, 3)
+    w = c.rate_ie_n
+    f = c.force_n
+    f_vv = -2.0 * skew(w, xp)
+    f_vp = skew(f, xp)
+    f_pv = xp.matrix([[0, -1.0 / c.r_m, 0], [1.0 / c.r_n, 0, 0], [c.tan_lat / c.r_n, 0, 0]])
+    f_pp = -skew(w, xp)
+    rows = [[f_vv, f_vp, z3, mat_ns], [f_pv, f_pp, -mat_ns, z3], [z3, z3, z3, z3], [z3, z3, z3, z3]]
+    if not c.extended:
+        return xp.block(rows)
+    mat_sn = xp.transpose(mat_ns)
+    w_s = mat_sn @ xp.matrix([[w[0]], [w[1]], [w[2]]])
+    f_s = mat_sn @ xp.matrix([[f[0]], [f[1]], [f[2]]])
+    w_is = [xp.entry(w_s, i, 0) + rate_bs_s[i] for i in range(3)]
+    d_w = xp.diag(w_is)
+    d_f = xp.diag([xp.entry(f_s, i, 0) for i in range(3)])
+    rows[0] += [z3, mat_ns @ d_f]
+    rows[1] += [-(mat_ns @ d_w), z3]
+    rows[2] += [z3, z3]
+    rows[3] += [z3, z3]
+    rows += [[z3] * 6, [z3] * 6]
+    return xp.block(rows)
+
+
+def noise_matrix(c, mat_ns, xp=NP):
+    """Continuous process-noise intensity ``G Q G^T`` (n, n) [SI^2/s]."""
+    n = c.n_states
+    z3 = xp.zeros(3, 3)
+    qa = c.vrw**2 * (mat_ns @ xp.transpose(mat_ns))
+    qg = c.arw**2 * (mat_ns @ xp.transpose(mat_ns))
+    top = xp.block([[qa, z3], [z3, qg]])
+    return xp.block([[top, xp.zeros(6, n - 6)], [xp.zeros(n - 6, 6), xp.zeros(n - 6, n - 6)]])
+
+
+def measurement_matrix(c):
+    """``H = [I3 0 ...]``, shape (3, n)."""
+    h = np.zeros((3, c.n_states))
+    h[:, :3] = np.eye(3)
+    return h
+
+
+def initial_covariance(problem, c=None):
+    """Initial filter covariance ``P0`` (n, n) after coarse alignment (SI^2)."""
+    c = c or constants(problem)
+    al = problem.alignment
+    g, a = problem.imu.gyro, problem.imu.accel
+    d = np.concatenate([np.full(3, al.initial_velocity_sigma),
+                        [al.initial_level_sigma, al.initial_level_sigma, al.initial_heading_sigma],
+                        np.sqrt(g.bias**2 + g.bias_instability**2),
+                        np.sqrt(a.bias**2 + a.bias_instability**2)])
+    if c.extended:
+        # A state of zero prior variance can never be corrected; 1 ppm floors keep the
+        # covariance positive definite when the problem declares no scale-factor error.
+        d = np.concatenate([d, np.maximum(g.scale_factor, 1e-6), np.maximum(a.scale_factor, 1e-6)])
+    return np.diag(d**2)
+
+
+def measurement_noise(problem):
+    """Discrete measurement covariance ``R`` (3, 3) [m^2/s^2] at the measurement rate."""
+    return np.eye(3) * problem.alignment.velocity_noise**2
+
+
+def discretize(f, q, dt, xp=NP, order=10, squarings=4):
+    """Van Loan discretisation by a scaled Taylor series, in any namespace.
+
+    Parameters
+    ----------
+    f : (n, n)
+        Continuous system matrix [1/s].
+    q : (n, n)
+        Continuous noise intensity ``G Q G^T``.
+    dt : float or symbol
+        Step [s].
+    order, squarings : int
+        Taylor order and number of squarings of ``exp(A dt / 2^s)``. The defaults
+        reach machine precision for alignment models with ``dt`` up to a few tens of
+        seconds (the model's fastest mode is the Schuler rate, 1.2e-3 rad/s).
+
+    Returns
+    -------
+    phi : (n, n)
+        Transition matrix ``exp(F dt)``.
+    qd : (n, n)
+        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds``.
+    """
+    n = f.shape[-1]
+    a = xp.block([[-f, q], [xp.zeros(n, n), xp.transpose(f)]]) * (dt / 2.0**squarings)
+    e = xp.eye(2 * n)
+    term = xp.eye(2 * n)
+    for k in range(1, order + 1):
+        term = term @ a * (1.0 / k)
+        e = e + term
+    for _ in range(squarings):
+        e = e @ e
+    phi = xp.transpose(xp.sub(e, slice(n, 2 * n), slice(n, 2 * n)))
+    qd = phi @ xp.sub(e, slice(0, n), slice(n, 2 * n))
+    return phi, qd
+
+
+def discretize_exact(f, q, dt):
+    """Van Loan discretisation with ``scipy.linalg.expm`` (NumPy only)."""
+    from scipy.linalg import expm
+    n = f.shape[0]
+    a = np.block([[-f, q], [np.zeros((n, n)), f.T]]) * dt
+    e = expm(a)
+    phi = e[n:, n:].T
+    qd = phi @ e[:n, n:]
+    return phi, 0.5 * (qd + qd.T)
+
+
+def euler_error_jacobian(mat_nb):
+    """Jacobian (3, 3) of (pitch, roll, heading) errors w.r.t. the misalignment phi.
+
+    Computed by central differences of the exact Euler angles of
+    ``(I - [phi x]) C_b^n``; accurate to about 1e-10 relative.
+    """
+    from .rotation import euler_from_mat, mat_from_rotvec
+    h = 1e-6
+    jac = np.zeros((3, 3))
+    base = np.array(euler_from_mat(mat_nb))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = h
+        up = np.array(euler_from_mat(mat_from_rotvec(-e) @ mat_nb))
+        dn = np.array(euler_from_mat(mat_from_rotvec(e) @ mat_nb))
+        d = up - dn
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        jac[:, i] = d / (2 * h)
+    del base
+    return jac

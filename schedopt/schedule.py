@@ -1,0 +1,377 @@
+"""Schedules: IMU positions, dwells and the trapezoidal rotations between them.
+
+A schedule covers the fine alignment. Its time line is
+``dwell_1, rotation_1, dwell_2, ..., rotation_{N-1}, dwell_N``. Position ``k`` sets
+the gimbal ``axis_k`` to ``angle_k``; the other gimbals keep their angles. A
+rotation turns by the signed difference ``angle_k - angle`` of that gimbal before
+it (no wrapping: 0 -> 180 deg turns +180 deg, 180 -> 0 deg turns back -180 deg),
+rest to rest, with a trapezoidal rate profile (triangular when the rate limit is
+not reached).
+"""
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import units
+from .rotation import rot_x, rot_y, rot_z
+from .spec import GIMBAL_AXES, Mechanism, SpecError
+
+_ROT = {"z": rot_z, "x": rot_x, "y": rot_y}
+_AXIS_INDEX = {a: i for i, a in enumerate(GIMBAL_AXES)}
+
+
+@dataclass(frozen=True)
+class Position:
+    """One IMU position: gimbal ``axis`` at ``angle`` [rad] for ``dwell`` [s]."""
+
+    axis: str
+    angle: float
+    dwell: float
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A rest-to-rest rotation of one gimbal.
+
+    Attributes
+    ----------
+    axis : str
+        Gimbal that turns.
+    start_angle, end_angle : float
+        Gimbal angle before and after [rad].
+    accel_time : float
+        Duration of the acceleration (and of the deceleration) phase [s].
+    cruise_time : float
+        Duration of the constant-rate phase [s].
+    peak_rate : float
+        Largest rate reached, positive [rad/s].
+    accel : float
+        Acceleration magnitude [rad/s^2].
+    """
+
+    axis: str
+    start_angle: float
+    end_angle: float
+    accel_time: float
+    cruise_time: float
+    peak_rate: float
+    accel: float
+
+    @property
+    def duration(self):
+        """Total duration [s]."""
+        return 2.0 * self.accel_time + self.cruise_time
+
+    @property
+    def direction(self):
+        """+1 counter-clockwise, -1 clockwise, 0 no motion."""
+        return int(np.sign(self.end_angle - self.start_angle))
+
+    def phases(self):
+        """The phases as ``(duration [s], start rate [rad/s], acceleration [rad/s^2])``
+        with signs applied, in time order."""
+        s = self.direction
+        return [(self.accel_time, 0.0, s * self.accel),
+                (self.cruise_time, s * self.peak_rate, 0.0),
+                (self.accel_time, s * self.peak_rate, -s * self.accel)]
+
+    def angle(self, tau):
+        """Gimbal angle [rad] at time ``tau`` [s] after the start (array)."""
+        tau = np.clip(np.asarray(tau, dtype=float), 0.0, self.duration)
+        s = self.direction
+        ta, tc, w, a = self.accel_time, self.cruise_time, self.peak_rate, self.accel
+        t1 = np.minimum(tau, ta)
+        t2 = np.clip(tau - ta, 0.0, tc)
+        t3 = np.clip(tau - ta - tc, 0.0, ta)
+        d = 0.5 * a * t1**2 + w * t2 + w * t3 - 0.5 * a * t3**2
+        return self.start_angle + s * d
+
+    def rate(self, tau):
+        """Gimbal rate [rad/s] at ``tau`` [s] after the start (array)."""
+        tau = np.asarray(tau, dtype=float)
+        s = self.direction
+        ta, tc, w, a = self.accel_time, self.cruise_time, self.peak_rate, self.accel
+        r = np.where(tau < ta, a * tau, np.where(tau < ta + tc, w, w - a * (tau - ta - tc)))
+        r = np.where((tau < 0) | (tau > self.duration), 0.0, r)
+        return s * np.maximum(r, 0.0)
+
+
+def make_transition(axis, start_angle, end_angle, mechanism):
+    """Trapezoidal rest-to-rest rotation obeying the mechanism's limits.
+
+    Parameters
+    ----------
+    axis : str
+        Gimbal axis.
+    start_angle, end_angle : float
+        Angles [rad].
+    mechanism : Mechanism
+        Rate [rad/s] and acceleration [rad/s^2] limits; ``ideal`` gives zero duration.
+    """
+    d = abs(end_angle - start_angle)
+    w, a = mechanism.max_rate, mechanism.max_accel
+    if mechanism.ideal or d == 0.0:
+        return Transition(axis, float(start_angle), float(end_angle), 0.0, 0.0, 0.0, a)
+    start_angle, end_angle = float(start_angle), float(end_angle)
+    if d >= w * w / a:
+        return Transition(axis, start_angle, end_angle, w / a, float(d / w - w / a), w, a)
+    ta = float(np.sqrt(d / a))
+    return Transition(axis, start_angle, end_angle, ta, 0.0, a * ta, a)
+
+
+class Schedule:
+    """A sequence of IMU positions with the rotations between them.
+
+    Parameters
+    ----------
+    positions : sequence of Position
+        The positions in time order.
+    mechanism : Mechanism
+        Limits used for the rotations.
+    initial_gimbal : array_like, shape (3,)
+        Gimbal angles (z, x, y) before position 1 [rad]; position 1 then sets its axis.
+    """
+
+    def __init__(self, positions, mechanism, initial_gimbal=(0.0, 0.0, 0.0)):
+        positions = tuple(positions)
+        if not positions:
+            raise SpecError("positions", "a schedule needs at least one position")
+        for p in positions:
+            if p.axis not in mechanism.axes:
+                raise SpecError("axis", f"axis {p.axis!r} is not on the mechanism (allowed: {list(mechanism.axes)})")
+            if not np.isfinite(p.angle):
+                raise SpecError("angle_deg", "must be finite")
+            if not np.isfinite(p.dwell) or p.dwell < 0:
+                raise SpecError("dwell_s", "must be >= 0")
+        self.positions = positions
+        self.mechanism = mechanism
+        g = np.array(initial_gimbal, dtype=float)
+        gimbals = []
+        transitions = []
+        for k, p in enumerate(positions):
+            i = _AXIS_INDEX[p.axis]
+            if k == 0:
+                g[i] = p.angle
+            else:
+                transitions.append(make_transition(p.axis, g[i], p.angle, mechanism))
+                g[i] = p.angle
+            gimbals.append(g.copy())
+        self.transitions = tuple(transitions)
+        self.gimbal_angles = np.array(gimbals)  # (N, 3) z, x, y [rad]
+        starts = []
+        t = 0.0
+        for k, p in enumerate(positions):
+            starts.append(t)
+            t += p.dwell
+            if k < len(transitions):
+                t += transitions[k].duration
+        self.dwell_starts = np.array(starts)
+        self.total = t
+
+    # -- construction -----------------------------------------------------------
+    @classmethod
+    def from_angles(cls, angles, dwells, mechanism, axes=None):
+        """Build from angles [rad], dwells [s] and axes (default: all ``"z"``)."""
+        angles = list(angles)
+        dwells = list(dwells)
+        if len(angles) != len(dwells):
+            raise SpecError("dwells", f"got {len(dwells)} dwells for {len(angles)} angles")
+        if axes is None:
+            axes = ["z"] * len(angles)
+        axes = list(axes)
+        if len(axes) != len(angles):
+            raise SpecError("axes", f"got {len(axes)} axes for {len(angles)} angles")
+        return cls([Position(a, float(x), float(d)) for a, x, d in zip(axes, angles, dwells)], mechanism)
+
+    @property
+    def n_positions(self):
+        return len(self.positions)
+
+    @property
+    def angles(self):
+        """Index angles [rad], shape (N,)."""
+        return np.array([p.angle for p in self.positions])
+
+    @property
+    def dwells(self):
+        """Dwells [s], shape (N,)."""
+        return np.array([p.dwell for p in self.positions])
+
+    @property
+    def axes(self):
+        return tuple(p.axis for p in self.positions)
+
+    @property
+    def rotation_time(self):
+        """Time spent rotating [s]."""
+        return float(sum(t.duration for t in self.transitions))
+
+    def with_mechanism(self, mechanism):
+        """Same positions and dwells with other rotation limits."""
+        return Schedule(self.positions, mechanism)
+
+    # -- time line --------------------------------------------------------------
+    def segments(self):
+        """Time line as a list of ``(kind, index, t_start [s], t_end [s])``,
+        ``kind`` being ``"dwell"`` or ``"rotation"``."""
+        out = []
+        for k, p in enumerate(self.positions):
+            t0 = self.dwell_starts[k]
+            out.append(("dwell", k, t0, t0 + p.dwell))
+            if k < len(self.transitions):
+                out.append(("rotation", k, t0 + p.dwell, t0 + p.dwell + self.transitions[k].duration))
+        return out
+
+    def gimbal(self, t):
+        """Gimbal angles (z, x, y) [rad] at times ``t`` [s], shape (..., 3).
+
+        Times before 0 or after the end hold the first or last position.
+        """
+        t = np.asarray(t, dtype=float)
+        out = np.broadcast_to(self.gimbal_angles[0], t.shape + (3,)).copy()
+        for k, tr in enumerate(self.transitions):
+            t0 = self.dwell_starts[k] + self.positions[k].dwell
+            after = t >= t0
+            i = _AXIS_INDEX[tr.axis]
+            out[after] = self.gimbal_angles[k + 1]
+            during = after & (t < t0 + tr.duration)
+            out[during, i] = tr.angle(t[during] - t0)
+        return out
+
+    def gimbal_rate(self, t):
+        """Gimbal rates (z, x, y) [rad/s] at times ``t`` [s], shape (..., 3)."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (3,))
+        for k, tr in enumerate(self.transitions):
+            t0 = self.dwell_starts[k] + self.positions[k].dwell
+            during = (t >= t0) & (t < t0 + tr.duration)
+            out[during, _AXIS_INDEX[tr.axis]] = tr.rate(t[during] - t0)
+        return out
+
+    def mat_bs(self, t):
+        """IMU orientation ``C_s^b`` at times ``t`` [s], shape (..., 3, 3)."""
+        return mat_bs_from_gimbal(self.gimbal(t))
+
+    def rate_bs_s(self, t):
+        """Angular rate of s relative to b, resolved in s [rad/s], shape (..., 3)."""
+        return rate_bs_s_from_gimbal(self.gimbal(t), self.gimbal_rate(t))
+
+    # -- serialisation ----------------------------------------------------------
+    def to_dict(self):
+        """JSON-ready dictionary (engineering units plus exact SI copies)."""
+        m = self.mechanism
+        return {
+            "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell,
+                           "angle_rad": p.angle} for p in self.positions],
+            "transitions": [{"axis": t.axis, "from_deg": t.start_angle / units.DEG,
+                             "to_deg": t.end_angle / units.DEG, "direction": t.direction,
+                             "duration_s": t.duration} for t in self.transitions],
+            "total_s": self.total,
+            "rotation_s": self.rotation_time,
+            "mechanism": {"axes": list(m.axes), "ideal": m.ideal,
+                          "max_rate_dps": m.max_rate / units.DPS,
+                          "max_accel_dps2": m.max_accel / units.DPS2,
+                          "max_rate_rad_s": m.max_rate, "max_accel_rad_s2": m.max_accel},
+        }
+
+    def to_json(self, indent=2):
+        return json.dumps(self.to_dict(), indent=indent)
+
+    @classmethod
+    def from_dict(cls, data, mechanism=None, source="schedule"):
+        """Rebuild from :meth:`to_dict` output.
+
+        ``mechanism`` overrides the one stored in ``data``. Bad content raises
+        :class:`SpecError` naming ``source`` and the key.
+        """
+        try:
+            if not isinstance(data, dict) or "positions" not in data:
+                raise SpecError("positions", "a schedule object needs a 'positions' list")
+            if mechanism is None:
+                md = data.get("mechanism")
+                if md is None:
+                    raise SpecError("mechanism", "missing; give the mechanism or store it in the file")
+                mechanism = Mechanism(
+                    axes=tuple(md.get("axes", ["z"])), ideal=bool(md.get("ideal", False)),
+                    max_rate=float(md.get("max_rate_rad_s", md.get("max_rate_dps", 10.0) * units.DPS)),
+                    max_accel=float(md.get("max_accel_rad_s2", md.get("max_accel_dps2", 10.0) * units.DPS2)))
+            pos = []
+            for i, p in enumerate(data["positions"]):
+                if not isinstance(p, dict):
+                    raise SpecError(f"positions[{i}]", "must be an object with axis, angle_deg, dwell_s")
+                unknown = set(p) - {"axis", "angle_deg", "angle_rad", "dwell_s"}
+                if unknown:
+                    raise SpecError(f"positions[{i}].{sorted(unknown)[0]}",
+                                    "unknown key; allowed: axis, angle_deg, angle_rad, dwell_s")
+                if "angle_rad" in p:
+                    ang = float(p["angle_rad"])
+                elif "angle_deg" in p:
+                    ang = float(p["angle_deg"]) * units.DEG
+                else:
+                    raise SpecError(f"positions[{i}].angle_deg", "missing")
+                if "dwell_s" not in p:
+                    raise SpecError(f"positions[{i}].dwell_s", "missing")
+                pos.append(Position(str(p.get("axis", "z")), ang, float(p["dwell_s"])))
+            return cls(pos, mechanism)
+        except SpecError as e:
+            raise SpecError(f"{source}: {e.key}", e.message) from None
+        except (TypeError, ValueError) as e:
+            raise SpecError(f"{source}", f"malformed schedule ({e})") from None
+
+    @classmethod
+    def load(cls, path, mechanism=None):
+        """Read a schedule JSON file (as written by :meth:`save` or ``schedopt design``).
+
+        A file holding a design result (with a ``schedule`` key) is accepted too.
+        """
+        try:
+            with open(path) as f:
+                data = json.load(f)
+        except OSError as e:
+            raise SpecError(str(path), f"cannot read ({e.strerror})") from None
+        except json.JSONDecodeError as e:
+            raise SpecError(str(path), f"not valid JSON ({e})") from None
+        if isinstance(data, dict) and "schedule" in data and "positions" not in data:
+            data = data["schedule"]
+        return cls.from_dict(data, mechanism, source=str(path))
+
+    def save(self, path):
+        """Write JSON atomically (temporary file, then rename)."""
+        from ._io import atomic_write_text
+        atomic_write_text(path, self.to_json())
+
+    def __eq__(self, other):
+        return isinstance(other, Schedule) and self.positions == other.positions \
+            and self.mechanism == other.mechanism
+
+    __hash__ = None
+
+    def __repr__(self):
+        ps = ", ".join(f"{p.axis}{p.angle / units.DEG:g}deg/{p.dwell:g}s" for p in self.positions)
+        return f"Schedule([{ps}], total={self.total:g} s)"
+
+
+def mat_bs_from_gimbal(gimbal, xp=None):
+    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad]."""
+    g = np.asarray(gimbal, dtype=float)
+    return rot_z(g[..., 0]) @ rot_x(g[..., 1]) @ rot_y(g[..., 2])
+
+
+def rate_bs_s_from_gimbal(gimbal, gimbal_rate):
+    """Rate of s relative to b resolved in s [rad/s] from gimbal angles and rates (..., 3).
+
+    ``w = Ry(-a_y) Rx(-a_x) [0, 0, dz] + Ry(-a_y) [dx, 0, 0] + [0, dy, 0]``.
+    """
+    g = np.asarray(gimbal, dtype=float)
+    r = np.asarray(gimbal_rate, dtype=float)
+    ry_t = np.swapaxes(rot_y(g[..., 2]), -1, -2)
+    rx_t = np.swapaxes(rot_x(g[..., 1]), -1, -2)
+    wz = np.zeros(r.shape)
+    wz[..., 2] = r[..., 0]
+    wx = np.zeros(r.shape)
+    wx[..., 0] = r[..., 1]
+    wy = np.zeros(r.shape)
+    wy[..., 1] = r[..., 2]
+    return (ry_t @ (rx_t @ wz[..., None]))[..., 0] + (ry_t @ wx[..., None])[..., 0] + wy
