@@ -16,7 +16,8 @@ GM = 3.986004418e14
 GAMMA_E = 9.7803253359
 GAMMA_P = 9.8321849378
 _B = A * (1.0 - F)
-_K = _B * GAMMA_P / (A * GAMMA_E) - 1.0
+#: Somigliana constant k = b gamma_p / (a gamma_e) - 1, as published (TR8350.2).
+_K = 0.00193185265241
 _M = RATE**2 * A**2 * _B / GM
 
 

@@ -1,0 +1,78 @@
+"""Figures of merit of one schedule, gathered in one JSON-ready dictionary.
+
+:func:`evaluate` is what the designer, the simulator and the reports quote for a
+schedule; every value comes from the analysis modules (:mod:`schedopt.equivalent`,
+:mod:`schedopt.covariance`, :mod:`schedopt.observability`), nothing is computed here.
+"""
+
+import numpy as np
+
+from . import covariance as cov
+from . import units
+from .equivalent import drift_integral_matrix, horizontal_drift_residual
+from .observability import analyze
+
+_EULER = ("pitch", "roll", "heading")
+
+
+def evaluate(problem, schedule, states=None):
+    """Evaluate a schedule.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+        ``"basic"`` or ``"scale_factor"`` (default: the problem's ``filter.states``).
+
+    Returns
+    -------
+    dict
+        JSON-ready, engineering units at the boundary:
+
+        ``horizontal_drift_residual`` [-]
+            ``r`` of :func:`schedopt.equivalent.horizontal_drift_residual`
+            (1: one level position, 0: horizontal drift cancelled).
+        ``predicted_sigma_arcsec`` : {``heading``, ``pitch``, ``roll``} [arcsec]
+            Final predicted 1-sigma of the Euler-angle errors (Riccati prediction).
+        ``predicted_state_sigma`` : {state: value} [SI]
+            Final predicted 1-sigma of every error state.
+        ``observability_rank``, ``stripped_rank``, ``n_states`` [-]
+            Ranks of the scaled total / stripped observability matrices.
+        ``min_observability_degree`` [-]
+            Weakest per-state SVD observability degree (Cheng et al.) in [0, 1]:
+            ``s_i / s_max`` of the singular vector in which the weakest state has
+            its largest component, in prior-sigma scaled coordinates (see
+            :mod:`schedopt.observability`); about 1e-19 for an unobservable state.
+        ``weakest_state`` : str
+            The state with that degree.
+        ``min_covariance_degree`` [-]
+            Weakest Ham & Brown degree ``1 - P_kk / P0_kk`` in [0, 1].
+        ``fisher_logdet`` [-]
+            log-determinant of the scaled Fisher information.
+        ``rotation_s``, ``total_s`` [s]
+            Time spent rotating and the schedule duration.
+        ``states`` : str
+            The state model used.
+    """
+    kind = states or problem.alignment.states
+    hist = cov.predict(problem, schedule, kind)
+    obs = analyze(problem, schedule, kind, history=hist)
+    m = drift_integral_matrix(schedule, problem.attitude.mat_nb)
+    sig = hist.attitude_sigma[-1] / units.ARCSEC
+    weakest = int(np.argmin(obs.degrees))
+    return {
+        "horizontal_drift_residual": horizontal_drift_residual(m, schedule.total),
+        "predicted_sigma_arcsec": {k: float(v) for k, v in zip(_EULER, sig)},
+        "predicted_state_sigma": {s: float(v) for s, v in zip(hist.states, hist.sigma[-1])},
+        "observability_rank": int(obs.rank),
+        "stripped_rank": int(obs.stripped_rank),
+        "n_states": int(obs.n_states),
+        "min_observability_degree": float(obs.degrees[weakest]),
+        "weakest_state": obs.states[weakest],
+        "min_covariance_degree": float(np.min(obs.covariance_degrees)),
+        "fisher_logdet": float(obs.fisher.logdet),
+        "rotation_s": float(schedule.rotation_time),
+        "total_s": float(schedule.total),
+        "states": kind,
+    }

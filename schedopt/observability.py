@@ -1,0 +1,398 @@
+"""Observability of the alignment error model along a schedule.
+
+Four views of the same question, all in *scaled* state coordinates ``y = D^-1 x``
+with ``D = diag(sqrt(diag(P0)))`` the prior 1-sigma after coarse alignment, so
+that a unit in every coordinate means "one prior sigma" and states of very
+different magnitude (velocity in m/s, drift in rad/s) become comparable:
+
+1. **Piece-wise constant observability matrices** (Goshen-Meskin & Bar-Itzhack,
+   1992). Every dwell ``j`` is a segment with constant ``F_j`` and duration
+   ``tau_j``; its local matrix is ``O_j = [H; H F_j; ...; H F_j^(n-1)]``. The total
+   matrix stacks ``O_j Phi_(j-1) ... Phi_1`` (TOM), the stripped matrix stacks the
+   bare ``O_j`` (SOM). ``Phi_j`` is the exact transition from the start of segment
+   ``j`` to the start of segment ``j + 1``, rotation included: by default
+   (``rotations="transition"``) a rotation adds no rows of its own and acts only
+   through its transition matrix (midpoint sub-steps of at most
+   :data:`schedopt.covariance.ROTATION_STEP`); with ``rotations="segment"`` every
+   rotation is also a short segment of its own with ``F`` frozen at mid-rotation.
+
+   Row block ``k`` of segment ``j`` is multiplied by ``tau_j^k / (k! sigma_v)``
+   (``sigma_v``: velocity measurement 1-sigma), so the rows are the Taylor terms of
+   the velocity signature built up over the dwell, in units of measurement sigma.
+   With both scalings a singular value reads "measurement sigmas of velocity
+   signature per prior sigma of state", independent of the state units.
+
+   Rank tolerance: a singular value counts when it exceeds
+   ``RANK_RTOL * s_max``. Round-off puts exactly unobservable directions near
+   ``1e-15 s_max`` (every entry carries a relative error of a few eps); the weakest
+   physically observable directions of static alignment (the drift along the
+   rotation axis seen through the Earth rate, third derivative of velocity) sit
+   above ``1e-9 s_max`` for alignment times from minutes to hours. ``RANK_RTOL =
+   1e-12`` lies between, with three orders of margin on either side.
+
+2. **SVD observability degree** (Cheng, Wan & Zhong, 1997) of the TOM:
+   singular values ``s_i``, right-singular vectors ``v_i`` (columns), the state
+   that dominates each ``v_i`` (largest ``|v_i|`` component), and per state ``k``
+   the degree ``s_i(k) / s_max`` where ``i(k)`` is the singular vector in which
+   state ``k`` has its largest component. Degrees lie in [0, 1]: 1 for the best
+   observed direction, 0 (to round-off) for an unobservable state.
+
+3. **Observability Gramian / Fisher information** over the measurement times
+   ``t_k`` of the fine alignment (process noise ignored), in scaled coordinates::
+
+       I = I_prior + sum_k D Phi(t_k, 0)^T H^T R^-1 H Phi(t_k, 0) D,   I_prior = 1
+
+   with its log-determinant and eigen-decomposition.
+
+4. **Covariance degree** (Ham & Brown, 1983) from the Riccati prediction of
+   :func:`schedopt.covariance.predict`: the normalised covariance
+   ``P~ = D^-1 P D^-1``, its eigenvalues, and per state ``1 - P~_kk`` (the fraction
+   of the prior variance removed by the alignment, clipped to [0, 1]).
+"""
+
+from dataclasses import dataclass, field
+from math import factorial
+
+import numpy as np
+
+from . import covariance as cov
+from . import errormodel as em
+
+#: Relative rank tolerance of the scaled observability matrices (see module docstring).
+RANK_RTOL = 1e-12
+#: Coefficients below this (relative to the largest) are dropped from the reported
+#: unobservable directions.
+DIRECTION_CUTOFF = 1e-3
+ROTATION_MODES = ("transition", "segment")
+
+
+@dataclass
+class FisherInformation:
+    """Fisher information (observability Gramian plus prior) in scaled coordinates.
+
+    Attributes
+    ----------
+    matrix : ndarray (n, n)
+        ``I`` [1 / prior-sigma^2].
+    eigenvalues : ndarray (n,)
+        Ascending eigenvalues of ``I``.
+    eigenvectors : ndarray (n, n)
+        Matching unit eigenvectors (columns).
+    logdet : float
+        ``log det I`` [-]; 0 when the measurements add nothing to the prior.
+    states : tuple of str
+    """
+
+    matrix: np.ndarray
+    eigenvalues: np.ndarray
+    eigenvectors: np.ndarray
+    logdet: float
+    states: tuple
+
+    @property
+    def posterior_sigma(self):
+        """Noise-free posterior 1-sigma of every state in prior sigmas, ``sqrt(diag(I^-1))``, (n,)."""
+        return np.sqrt(np.diag(np.linalg.inv(self.matrix)))
+
+    def to_dict(self):
+        return {"logdet": float(self.logdet), "eigenvalues": [float(x) for x in self.eigenvalues],
+                "posterior_sigma_scaled": {s: float(v) for s, v in zip(self.states, self.posterior_sigma)}}
+
+
+@dataclass
+class ObservabilityResult:
+    """Observability of one schedule (scaled coordinates, see the module docstring).
+
+    Attributes
+    ----------
+    rank : int
+        Numerical rank of the total observability matrix (TOM).
+    stripped_rank : int
+        Numerical rank of the stripped observability matrix (SOM).
+    n_states : int
+    states : tuple of str
+    degrees : ndarray (n,)
+        SVD observability degree of every state in [0, 1] (Cheng et al.).
+    singular_values : ndarray (n,)
+        Singular values of the scaled TOM, descending.
+    right_vectors : ndarray (n, n)
+        Right-singular vectors as columns, matching ``singular_values``.
+    dominant_state : list of str
+        The state with the largest component in each right-singular vector.
+    unobservable : list of dict
+        Basis of the null space of the TOM, one ``{state: coefficient}`` per
+        direction in scaled coordinates: each direction has coefficient 1 on its
+        own pivot state and 0 on the pivots of the others; coefficients below
+        :data:`DIRECTION_CUTOFF` are omitted.
+    tolerance : float
+        Absolute singular-value threshold used for the rank.
+    scale : ndarray (n,)
+        Prior 1-sigma ``D`` of every state [SI].
+    rotations : str
+        How rotations enter the TOM (``"transition"`` or ``"segment"``).
+    fisher : FisherInformation or None
+    covariance_degrees : ndarray (n,) or None
+        Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1].
+    normalized_covariance_eigenvalues : ndarray (n,) or None
+        Ascending eigenvalues of ``P~`` at the end of the alignment.
+    """
+
+    rank: int
+    stripped_rank: int
+    n_states: int
+    states: tuple
+    degrees: np.ndarray
+    singular_values: np.ndarray
+    right_vectors: np.ndarray
+    dominant_state: list
+    unobservable: list
+    tolerance: float
+    scale: np.ndarray
+    rotations: str = "transition"
+    fisher: FisherInformation | None = None
+    covariance_degrees: np.ndarray | None = None
+    normalized_covariance_eigenvalues: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def observable(self):
+        """True if the TOM has full rank."""
+        return self.rank == self.n_states
+
+    @property
+    def min_degree(self):
+        """Weakest SVD degree over all states [-]."""
+        return float(np.min(self.degrees))
+
+    def to_dict(self):
+        """JSON-ready dictionary (plain floats, ints, strings)."""
+        out = {
+            "rank": int(self.rank), "stripped_rank": int(self.stripped_rank), "n_states": int(self.n_states),
+            "observable": bool(self.observable), "rotations": self.rotations,
+            "tolerance": float(self.tolerance),
+            "states": [{"name": s, "degree": float(d), "prior_sigma_si": float(sc)}
+                       for s, d, sc in zip(self.states, self.degrees, self.scale)],
+            "singular_values": [float(x) for x in self.singular_values],
+            "dominant_state": list(self.dominant_state),
+            "right_vectors": [[float(x) for x in row] for row in self.right_vectors],
+            "unobservable": [{k: float(v) for k, v in d.items()} for d in self.unobservable],
+            "min_degree": self.min_degree,
+        }
+        if self.covariance_degrees is not None:
+            for item, d in zip(out["states"], self.covariance_degrees):
+                item["covariance_degree"] = float(d)
+            out["normalized_covariance_eigenvalues"] = [float(x) for x in self.normalized_covariance_eigenvalues]
+        if self.fisher is not None:
+            out["fisher"] = self.fisher.to_dict()
+        return out
+
+
+# -- segments -----------------------------------------------------------------------
+def _rotation_transition(c, schedule, mat_nb, t0, t1, step):
+    """Transition matrix over a rotation, midpoint sub-steps of at most ``step`` [s]."""
+    h = t1 - t0
+    m = max(1, int(np.ceil(h / step - 1e-9)))
+    mids = t0 + (np.arange(m) + 0.5) * h / m
+    f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mids), schedule.rate_bs_s(mids).T)
+    phis, _ = em.discretize(f, np.zeros_like(f), h / m, order=8, squarings=0)
+    out = np.eye(c.n_states)
+    for p in phis:
+        out = p @ out
+    return out
+
+
+def segments(problem, schedule, states=None, rotations="transition", rotation_step=cov.ROTATION_STEP):
+    """The schedule as piece-wise constant segments.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+        ``"basic"`` or ``"scale_factor"``.
+    rotations : str
+        ``"transition"`` (rotations only propagate) or ``"segment"`` (rotations are
+        segments too, ``F`` at mid-rotation).
+    rotation_step : float
+        Largest sub-step of the rotation transition matrices [s].
+
+    Returns
+    -------
+    list of (F (n, n) [1/s], tau [s], Phi (n, n), observed: bool)
+        ``Phi`` carries the state from the start of the segment to the start of
+        the next; ``observed`` marks segments that contribute rows.
+    """
+    if rotations not in ROTATION_MODES:
+        raise ValueError(f"rotations must be one of {ROTATION_MODES}, got {rotations!r}")
+    from scipy.linalg import expm
+    c = em.constants(problem, states)
+    mat_nb = problem.attitude.mat_nb
+    out = []
+    for kind, k, t0, t1 in schedule.segments():
+        if t1 <= t0:
+            continue
+        mid = 0.5 * (t0 + t1)
+        if kind == "dwell":
+            f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mid))
+            out.append((f, t1 - t0, expm(f * (t1 - t0)), True))
+        else:
+            f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mid), schedule.rate_bs_s(mid))
+            phi = _rotation_transition(c, schedule, mat_nb, t0, t1, rotation_step)
+            out.append((f, t1 - t0, phi, rotations == "segment"))
+    return out
+
+
+def _local_block(f, tau, h, sigma_v, scale):
+    """Scaled ``O_j`` (3 n, n): rows ``tau^k/k! H F^k / sigma_v``, columns times ``scale``."""
+    n = f.shape[0]
+    blocks = []
+    m = np.eye(n)
+    for k in range(n):
+        if k:
+            m = m @ f * (tau / k)
+        blocks.append(h @ m)
+    return np.vstack(blocks) * scale / sigma_v
+
+
+def observability_matrices(problem, schedule, states=None, rotations="transition"):
+    """Scaled total and stripped observability matrices.
+
+    Returns
+    -------
+    tom, som : ndarray (3 n J, n)
+        Total and stripped matrices of the ``J`` observed segments, in scaled
+        coordinates (see the module docstring).
+    scale : ndarray (n,)
+        Prior 1-sigma of the states [SI].
+    """
+    c = em.constants(problem, states)
+    scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
+    h = em.measurement_matrix(c)
+    sigma_v = problem.alignment.velocity_noise
+    tom, som = [], []
+    carry = np.eye(c.n_states)
+    for f, tau, phi, observed in segments(problem, schedule, states, rotations):
+        if observed:
+            o = _local_block(f, tau, h, sigma_v, scale)
+            som.append(o)
+            # Scaled coordinates: O_j D^-1 . D^-1 Phi D ... = (unscaled O_j Phi ...) D.
+            tom.append(_local_block(f, tau, h, sigma_v, 1.0) @ carry * scale)
+        carry = phi @ carry
+    if not tom:
+        raise ValueError("the schedule has no dwell of positive duration")
+    return np.vstack(tom), np.vstack(som), scale
+
+
+def _rank(s, shape):
+    tol = RANK_RTOL * s[0] if s.size else 0.0
+    return int(np.sum(s > tol)), tol
+
+
+def _null_directions(vectors, names):
+    """Readable basis of a null space given as columns (n, k)."""
+    if vectors.shape[1] == 0:
+        return []
+    from scipy.linalg import qr
+    basis = vectors.T  # (k, n)
+    _, _, piv = qr(basis, pivoting=True, mode="economic")
+    piv = piv[:basis.shape[0]]
+    # Express each direction with unit weight on its own pivot state and none on
+    # the other pivots: a canonical, sign-fixed basis independent of the SVD's choice.
+    canon = np.linalg.solve(basis[:, piv], basis)
+    out = []
+    for row in canon:
+        big = np.max(np.abs(row))
+        items = sorted(((names[i], float(v)) for i, v in enumerate(row) if abs(v) >= DIRECTION_CUTOFF * big),
+                       key=lambda kv: -abs(kv[1]))
+        out.append(dict(items))
+    return out
+
+
+def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATION_STEP):
+    """Fisher information of the velocity measurements plus the prior (scaled).
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+    rotation_step : float
+        Largest sub-step inside rotations [s].
+
+    Returns
+    -------
+    FisherInformation
+    """
+    c = em.constants(problem, states)
+    scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
+    dt = 1.0 / problem.alignment.measurement_rate
+    w = 1.0 / problem.alignment.velocity_noise ** 2
+    rows = []
+    carry = np.eye(c.n_states)
+    for _, phi, _, update in cov._steps(schedule, c, problem.attitude.mat_nb, dt, rotation_step):
+        carry = phi @ carry
+        if update:
+            rows.append(carry[:3])
+    info = np.eye(c.n_states)
+    if rows:
+        hp = np.concatenate(rows) * scale
+        info = info + w * hp.T @ hp
+    info = 0.5 * (info + info.T)
+    ev, evec = np.linalg.eigh(info)
+    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), c.states)
+
+
+def _svd_degrees(s, v):
+    """Per-state degree ``s_i(k) / s_max`` and the dominant state index per vector."""
+    a = np.abs(v)
+    per_state = np.argmax(a, axis=1)
+    s_max = s[0] if s[0] > 0 else 1.0
+    degrees = np.clip(s[per_state] / s_max, 0.0, 1.0)
+    return degrees, np.argmax(a, axis=0)
+
+
+def analyze(problem, schedule, states=None, *, rotations="transition", fisher=True, covariance=True,
+            history=None):
+    """Observability analysis of a schedule.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+        ``"basic"`` (12 states) or ``"scale_factor"`` (18), default the problem's.
+    rotations : str
+        ``"transition"`` or ``"segment"`` (see the module docstring).
+    fisher : bool
+        Also compute the Fisher information.
+    covariance : bool
+        Also compute the Ham & Brown covariance degrees (uses ``history`` if given,
+        else runs :func:`schedopt.covariance.predict`).
+    history : CovarianceHistory, optional
+        A prediction already made for the same problem, schedule and states.
+
+    Returns
+    -------
+    ObservabilityResult
+    """
+    c = em.constants(problem, states)
+    tom, som, scale = observability_matrices(problem, schedule, states, rotations)
+    _, s, vt = np.linalg.svd(tom)
+    v = vt.T
+    rank, tol = _rank(s, tom.shape)
+    s_som = np.linalg.svd(som, compute_uv=False)
+    srank, _ = _rank(s_som, som.shape)
+    degrees, dom = _svd_degrees(s, v)
+    unobs = _null_directions(v[:, rank:], c.states)
+    res = ObservabilityResult(rank=rank, stripped_rank=srank, n_states=c.n_states, states=c.states,
+                              degrees=degrees, singular_values=s, right_vectors=v,
+                              dominant_state=[c.states[i] for i in dom], unobservable=unobs,
+                              tolerance=tol, scale=scale, rotations=rotations)
+    if fisher:
+        res.fisher = fisher_information(problem, schedule, states)
+    if covariance:
+        if history is None:
+            history = cov.predict(problem, schedule, states)
+        pn = history.final / np.outer(scale, scale)
+        res.covariance_degrees = np.clip(1.0 - np.diag(pn), 0.0, 1.0)
+        res.normalized_covariance_eigenvalues = np.linalg.eigvalsh(0.5 * (pn + pn.T))
+    return res

@@ -1,0 +1,112 @@
+import json
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from schedopt import units
+from schedopt.schedule import Position, Schedule, make_transition, rate_bs_s_from_gimbal
+from schedopt.spec import Mechanism, SpecError
+
+MECH = Mechanism(axes=("z", "x"), max_rate=30 * units.DPS, max_accel=20 * units.DPS2)
+
+
+def test_trapezoid_and_triangle_durations():
+    # 180 deg at 30 deg/s and 20 deg/s^2: 1.5 s ramps, cruise 180/30 - 1.5 = 4.5 s, total 7.5 s.
+    tr = make_transition("z", 0.0, np.pi, MECH)
+    assert_allclose([tr.accel_time, tr.cruise_time, tr.duration], [1.5, 4.5, 7.5], rtol=1e-12)
+    assert_allclose(tr.duration, MECH.rotation_time(np.pi), rtol=1e-15)
+    # 20 deg < w^2/a = 45 deg: triangular, 2 sqrt(20/20) = 2 s, peak 20 deg/s.
+    tr = make_transition("z", 0.0, -20 * units.DEG, MECH)
+    assert_allclose([tr.duration, tr.cruise_time, tr.peak_rate], [2.0, 0.0, 20 * units.DPS], rtol=1e-12)
+    assert tr.direction == -1
+    # Ideal mechanism: instantaneous.
+    assert make_transition("z", 0.0, np.pi, MECH.replace(ideal=True)).duration == 0.0
+
+
+def test_duration_is_continuous_at_the_profile_switch():
+    d = (30 * units.DPS) ** 2 / (20 * units.DPS2)
+    assert_allclose(MECH.rotation_time(d * (1 - 1e-12)), MECH.rotation_time(d * (1 + 1e-12)), rtol=1e-9)
+
+
+def test_angle_profile_ends_and_rate_limits():
+    tr = make_transition("z", 0.3, 0.3 + 2.0, MECH)
+    tau = np.linspace(0, tr.duration, 2001)
+    ang = tr.angle(tau)
+    rate = tr.rate(tau)
+    assert_allclose(ang[0], 0.3, atol=0)
+    assert_allclose(ang[-1], 2.3, rtol=1e-14)
+    assert np.all(np.diff(ang) >= -1e-15)
+    assert rate.max() <= MECH.max_rate * (1 + 1e-12)
+    # The rate integrates to the angle change (trapezoid rule on a piecewise-linear rate).
+    assert_allclose(np.trapezoid(rate, tau), 2.0, rtol=1e-6)
+    assert np.all(np.abs(np.diff(rate) / np.diff(tau)) <= MECH.max_accel * (1 + 1e-9))
+
+
+def test_timeline_and_mat_bs():
+    s = Schedule.from_angles([0.0, np.pi, np.pi / 2], [50.0, 60.0, 70.0], MECH, axes=["z", "z", "x"])
+    t_rot = [MECH.rotation_time(np.pi), MECH.rotation_time(np.pi / 2)]
+    assert_allclose(s.total, 180.0 + sum(t_rot), rtol=1e-14)
+    assert_allclose(s.rotation_time, sum(t_rot), rtol=1e-14)
+    kinds = [k for k, *_ in s.segments()]
+    assert kinds == ["dwell", "rotation", "dwell", "rotation", "dwell"]
+    # Middle of dwell 2: Rz(180); middle of dwell 3: Rz(180) Rx(90).
+    from schedopt.rotation import rot_x, rot_z
+    assert_allclose(s.mat_bs(s.dwell_starts[1] + 30.0), rot_z(np.pi), atol=1e-15)
+    assert_allclose(s.mat_bs(s.dwell_starts[2] + 1.0), rot_z(np.pi) @ rot_x(np.pi / 2), atol=1e-15)
+    m = s.mat_bs(np.linspace(0, s.total, 777))
+    assert_allclose(m @ np.swapaxes(m, -1, -2), np.broadcast_to(np.eye(3), m.shape), atol=1e-14)
+
+
+def test_gimbal_rate_matches_numerical_derivative_of_mat_bs():
+    s = Schedule.from_angles([0.0, 2.0, 1.0], [5.0, 5.0, 5.0], MECH, axes=["z", "x", "z"])
+    for t in np.linspace(5.2, s.total - 5.2, 23):
+        h = 1e-6
+        dm = (s.mat_bs(t + h) - s.mat_bs(t - h)) / (2 * h)
+        w_skew = s.mat_bs(t).T @ dm  # [w_bs^s x]
+        w = np.array([w_skew[2, 1], w_skew[0, 2], w_skew[1, 0]])
+        assert_allclose(w, s.rate_bs_s(t), atol=1e-6)
+
+
+def test_json_round_trip_is_exact(tmp_path):
+    rng = np.random.default_rng(3)
+    s = Schedule.from_angles(rng.uniform(-6, 6, 4), rng.uniform(1, 100, 4), MECH, axes=["z", "x", "x", "z"])
+    back = Schedule.from_dict(json.loads(s.to_json()))
+    assert back == s
+    assert back.total == s.total
+    f = tmp_path / "sched.json"
+    s.save(f)
+    assert Schedule.load(f) == s
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+    # A design-result file (with a "schedule" key) is accepted as well.
+    f2 = tmp_path / "design.json"
+    f2.write_text(json.dumps({"status": "optimal", "schedule": s.to_dict()}))
+    assert Schedule.load(f2) == s
+
+
+@pytest.mark.parametrize("data,key", [
+    ({}, "positions"),
+    ({"positions": [{"axis": "z", "dwell_s": 1}]}, "angle_deg"),
+    ({"positions": [{"axis": "z", "angle_deg": 0}]}, "dwell_s"),
+    ({"positions": [{"axis": "q", "angle_deg": 0, "dwell_s": 1}]}, "axis"),
+    ({"positions": [{"axis": "z", "angle_deg": 0, "dwell_s": -1}]}, "dwell_s"),
+    ({"positions": [{"axis": "z", "angle_deg": 0, "dwell_s": 1, "speed": 3}]}, "speed"),
+    ({"positions": ["z"]}, "positions[0]"),
+])
+def test_bad_schedule_data(data, key):
+    with pytest.raises(SpecError) as e:
+        Schedule.from_dict(data, MECH, source="s.json")
+    assert "s.json" in str(e.value) and key in str(e.value)
+
+
+def test_bad_schedule_file(tmp_path):
+    f = tmp_path / "x.json"
+    f.write_text("{not json")
+    with pytest.raises(SpecError, match="not valid JSON"):
+        Schedule.load(f, MECH)
+
+
+def test_rate_formula_single_axis_is_z():
+    g = np.array([[0.7, 0.0, 0.0]])
+    assert_allclose(rate_bs_s_from_gimbal(g, [[0.2, 0, 0]]), [[0, 0, 0.2]], atol=1e-16)
+    assert Position("z", 0.0, 1.0).axis == "z"
