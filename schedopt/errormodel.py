@@ -174,8 +174,9 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
         Continuous system matrix [1/s].
     q : (n, n)
         Continuous noise intensity ``G Q G^T``.
-    dt : float or symbol
-        Step [s].
+    dt : float, array or symbol
+        Step [s]; NumPy arrays broadcast against batched ``f`` and ``q`` (shape
+        ``(..., 1, 1)`` for one step per matrix).
     order, squarings : int
         Taylor order and number of squarings of ``exp(A dt / 2^s)``. The defaults
         reach machine precision for alignment models with ``dt`` up to a few tens of
@@ -222,7 +223,6 @@ def euler_error_jacobian(mat_nb):
     from .rotation import euler_from_mat, mat_from_rotvec
     h = 1e-6
     jac = np.zeros((3, 3))
-    base = np.array(euler_from_mat(mat_nb))
     for i in range(3):
         e = np.zeros(3)
         e[i] = h
@@ -231,5 +231,4 @@ def euler_error_jacobian(mat_nb):
         d = up - dn
         d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
         jac[:, i] = d / (2 * h)
-    del base
     return jac

@@ -76,3 +76,29 @@ def evaluate(problem, schedule, states=None):
         "total_s": float(schedule.total),
         "states": kind,
     }
+
+
+#: Engineering unit of every error state at the boundary: name prefix -> (factor, unit);
+#: ``value_eng = value_si / factor``.
+STATE_UNITS = {
+    "dV": (1.0, "m/s"),
+    "phi": (units.ARCSEC, "arcsec"),
+    "eps": (units.DPH, "deg/h"),
+    "nabla": (units.UG, "ug"),
+    "kg": (units.PPM, "ppm"),
+    "ka": (units.PPM, "ppm"),
+}
+
+
+def state_unit(name):
+    """``(factor, unit)`` of a state name: ``value_eng = value_si / factor``.
+
+    Parameters
+    ----------
+    name : str
+        State name, e.g. ``"eps_x"``.
+    """
+    prefix = name.split("_")[0]
+    if prefix not in STATE_UNITS:
+        raise KeyError(f"no engineering unit for state {name!r} (known prefixes: {sorted(STATE_UNITS)})")
+    return STATE_UNITS[prefix]

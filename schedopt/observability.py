@@ -10,25 +10,29 @@ different magnitude (velocity in m/s, drift in rad/s) become comparable:
    ``tau_j``; its local matrix is ``O_j = [H; H F_j; ...; H F_j^(n-1)]``. The total
    matrix stacks ``O_j Phi_(j-1) ... Phi_1`` (TOM), the stripped matrix stacks the
    bare ``O_j`` (SOM). ``Phi_j`` is the exact transition from the start of segment
-   ``j`` to the start of segment ``j + 1``, rotation included: by default
-   (``rotations="transition"``) a rotation adds no rows of its own and acts only
-   through its transition matrix (midpoint sub-steps of at most
-   :data:`schedopt.covariance.ROTATION_STEP`); with ``rotations="segment"`` every
-   rotation is also a short segment of its own with ``F`` frozen at mid-rotation.
+   ``j`` to the start of segment ``j + 1``, rotation included (midpoint sub-steps
+   of at most :data:`schedopt.covariance.ROTATION_STEP`). By default
+   (``rotations="segment"``) every rotation is also a short segment of its own,
+   with ``F`` frozen at mid-rotation (orientation and rate), so that the velocity
+   measured while turning counts; with ``rotations="transition"`` a rotation adds
+   no rows and acts only through its transition matrix. The default agrees with the
+   rank of the sampled Gramian (item 3) on every schedule of the test suite; the
+   other choice can miss directions that only the rotation rate excites (gyro
+   scale factor along the rotation axis), which then appear some 1e-13 s_max weak.
 
    Row block ``k`` of segment ``j`` is multiplied by ``tau_j^k / (k! sigma_v)``
    (``sigma_v``: velocity measurement 1-sigma), so the rows are the Taylor terms of
-   the velocity signature built up over the dwell, in units of measurement sigma.
+   the velocity signature built up over the segment, in units of measurement sigma.
    With both scalings a singular value reads "measurement sigmas of velocity
    signature per prior sigma of state", independent of the state units.
 
-   Rank tolerance: a singular value counts when it exceeds
-   ``RANK_RTOL * s_max``. Round-off puts exactly unobservable directions near
-   ``1e-15 s_max`` (every entry carries a relative error of a few eps); the weakest
-   physically observable directions of static alignment (the drift along the
-   rotation axis seen through the Earth rate, third derivative of velocity) sit
-   above ``1e-9 s_max`` for alignment times from minutes to hours. ``RANK_RTOL =
-   1e-12`` lies between, with three orders of margin on either side.
+   Rank tolerance: a singular value counts when it exceeds ``RANK_RTOL * s_max``.
+   Round-off puts exactly unobservable directions below about ``1e-16 s_max``
+   (every entry carries a relative error of a few eps); the weakest physically
+   observable directions of static alignment (the drift along the rotation axis
+   seen through the Earth rate, the third derivative of velocity; scale factors
+   excited by a rotation) sit above ``1e-7 s_max`` for the schedules of interest.
+   ``RANK_RTOL = 1e-12`` lies between, with four orders of margin on either side.
 
 2. **SVD observability degree** (Cheng, Wan & Zhong, 1997) of the TOM:
    singular values ``s_i``, right-singular vectors ``v_i`` (columns), the state
@@ -42,7 +46,10 @@ different magnitude (velocity in m/s, drift in rad/s) become comparable:
 
        I = I_prior + sum_k D Phi(t_k, 0)^T H^T R^-1 H Phi(t_k, 0) D,   I_prior = 1
 
-   with its log-determinant and eigen-decomposition.
+   with its log-determinant and eigen-decomposition. It is the information about
+   the *initial* state ``x(0)``; without process noise the Riccati covariance at the
+   end is ``Phi(T, 0) D I^-1 D Phi(T, 0)^T``. The Gramian's rank is taken from the
+   SVD of its square root (the stacked rows) with the same tolerance as the TOM.
 
 4. **Covariance degree** (Ham & Brown, 1983) from the Riccati prediction of
    :func:`schedopt.covariance.predict`: the normalised covariance
@@ -51,19 +58,18 @@ different magnitude (velocity in m/s, drift in rad/s) become comparable:
 """
 
 from dataclasses import dataclass, field
-from math import factorial
-
 import numpy as np
 
 from . import covariance as cov
 from . import errormodel as em
+from .spec import SpecError
 
 #: Relative rank tolerance of the scaled observability matrices (see module docstring).
 RANK_RTOL = 1e-12
 #: Coefficients below this (relative to the largest) are dropped from the reported
 #: unobservable directions.
 DIRECTION_CUTOFF = 1e-3
-ROTATION_MODES = ("transition", "segment")
+ROTATION_MODES = ("segment", "transition")
 
 
 @dataclass
@@ -81,6 +87,13 @@ class FisherInformation:
     logdet : float
         ``log det I`` [-]; 0 when the measurements add nothing to the prior.
     states : tuple of str
+    gramian_singular_values : ndarray (n,)
+        Singular values of the square root of the Gramian (the stacked scaled rows
+        ``sigma_v^-1 H Phi(t_k, 0) D``), descending; their squares are the Gramian's
+        eigenvalues.
+    transition : ndarray (n, n)
+        ``Phi(T, 0)`` over the whole schedule (SI), to carry the information about
+        ``x(0)`` to the end: ``P(T) = Phi D I^-1 D Phi'`` without process noise.
     """
 
     matrix: np.ndarray
@@ -88,14 +101,23 @@ class FisherInformation:
     eigenvectors: np.ndarray
     logdet: float
     states: tuple
+    gramian_singular_values: np.ndarray = None
+    transition: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def gramian_rank(self):
+        """Numerical rank of the Gramian with the tolerance of :data:`RANK_RTOL`."""
+        s = self.gramian_singular_values
+        return int(np.sum(s > RANK_RTOL * s[0])) if s[0] > 0 else 0
 
     @property
     def posterior_sigma(self):
-        """Noise-free posterior 1-sigma of every state in prior sigmas, ``sqrt(diag(I^-1))``, (n,)."""
+        """Noise-free posterior 1-sigma of every initial state in prior sigmas, ``sqrt(diag(I^-1))``, (n,)."""
         return np.sqrt(np.diag(np.linalg.inv(self.matrix)))
 
     def to_dict(self):
         return {"logdet": float(self.logdet), "eigenvalues": [float(x) for x in self.eigenvalues],
+                "gramian_rank": self.gramian_rank,
                 "posterior_sigma_scaled": {s: float(v) for s, v in zip(self.states, self.posterior_sigma)}}
 
 
@@ -129,7 +151,7 @@ class ObservabilityResult:
     scale : ndarray (n,)
         Prior 1-sigma ``D`` of every state [SI].
     rotations : str
-        How rotations enter the TOM (``"transition"`` or ``"segment"``).
+        How rotations enter the TOM (``"segment"`` or ``"transition"``).
     fisher : FisherInformation or None
     covariance_degrees : ndarray (n,) or None
         Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1].
@@ -148,7 +170,7 @@ class ObservabilityResult:
     unobservable: list
     tolerance: float
     scale: np.ndarray
-    rotations: str = "transition"
+    rotations: str = "segment"
     fisher: FisherInformation | None = None
     covariance_degrees: np.ndarray | None = None
     normalized_covariance_eigenvalues: np.ndarray | None = field(default=None, repr=False)
@@ -192,15 +214,21 @@ def _rotation_transition(c, schedule, mat_nb, t0, t1, step):
     h = t1 - t0
     m = max(1, int(np.ceil(h / step - 1e-9)))
     mids = t0 + (np.arange(m) + 0.5) * h / m
-    f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mids), schedule.rate_bs_s(mids).T)
-    phis, _ = em.discretize(f, np.zeros_like(f), h / m, order=8, squarings=0)
+    a = em.system_matrix(c, mat_nb @ schedule.mat_bs(mids), schedule.rate_bs_s(mids).T) * (h / m)
+    # exp(F h) of the short sub-steps by an 8th-order Taylor series (exact to
+    # rounding at h <= 0.05 s, see schedopt.covariance), batched.
+    phis = np.broadcast_to(np.eye(c.n_states), a.shape).copy()
+    term = phis.copy()
+    for k in range(1, 9):
+        term = term @ a / k
+        phis += term
     out = np.eye(c.n_states)
     for p in phis:
         out = p @ out
     return out
 
 
-def segments(problem, schedule, states=None, rotations="transition", rotation_step=cov.ROTATION_STEP):
+def segments(problem, schedule, states=None, rotations="segment", rotation_step=cov.ROTATION_STEP):
     """The schedule as piece-wise constant segments.
 
     Parameters
@@ -210,8 +238,8 @@ def segments(problem, schedule, states=None, rotations="transition", rotation_st
     states : str, optional
         ``"basic"`` or ``"scale_factor"``.
     rotations : str
-        ``"transition"`` (rotations only propagate) or ``"segment"`` (rotations are
-        segments too, ``F`` at mid-rotation).
+        ``"segment"`` (rotations are segments too, ``F`` at mid-rotation) or
+        ``"transition"`` (rotations only propagate).
     rotation_step : float
         Largest sub-step of the rotation transition matrices [s].
 
@@ -253,7 +281,7 @@ def _local_block(f, tau, h, sigma_v, scale):
     return np.vstack(blocks) * scale / sigma_v
 
 
-def observability_matrices(problem, schedule, states=None, rotations="transition"):
+def observability_matrices(problem, schedule, states=None, rotations="segment"):
     """Scaled total and stripped observability matrices.
 
     Returns
@@ -274,15 +302,16 @@ def observability_matrices(problem, schedule, states=None, rotations="transition
         if observed:
             o = _local_block(f, tau, h, sigma_v, scale)
             som.append(o)
-            # Scaled coordinates: O_j D^-1 . D^-1 Phi D ... = (unscaled O_j Phi ...) D.
+            # x(0) = D y(0): the scaled block is O_j Phi_(j-1) ... Phi_1 D.
             tom.append(_local_block(f, tau, h, sigma_v, 1.0) @ carry * scale)
         carry = phi @ carry
     if not tom:
-        raise ValueError("the schedule has no dwell of positive duration")
+        raise SpecError("dwells", "the schedule has no segment of positive duration to observe; "
+                                  "give at least one dwell > 0 s")
     return np.vstack(tom), np.vstack(som), scale
 
 
-def _rank(s, shape):
+def _rank(s):
     tol = RANK_RTOL * s[0] if s.size else 0.0
     return int(np.sum(s > tol)), tol
 
@@ -326,19 +355,23 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
     dt = 1.0 / problem.alignment.measurement_rate
     w = 1.0 / problem.alignment.velocity_noise ** 2
+    steps = cov.intervals(c, schedule, problem.attitude.mat_nb, dt, rotation_step)
     rows = []
     carry = np.eye(c.n_states)
-    for _, phi, _, update in cov._steps(schedule, c, problem.attitude.mat_nb, dt, rotation_step):
+    for phi, update in zip(steps.phi, steps.update):
         carry = phi @ carry
         if update:
             rows.append(carry[:3])
-    info = np.eye(c.n_states)
-    if rows:
-        hp = np.concatenate(rows) * scale
-        info = info + w * hp.T @ hp
+    root = np.concatenate(rows) * (scale * np.sqrt(w)) if rows else np.zeros((0, c.n_states))
+    info = np.eye(c.n_states) + root.T @ root
     info = 0.5 * (info + info.T)
     ev, evec = np.linalg.eigh(info)
-    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), c.states)
+    # The Gramian's own spectrum from the SVD of its square root: forming root' root
+    # squares the condition number and drowns directions weaker than ~1e-8 s_max.
+    s = np.linalg.svd(root, compute_uv=False) if rows else np.zeros(c.n_states)
+    s = np.concatenate([s, np.zeros(c.n_states - s.size)])
+    transition = carry if rows else np.eye(c.n_states)
+    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), c.states, s, transition)
 
 
 def _svd_degrees(s, v):
@@ -350,7 +383,7 @@ def _svd_degrees(s, v):
     return degrees, np.argmax(a, axis=0)
 
 
-def analyze(problem, schedule, states=None, *, rotations="transition", fisher=True, covariance=True,
+def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True, covariance=True,
             history=None):
     """Observability analysis of a schedule.
 
@@ -361,7 +394,7 @@ def analyze(problem, schedule, states=None, *, rotations="transition", fisher=Tr
     states : str, optional
         ``"basic"`` (12 states) or ``"scale_factor"`` (18), default the problem's.
     rotations : str
-        ``"transition"`` or ``"segment"`` (see the module docstring).
+        ``"segment"`` or ``"transition"`` (see the module docstring).
     fisher : bool
         Also compute the Fisher information.
     covariance : bool
@@ -376,11 +409,11 @@ def analyze(problem, schedule, states=None, *, rotations="transition", fisher=Tr
     """
     c = em.constants(problem, states)
     tom, som, scale = observability_matrices(problem, schedule, states, rotations)
-    _, s, vt = np.linalg.svd(tom)
+    _, s, vt = np.linalg.svd(tom, full_matrices=False)
     v = vt.T
-    rank, tol = _rank(s, tom.shape)
+    rank, tol = _rank(s)
     s_som = np.linalg.svd(som, compute_uv=False)
-    srank, _ = _rank(s_som, som.shape)
+    srank, _ = _rank(s_som)
     degrees, dom = _svd_degrees(s, v)
     unobs = _null_directions(v[:, rank:], c.states)
     res = ObservabilityResult(rank=rank, stripped_rank=srank, n_states=c.n_states, states=c.states,

@@ -41,25 +41,28 @@ class ProblemError(ValueError):
 # (kind, unit factor to SI, allowed text)
 _NUM = "a number"
 _V3 = "a number or a list of 3 numbers"
+
+
+def _sensor_schema(bias, noise, instability, quantum):
+    """Keys of a sensor triad; each argument is (key, unit factor)."""
+    return {bias[0]: ("vec3", bias[1], _V3 + " >= 0"),
+            noise[0]: ("num", noise[1], "a number >= 0"),
+            instability[0]: ("vec3", instability[1], _V3 + " >= 0"),
+            "bias_instability_tau_s": ("num", 1.0, "a number > 0"),
+            "scale_factor_ppm": ("vec3", units.PPM, _V3 + " >= 0"),
+            "misalignment_arcsec": ("vec6", units.ARCSEC, "a number or a list of 6 numbers >= 0"),
+            quantum[0]: ("num", quantum[1], "a number >= 0")}
+
+
 SCHEMA = {
     "problem": {"name": ("str", None, "a string"), "description": ("str", None, "a string")},
     "site": {"latitude_deg": ("num", units.DEG, "a number with |value| < 90"),
              "height_m": ("num", 1.0, _NUM)},
     "imu": {"sample_rate_hz": ("num", 1.0, "a number > 0")},
-    "imu.gyro": {"bias_dph": ("vec3", units.DPH, _V3 + " >= 0"),
-                 "arw_dpsh": ("num", units.DPSH, "a number >= 0"),
-                 "bias_instability_dph": ("vec3", units.DPH, _V3 + " >= 0"),
-                 "bias_instability_tau_s": ("num", 1.0, "a number > 0"),
-                 "scale_factor_ppm": ("vec3", units.PPM, _V3 + " >= 0"),
-                 "misalignment_arcsec": ("vec6", units.ARCSEC, "a number or a list of 6 numbers >= 0"),
-                 "quantization_arcsec": ("num", units.ARCSEC, "a number >= 0")},
-    "imu.accel": {"bias_ug": ("vec3", units.UG, _V3 + " >= 0"),
-                  "vrw_ugpshz": ("num", units.UGPSHZ, "a number >= 0"),
-                  "bias_instability_ug": ("vec3", units.UG, _V3 + " >= 0"),
-                  "bias_instability_tau_s": ("num", 1.0, "a number > 0"),
-                  "scale_factor_ppm": ("vec3", units.PPM, _V3 + " >= 0"),
-                  "misalignment_arcsec": ("vec6", units.ARCSEC, "a number or a list of 6 numbers >= 0"),
-                  "quantization_mps": ("num", 1.0, "a number >= 0")},
+    "imu.gyro": _sensor_schema(("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
+                               ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC)),
+    "imu.accel": _sensor_schema(("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
+                                ("bias_instability_ug", units.UG), ("quantization_mps", 1.0)),
     "attitude": {"pitch_deg": ("num", units.DEG, "a number with |value| < 90"),
                  "roll_deg": ("num", units.DEG, _NUM), "heading_deg": ("num", units.DEG, _NUM)},
     "alignment": {"coarse_s": ("num", 1.0, "a number > 0"), "fine_s": ("num", 1.0, "a number > 0")},
@@ -212,16 +215,13 @@ def _build(t, src):
             raise ProblemError(src, f"{table}.{skey}", e.message, allowed) from None
 
     site = spec("site", Site, {"latitude": ("latitude_deg", None), "height": ("height_m", 0.0)})
-    gyro = spec("imu.gyro", SensorErrors, {
-        "bias": ("bias_dph", None), "noise": ("arw_dpsh", None),
-        "bias_instability": ("bias_instability_dph", None), "bias_instability_tau": ("bias_instability_tau_s", None),
-        "scale_factor": ("scale_factor_ppm", None), "misalignment": ("misalignment_arcsec", None),
-        "quantization": ("quantization_arcsec", None)})
-    accel = spec("imu.accel", SensorErrors, {
-        "bias": ("bias_ug", None), "noise": ("vrw_ugpshz", None),
-        "bias_instability": ("bias_instability_ug", None), "bias_instability_tau": ("bias_instability_tau_s", None),
-        "scale_factor": ("scale_factor_ppm", None), "misalignment": ("misalignment_arcsec", None),
-        "quantization": ("quantization_mps", None)})
+    sensors = {}
+    for name in ("gyro", "accel"):
+        keys = list(SCHEMA[f"imu.{name}"])
+        fields_ = ("bias", "noise", "bias_instability", "bias_instability_tau", "scale_factor",
+                   "misalignment", "quantization")
+        sensors[name] = spec(f"imu.{name}", SensorErrors, {f: (k, None) for f, k in zip(fields_, keys)})
+    gyro, accel = sensors["gyro"], sensors["accel"]
     imu = spec("imu", Imu, {"sample_rate": ("sample_rate_hz", None)}, gyro=gyro, accel=accel)
     attitude = spec("attitude", Attitude, {"pitch": ("pitch_deg", None), "roll": ("roll_deg", None),
                                            "heading": ("heading_deg", None)})

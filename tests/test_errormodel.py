@@ -1,0 +1,153 @@
+"""Error model: closed-form blocks, Van Loan identities, agreement with the
+equivalent-error module and between the NumPy and CasADi evaluations."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import make_problem
+from numpy.testing import assert_allclose
+
+from schedopt import earth, equivalent, units
+from schedopt import errormodel as em
+from schedopt._xp import NP, casadi_namespace, mat_bs
+from schedopt.rotation import mat_from_euler
+from schedopt.schedule import Schedule
+
+
+def _rel(a, b):
+    return np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(b))
+
+
+def test_level_system_matrix_closed_form():
+    p = make_problem(lat=34.25)
+    c = em.constants(p)
+    f = em.system_matrix(c, np.eye(3))
+    lat = 34.25 * units.DEG
+    g = p.site.gravity
+    w = earth.RATE
+    # dV_E' = -g phi_N + nabla_E, dV_N' = g phi_E + nabla_N (f^n = [0, 0, g]).
+    assert_allclose(f[0, 4], -g, rtol=1e-12, atol=0)
+    assert_allclose(f[1, 3], g, rtol=1e-12, atol=0)
+    assert_allclose(f[0:3, 9:12], np.eye(3), rtol=0, atol=1e-15)
+    # phi_E' = W sinL phi_N - W cosL phi_U - eps_E; phi_U' = W cosL phi_E - eps_U.
+    assert_allclose(f[3, 4], w * np.sin(lat), rtol=1e-12, atol=0)
+    assert_allclose(f[3, 5], -w * np.cos(lat), rtol=1e-12, atol=0)
+    assert_allclose(f[5, 3], w * np.cos(lat), rtol=1e-12, atol=0)
+    assert_allclose(f[3:6, 6:9], -np.eye(3), rtol=0, atol=1e-15)
+    # Coriolis -2 [w x] dV and the velocity-induced rate dw_in.
+    assert_allclose(f[0, 1], 2 * w * np.sin(lat), rtol=1e-12, atol=0)
+    rm, rn = earth.principal_radii(lat)
+    assert_allclose(f[3, 1], -1 / rm, rtol=1e-12, atol=0)
+    assert_allclose(f[5, 0], np.tan(lat) / rn, rtol=1e-12, atol=0)
+    assert np.all(f[6:] == 0)
+
+
+def test_noise_matrix_is_rotation_invariant():
+    p = make_problem(arw=0.001, vrw=20.0)
+    c = em.constants(p)
+    q = em.noise_matrix(c, mat_from_euler(0.1, -0.2, 1.3))
+    qa, qg = (20 * units.UGPSHZ) ** 2, (0.001 * units.DPSH) ** 2
+    assert_allclose(q[:3, :3], np.eye(3) * qa, rtol=1e-12, atol=1e-14 * qa)
+    assert_allclose(q[3:6, 3:6], np.eye(3) * qg, rtol=1e-12, atol=1e-14 * qg)
+    assert np.all(q[6:] == 0) and np.all(q[:, 6:] == 0)
+
+
+def test_initial_covariance_and_measurement():
+    p = make_problem(gyro_bias=0.01, accel_bias=50.0, states="scale_factor", gyro_sf=5.0)
+    c = em.constants(p)
+    d = np.sqrt(np.diag(em.initial_covariance(p, c)))
+    assert_allclose(d[3:5], 60 * units.ARCSEC, rtol=1e-12, atol=0)
+    assert_allclose(d[5], 1 * units.DEG, rtol=1e-12, atol=0)
+    assert_allclose(d[6:9], 0.01 * units.DPH, rtol=1e-12, atol=0)
+    assert_allclose(d[9:12], 50 * units.UG, rtol=1e-12, atol=0)
+    assert_allclose(d[12:15], 5e-6, rtol=1e-12, atol=0)
+    assert_allclose(d[15:18], 1e-6, rtol=1e-12, atol=0)  # floor for a declared zero
+    h = em.measurement_matrix(c)
+    assert h.shape == (3, 18) and np.all(h[:, :3] == np.eye(3)) and np.all(h[:, 3:] == 0)
+    assert_allclose(em.measurement_noise(p), np.eye(3) * 1e-6, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("states", ["basic", "scale_factor"])
+def test_van_loan_identities(states):
+    """exp(F dt) semigroup and the Lyapunov identity F Qd + Qd F' + Q = Phi Q Phi'."""
+    p = make_problem(states=states, pitch=3.0, roll=-2.0, heading=45.0, arw=0.001, vrw=20.0)
+    c = em.constants(p)
+    c_ns = p.attitude.mat_nb @ mat_bs([0.7, 0.0, 0.0])
+    f = em.system_matrix(c, c_ns, (0.0, 0.0, 0.3))
+    q = em.noise_matrix(c, c_ns)
+    for dt in (0.05, 1.0, 20.0):
+        phi, qd = em.discretize_exact(f, q, dt)
+        resid = f @ qd + qd @ f.T + q - phi @ q @ phi.T
+        assert np.max(np.abs(resid)) < 1e-12 * np.max(np.abs(q))
+        phi2, qd2 = em.discretize_exact(f, q, 2 * dt)
+        assert_allclose(phi2, phi @ phi, rtol=0, atol=1e-12 * np.max(np.abs(phi2)))
+        assert_allclose(qd2, phi @ qd @ phi.T + qd, rtol=0, atol=1e-12 * np.max(np.abs(qd2)))
+        # The Taylor form used in the namespaces agrees with expm.
+        phi_t, qd_t = em.discretize(f, q, dt, squarings=max(4, int(np.ceil(np.log2(dt * 16)))))
+        assert _rel(phi_t, phi) < 1e-13 and _rel(qd_t, qd) < 1e-12
+
+
+def test_scale_factor_columns_match_equivalent_errors():
+    """F's drift, bias and scale-factor columns equal the equivalent errors of
+    schedopt.equivalent (an independent implementation), rotation rate included."""
+    p = make_problem(states="scale_factor", pitch=2.0, roll=1.0, heading=30.0, lat=40.0)
+    c = em.constants(p)
+    sched = Schedule.from_angles([0.0, np.pi], [10.0, 10.0], p.mechanism)
+    t = np.array([3.0, 10.5, 12.0, 14.0, 25.0])  # dwell, rotation phases, dwell
+    mat_nb = p.attitude.mat_nb
+    f = em.system_matrix(c, mat_nb @ sched.mat_bs(t), sched.rate_bs_s(t).T)
+    rng = np.random.default_rng(7)
+    eps, nab = rng.normal(size=3) * 1e-7, rng.normal(size=3) * 1e-4
+    kg, ka = rng.normal(size=3) * 1e-5, rng.normal(size=3) * 1e-5
+    x = np.concatenate([np.zeros(6), eps, nab, kg, ka])
+    xd = f @ x
+    dw = equivalent.equivalent_gyro_drift(sched, mat_nb, p.site.rate_n, t, eps, kg)
+    df = equivalent.equivalent_accel_bias(sched, mat_nb, p.site.gravity_n, t, nab, ka)
+    assert np.any(np.abs(sched.rate_bs_s(t)) > 0.1)
+    assert_allclose(xd[:, 3:6], -dw, rtol=1e-12, atol=1e-22)
+    assert_allclose(xd[:, 0:3], df, rtol=1e-12, atol=1e-18)
+
+
+def test_euler_error_jacobian_level_closed_form():
+    for psi in (0.0, 0.4, 2.0, 270.7 * units.DEG):
+        jac = em.euler_error_jacobian(mat_from_euler(0.0, 0.0, psi))
+        c, s = np.cos(psi), np.sin(psi)
+        expect = np.array([[-c, s, 0.0], [-s, -c, 0.0], [0.0, 0.0, 1.0]])
+        assert_allclose(jac, expect, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("states", ["basic", "scale_factor"])
+def test_numpy_and_casadi_agree(states):
+    p = make_problem(states=states, pitch=3.0, roll=-2.0, heading=45.0, arw=0.001, vrw=20.0)
+    c = em.constants(p)
+    xp = casadi_namespace()
+    g = ca.SX.sym("g", 3)
+    w = ca.SX.sym("w", 3)
+    dt = ca.SX.sym("dt")
+    c_ns = p.attitude.mat_nb @ mat_bs(g, xp)
+    f = em.system_matrix(c, c_ns, [w[0], w[1], w[2]], xp=xp)
+    q = em.noise_matrix(c, c_ns, xp=xp)
+    phi, qd = em.discretize(f, q, dt, xp=xp)
+    fun = ca.Function("model", [g, w, dt], [f, q, phi, qd])
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        gv, wv, h = rng.uniform(-3, 3, 3), rng.uniform(-0.5, 0.5, 3), rng.uniform(0.01, 2.0)
+        out = [np.array(v) for v in fun(gv, wv, h)]
+        c_np = p.attitude.mat_nb @ mat_bs(gv, NP)
+        f_np = em.system_matrix(c, c_np, wv)
+        q_np = em.noise_matrix(c, c_np)
+        ref = [f_np, q_np, *em.discretize(f_np, q_np, h)]
+        for a, b in zip(out, ref):
+            assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+
+
+def test_batched_system_matrix_matches_loop():
+    p = make_problem(states="scale_factor", heading=10.0)
+    c = em.constants(p)
+    sched = Schedule.from_angles([0.0, 2.0], [5.0, 5.0], p.mechanism)
+    t = np.linspace(0.0, sched.total, 7)
+    c_ns = p.attitude.mat_nb @ sched.mat_bs(t)
+    rates = sched.rate_bs_s(t)
+    batch = em.system_matrix(c, c_ns, rates.T)
+    for k in range(len(t)):
+        assert_allclose(batch[k], em.system_matrix(c, c_ns[k], rates[k]), rtol=0, atol=1e-15)

@@ -1,0 +1,62 @@
+"""metrics.evaluate: keys, JSON, and values against the analysis modules and known answers."""
+
+import json
+
+import pytest
+from conftest import make_problem
+from numpy.testing import assert_allclose
+
+from schedopt import covariance as cov
+from schedopt import units
+from schedopt.metrics import evaluate, state_unit
+from schedopt.problem import schedule_from_args
+
+KEYS = {"horizontal_drift_residual", "predicted_sigma_arcsec", "predicted_state_sigma", "observability_rank",
+        "stripped_rank", "n_states", "min_observability_degree", "weakest_state", "min_covariance_degree",
+        "fisher_logdet", "rotation_s", "total_s", "states"}
+
+
+def test_single_position():
+    p = make_problem()
+    sched = schedule_from_args(p, None, [0.0], [240.0])
+    m = json.loads(json.dumps(evaluate(p, sched), allow_nan=False))
+    assert set(m) == KEYS
+    assert_allclose(m["horizontal_drift_residual"], 1.0, rtol=1e-12, atol=0)
+    assert (m["observability_rank"], m["n_states"]) == (9, 12)
+    assert m["min_observability_degree"] < 1e-15 and m["weakest_state"] in ("nabla_x", "nabla_y", "eps_x")
+    ref = cov.predict(p, sched).attitude_sigma[-1] / units.ARCSEC
+    assert_allclose([m["predicted_sigma_arcsec"][k] for k in ("pitch", "roll", "heading")], ref, rtol=1e-12, atol=0)
+    assert (m["rotation_s"], m["total_s"]) == (0.0, 240.0)
+
+
+@pytest.mark.parametrize("ideal", [True, False])
+def test_two_positions(ideal):
+    p = make_problem()
+    sched = schedule_from_args(p, None, [0.0, 180.0], [116.5, 116.5], ideal_rotations=ideal)
+    m = evaluate(p, sched)
+    assert m["observability_rank"] == 12 and 0.0 < m["min_observability_degree"] <= 1.0
+    assert m["weakest_state"] == "eps_z"  # the rotation axis is never modulated
+    rot = 0.0 if ideal else 7.0  # 180 deg at 30 deg/s, 30 deg/s^2
+    assert_allclose(m["rotation_s"], rot, rtol=0, atol=1e-12)
+    assert_allclose(m["total_s"], 233.0 + rot, rtol=0, atol=1e-12)
+    if ideal:
+        # Equal dwells at 0 and 180 deg cancel the horizontal drift exactly.
+        assert m["horizontal_drift_residual"] < 1e-12
+    else:
+        assert 0.0 < m["horizontal_drift_residual"] < 0.05
+
+
+def test_scale_factor_states():
+    p = make_problem(gyro_sf=10.0, accel_sf=10.0)
+    sched = schedule_from_args(p, None, [0.0, 180.0], [116.5, 116.5])
+    m = evaluate(p, sched, "scale_factor")
+    assert m["n_states"] == 18 and m["states"] == "scale_factor" and len(m["predicted_state_sigma"]) == 18
+
+
+def test_state_units():
+    assert state_unit("phi_U") == (units.ARCSEC, "arcsec")
+    assert state_unit("eps_x") == (units.DPH, "deg/h")
+    assert state_unit("nabla_z") == (units.UG, "ug")
+    assert state_unit("kg_y")[1] == "ppm" and state_unit("dV_E") == (1.0, "m/s")
+    with pytest.raises(KeyError):
+        state_unit("bogus_x")

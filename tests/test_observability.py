@@ -1,0 +1,212 @@
+"""Observability: rank and null space of one static position (closed form), full
+rank of two and more positions, TOM rank against the sampled Gramian, Fisher
+information against the Riccati covariance, degrees, JSON and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import PROBLEMS, make_problem
+from numpy.testing import assert_allclose
+
+from schedopt import covariance as cov
+from schedopt import errormodel as em
+from schedopt import observability as ob
+from schedopt._xp import skew
+from schedopt.cli import main
+from schedopt.problem import load_problem, schedule_from_args
+
+
+def _sched(problem, angles, dwells, ideal=False):
+    return schedule_from_args(problem, None, angles, dwells, ideal_rotations=ideal)
+
+
+def _analytic_null_space(problem, schedule):
+    """Unobservable subspace of one static position, scaled: phi free, with the drift
+    cancelling the Earth-rate coupling and the bias cancelling the tilt,
+    eps^s = -C_n^s [w x] phi, nabla^s = -C_n^s [f x] phi."""
+    c = em.constants(problem)
+    c_sn = (problem.attitude.mat_nb @ schedule.mat_bs(0.0)).T
+    null = np.vstack([np.zeros((3, 3)), np.eye(3), -c_sn @ skew(c.rate_ie_n), -c_sn @ skew(c.force_n)])
+    scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
+    return null / scale[:, None]
+
+
+def _projector(a):
+    q, _ = np.linalg.qr(a)
+    return q @ q.T
+
+
+@pytest.mark.parametrize("attitude", [(0.0, 0.0, 0.0), (-0.2093, 0.0941, 270.905873), (3.0, -2.0, 45.0)])
+def test_single_position_rank_9_and_null_space(attitude):
+    pitch, roll, heading = attitude
+    p = make_problem(pitch=pitch, roll=roll, heading=heading)
+    sched = _sched(p, [0.0], [240.0])
+    r = ob.analyze(p, sched, covariance=False)
+    assert (r.rank, r.stripped_rank, r.n_states) == (9, 9, 12)
+    assert r.fisher.gramian_rank == 9
+    assert r.singular_values[9] < 1e-15 * r.singular_values[0] < r.singular_values[8]
+    # The numerical null space is the analytic one.
+    expect = _projector(_analytic_null_space(p, sched))
+    assert_allclose(_projector(r.right_vectors[:, 9:]), expect, rtol=0, atol=1e-9)
+
+
+def test_single_position_unobservable_directions_are_named():
+    """Level, heading 0 (IMU x east, y north): the null space is spanned by the east
+    and north accelerometer biases (each with its level angle) and the east drift
+    (with heading)."""
+    p = make_problem()
+    r = ob.analyze(p, _sched(p, [0.0], [240.0]), covariance=False)
+    pivots = {max(d, key=lambda k: abs(d[k])): d for d in r.unobservable}
+    assert set(pivots) == {"nabla_x", "nabla_y", "eps_x"}
+    partner = {k: sorted(((abs(v), s) for s, v in d.items() if s != k), reverse=True)[0][1]
+               for k, d in pivots.items()}
+    assert partner == {"nabla_x": "phi_N", "nabla_y": "phi_E", "eps_x": "phi_U"}
+    # Closed-form partner coefficients in prior sigmas: phi_N = nabla_E / g, phi_U = -eps_E / (W cos L).
+    d = np.sqrt(np.diag(em.initial_covariance(p)))
+    g = p.site.gravity
+    w_cos = em.constants(p).rate_ie_n[1]
+    assert_allclose(pivots["nabla_x"]["phi_N"], d[9] / g / d[4], rtol=1e-6, atol=0)
+    assert_allclose(pivots["nabla_y"]["phi_E"], -d[10] / g / d[3], rtol=1e-6, atol=0)
+    assert_allclose(pivots["eps_x"]["phi_U"], -d[6] / w_cos / d[5], rtol=1e-6, atol=0)
+    for direction in r.unobservable:
+        assert not set(direction) & {"dV_E", "dV_N", "dV_U", "nabla_z"}
+    weak = {s: deg for s, deg in zip(r.states, r.degrees)}
+    assert max(weak["nabla_x"], weak["nabla_y"], weak["eps_x"]) < 1e-15
+    assert min(v for k, v in weak.items() if k not in ("nabla_x", "nabla_y", "eps_x")) > 1e-6
+
+
+@pytest.mark.parametrize("ideal", [True, False])
+@pytest.mark.parametrize("rotations", ob.ROTATION_MODES)
+def test_two_positions_0_180_full_rank(ideal, rotations):
+    p = make_problem()
+    r = ob.analyze(p, _sched(p, [0.0, 180.0], [116.5, 116.5], ideal), rotations=rotations, covariance=False)
+    assert (r.rank, r.stripped_rank) == (12, 12)
+    assert r.observable and r.unobservable == []
+    assert r.fisher.gramian_rank == 12
+    assert r.min_degree > 1e-7
+
+
+def test_three_positions_tilted_full_rank():
+    p = load_problem(PROBLEMS / "three_position_single_axis.toml")
+    r = ob.analyze(p, _sched(p, [0.0, 120.0, 240.0], [76.0, 76.0, 78.0]), covariance=False)
+    assert r.rank == 12 and r.fisher.gramian_rank == 12
+
+
+@pytest.mark.parametrize("case", [([0.0], [240.0], False, 9), ([0.0, 180.0], [120.0, 120.0], True, 13),
+                                  ([0.0, 180.0], [116.5, 116.5], False, 16),
+                                  ([0.0, 120.0, 240.0], [76.0, 76.0, 78.0], False, 16)])
+def test_scale_factor_model_rank_matches_gramian(case):
+    """18 states on a tilted base; two independent ranks (TOM, sampled Gramian) agree.
+
+    One position: the gyro scale factors act as drifts and the accelerometer scale
+    factors as biases: 9 null directions. An ideal flip about z adds the two
+    horizontal drifts and biases only. A real rotation also excites the gyro scale
+    factors through its rate; left are ka_z with nabla_z (the z axis keeps its
+    angle to gravity) and the common horizontal scale factor ka_x = ka_y (it acts
+    on the horizontal part of f^s, which stays vertical-equivalent in n)."""
+    angles, dwells, ideal, rank = case
+    p = make_problem(states="scale_factor", gyro_sf=10.0, accel_sf=10.0, pitch=2.0, roll=-3.0, heading=33.0)
+    r = ob.analyze(p, _sched(p, angles, dwells, ideal), covariance=False)
+    assert r.n_states == 18
+    assert r.rank == rank
+    assert r.fisher.gramian_rank == rank
+    if not ideal and len(angles) > 1:
+        dirs = {max(d, key=lambda k: abs(d[k])): d for d in r.unobservable}
+        assert set(dirs) <= {"ka_x", "ka_y", "ka_z"} and "ka_z" in dirs
+        common = next(d for k, d in dirs.items() if k != "ka_z")
+        assert_allclose(common["ka_x"], common["ka_y"], rtol=1e-9, atol=0)
+        f_z = p.site.gravity * np.cos(2.0 * np.pi / 180) * np.cos(3.0 * np.pi / 180)
+        d = r.scale
+        assert_allclose(dirs["ka_z"]["nabla_z"], -f_z * d[17] / d[11], rtol=1e-6, atol=0)
+
+
+def test_fisher_information_equals_noise_free_riccati():
+    p = make_problem(arw=0.0, vrw=0.0, pitch=1.0, heading=60.0)
+    for angles, dwells in (([0.0], [120.0]), ([0.0, 180.0], [56.5, 56.5])):
+        sched = _sched(p, angles, dwells)
+        r = ob.analyze(p, sched, covariance=False)
+        f = r.fisher
+        d = r.scale
+        expect = f.transition @ (d[:, None] * np.linalg.inv(f.matrix) * d[None, :]) @ f.transition.T
+        got = cov.predict(p, sched).final
+        norm = np.sqrt(np.outer(np.diag(got), np.diag(got)))
+        assert_allclose(got / norm, expect / norm, rtol=0, atol=1e-7)
+        assert_allclose(f.logdet, np.linalg.slogdet(f.matrix)[1], rtol=1e-10, atol=0)
+        assert_allclose(f.gramian_singular_values ** 2, np.sort(f.eigenvalues - 1.0)[::-1],
+                        rtol=1e-6, atol=1e-8 * f.eigenvalues.max())
+
+
+def test_degrees_and_covariance_degrees():
+    p = make_problem()
+    single = ob.analyze(p, _sched(p, [0.0], [240.0]))
+    two = ob.analyze(p, _sched(p, [0.0, 180.0], [116.5, 116.5]))
+    for r in (single, two):
+        assert np.all((r.degrees >= 0) & (r.degrees <= 1)) and r.degrees.max() == 1.0
+        assert np.all((r.covariance_degrees >= 0) & (r.covariance_degrees <= 1))
+        assert np.all(np.diff(r.singular_values) <= 0)
+        assert_allclose(r.right_vectors.T @ r.right_vectors, np.eye(12), rtol=0, atol=1e-12)
+    idx = {s: i for i, s in enumerate(single.states)}
+    # Ham & Brown: a single position leaves the horizontal biases near their prior,
+    # the flip learns them.
+    for s in ("nabla_x", "nabla_y"):
+        assert single.covariance_degrees[idx[s]] < 0.05
+        assert two.covariance_degrees[idx[s]] > 0.99
+    # The dominant state of the largest singular value is a level angle.
+    assert single.dominant_state[0] in ("phi_E", "phi_N")
+
+
+def test_result_to_dict_is_json():
+    p = make_problem()
+    r = ob.analyze(p, _sched(p, [0.0], [60.0]))
+    d = json.loads(json.dumps(r.to_dict(), allow_nan=False))
+    assert d["rank"] == 9 and d["n_states"] == 12 and len(d["states"]) == 12
+    assert [s["name"] for s in d["states"]] == list(em.BASIC_STATES)
+    assert len(d["unobservable"]) == 3 and len(d["singular_values"]) == 12
+    with pytest.raises(ValueError):
+        ob.segments(p, _sched(p, [0.0], [60.0]), rotations="midpoint")
+
+
+def test_cli_json(capsys):
+    path = str(PROBLEMS / "paper_single_position.toml")
+    assert main(["observability", path, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["rank"] == 9 and out["n_states"] == 12
+    assert {"name", "degree", "predicted_sigma"} <= set(out["states"][0])
+    assert set(out["predicted_sigma_arcsec"]) == {"heading", "pitch", "roll"}
+    assert len(out["singular_values"]) == 12 and len(out["unobservable"]) == 3
+    p = load_problem(path)
+    sched = schedule_from_args(p)
+    ref = cov.predict(p, sched).attitude_sigma[-1]
+    assert_allclose(out["predicted_sigma_arcsec"]["heading"], ref[2] / 4.84813681109536e-06, rtol=1e-9, atol=0)
+
+
+def test_cli_table_and_errors(capsys):
+    path = str(PROBLEMS / "paper_two_position.toml")
+    assert main(["observability", path, "--angles", "0,180", "--dwells", "120,120", "--ideal-rotations"]) == 0
+    text = capsys.readouterr().out
+    assert "rank 12 of 12" in text and "heading" in text and "nabla_x" in text
+    assert main(["observability", path, "--angles", "0,180", "--dwells", "120"]) == 2
+    assert "--dwells" in capsys.readouterr().err
+
+
+def test_cli_schedule_file_and_rotation_mode(tmp_path, capsys):
+    path = str(PROBLEMS / "paper_two_position.toml")
+    p = load_problem(path)
+    schedule_from_args(p, None, [0.0, 180.0], [100.0, 100.0]).save(tmp_path / "s.json")
+    assert main(["observability", path, "--schedule", str(tmp_path / "s.json"), "--rotations", "transition",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["rank"] == 12 and out["rotations"] == "transition"
+    assert out["schedule"]["total_s"] == pytest.approx(207.0, abs=1e-9)
+
+
+def test_zero_duration_schedule_is_rejected():
+    from schedopt.schedule import Schedule
+    from schedopt.spec import SpecError
+    p = make_problem()
+    sched = Schedule.from_angles([0.0], [0.0], p.mechanism)
+    with pytest.raises(SpecError):
+        ob.analyze(p, sched)
+    with pytest.raises(SpecError):
+        cov.predict(p, sched)
