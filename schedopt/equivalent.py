@@ -17,7 +17,6 @@ that are trigonometric in an angle changing by at most pi/2.
 
 import numpy as np
 
-from .schedule import mat_bs_from_gimbal
 
 _GL_N = 24
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(_GL_N)

@@ -89,12 +89,12 @@ def plot_observability_bars(result, ax=None, ncols=4):
         colours = [_colour(st) if k == dom else "lightgray" for k, st in enumerate(result.states)]
         a.bar(x, v, color=colours, edgecolor="k", linewidth=0.3)
         a.set_ylim(0.0, 1.05)
-        a.set_xticks(x, labels, fontsize=6, rotation=90)
-        a.tick_params(axis="y", labelsize=6)
-        a.set_title(f"$s_{{{i + 1}}}/s_{{max}}$ = {s[i] / smax:.2e}  ({_label(result.states[dom])})", fontsize=7)
+        a.set_xticks(x, labels, fontsize=8, rotation=90)
+        a.tick_params(axis="y", labelsize=8)
+        a.set_title(f"$s_{{{i + 1}}}/s_{{max}}$ = {s[i] / smax:.2e}  ({_label(result.states[dom])})", fontsize=8)
         if i % ncols == 0:
-            a.set_ylabel("|v| [-]", fontsize=7)
-    fig.suptitle(f"Right-singular vectors of the scaled TOM, rank {result.rank} of {n}", fontsize=9)
+            a.set_ylabel("|v| [-]", fontsize=8)
+    fig.suptitle(f"Right-singular vectors of the scaled TOM, rank {result.rank} of {n}", fontsize=10)
     return fig
 
 

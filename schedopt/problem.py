@@ -5,6 +5,7 @@ converted to SI once, here. Unknown tables or keys, wrong types and values out
 of range raise :class:`ProblemError` naming the file, the key and what is allowed.
 """
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -90,8 +91,9 @@ SCHEMA = {
                   "weights": ("weights", None, "a table with keys drift, observability, heading"),
                   "heading_sigma_max_arcsec": ("num", units.ARCSEC, "a number > 0"),
                   "drift_residual_max": ("num", 1.0, "a number >= 0")},
-    "solver": {"starts": ("int", None, "an integer >= 1"), "seed": ("int", None, "an integer >= 0"),
-               "max_iter": ("int", None, "an integer >= 1"), "tol": ("num", 1.0, "a number > 0"),
+    "solver": {"starts": ("int", None, "an integer from 1 to 10000"),
+               "seed": ("int", None, "an integer from 0 to 2**63 - 1"),
+               "max_iter": ("int", None, "an integer from 1 to 1000000"), "tol": ("num", 1.0, "a number > 0"),
                "grid_step_deg": ("num", units.DEG, "a number > 0")},
 }
 _REQUIRED = {"site": ["latitude_deg"], "imu.gyro": ["bias_dph"], "imu.accel": ["bias_ug"]}
@@ -100,6 +102,14 @@ _SUBTABLES = {"imu": ("gyro", "accel")}
 
 def _num(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _finite(x):
+    # TOML integers are unbounded: 10**400 overflows a float rather than being inf.
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
 
 
 def _convert(src, key, kind, factor, allowed, value):
@@ -121,7 +131,7 @@ def _convert(src, key, kind, factor, allowed, value):
     if kind == "num":
         if not _num(value):
             bad()
-        if not np.isfinite(value):
+        if not _finite(value):
             bad("must be finite")
         return float(value) * factor
     if kind in ("vec3", "vec6"):
@@ -130,13 +140,13 @@ def _convert(src, key, kind, factor, allowed, value):
             value = [value] * n
         if not isinstance(value, list) or len(value) != n or not all(_num(v) for v in value):
             bad()
-        if not all(np.isfinite(v) for v in value):
+        if not all(_finite(v) for v in value):
             bad("must be finite")
         return np.array(value, dtype=float) * factor
     if kind == "numlist":
         if not isinstance(value, list) or not value or not all(_num(v) for v in value):
             bad()
-        if not all(np.isfinite(v) for v in value):
+        if not all(_finite(v) for v in value):
             bad("must be finite")
         return [float(v) * factor for v in value]
     if kind in ("axes", "axes_seq"):
@@ -155,7 +165,7 @@ def _convert(src, key, kind, factor, allowed, value):
         for k, v in value.items():
             if k not in ("drift", "observability", "heading"):
                 raise ProblemError(src, f"{key}.{k}", "unknown key", "drift, observability, heading")
-            if not _num(v) or not np.isfinite(v) or v < 0:
+            if not _num(v) or not _finite(v) or v < 0:
                 raise ProblemError(src, f"{key}.{k}", "must be a number >= 0")
             out[k] = float(v)
         return tuple(out.items())
@@ -261,7 +271,8 @@ def _build(t, src):
             if k not in r:
                 raise ProblemError(src, f"reference.{k}", "required key is missing", SCHEMA["reference"][k][2])
         axes = r.get("axes", (mechanism.axes[0],) * len(r["angles_deg"]))
-        reference = spec("reference", ReferencePlan, {}, angles=r["angles_deg"], dwells=r["dwells_s"], axes=axes)
+        reference = spec("reference", ReferencePlan, {"name": ("name", None)}, angles=r["angles_deg"],
+                         dwells=r["dwells_s"], axes=axes)
     meta = t.get("problem", {})
     name = meta.get("name", Path(src).stem if src else "problem")
     try:
@@ -345,6 +356,32 @@ def reference_schedule(problem, ideal=None):
     return Schedule.from_angles(r.angles, r.dwells, mech, r.axes)
 
 
+def load_schedule_file(problem, path, ideal_rotations=False):
+    """Read a schedule JSON for a problem.
+
+    The schedule keeps the rotation mechanism stored in the file (the one it was
+    designed or written for, so its total time is unchanged); ``ideal_rotations``
+    makes the rotations instantaneous; a file without a stored mechanism takes the
+    problem's. Every axis of the schedule must be on the problem's mechanism.
+
+    Raises
+    ------
+    ProblemError
+        Unreadable or malformed file, or an axis the problem's mechanism lacks.
+    """
+    try:
+        sched = Schedule.load(path, problem.mechanism.replace(ideal=True) if ideal_rotations else None,
+                              default_mechanism=problem.mechanism)
+    except SpecError as e:
+        raise ProblemError(str(path), e.key, e.message) from None
+    for k, p in enumerate(sched.positions):
+        if p.axis not in problem.mechanism.axes:
+            raise ProblemError(str(path), f"positions[{k}].axis",
+                               f"axis {p.axis!r} is not on the problem's mechanism",
+                               f"{list(problem.mechanism.axes)}")
+    return sched
+
+
 def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=None, axes=None,
                        ideal_rotations=False, source="command line"):
     """Resolve the schedule a command evaluates.
@@ -371,7 +408,7 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
     mech = problem.mechanism.replace(ideal=True) if ideal_rotations else problem.mechanism
     try:
         if schedule_path is not None:
-            return Schedule.load(schedule_path, mech)
+            return load_schedule_file(problem, schedule_path, ideal_rotations)
         if angles_deg is not None or dwells_s is not None:
             if angles_deg is None or dwells_s is None:
                 raise ProblemError(source, "--angles/--dwells", "give both", "comma-separated lists of equal length")
@@ -458,5 +495,5 @@ def describe(problem):
     if problem.reference is not None:
         r = problem.reference
         out["reference"] = [("angles_deg", [x / u.DEG for x in r.angles], "deg"),
-                            ("dwells_s", list(r.dwells), "s"), ("axes", list(r.axes), "")]
+                            ("dwells_s", list(r.dwells), "s"), ("axes", list(r.axes), ""), ("name", r.name, "")]
     return out

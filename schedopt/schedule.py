@@ -280,19 +280,25 @@ class Schedule:
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod
-    def from_dict(cls, data, mechanism=None, source="schedule"):
+    def from_dict(cls, data, mechanism=None, source="schedule", default_mechanism=None):
         """Rebuild from :meth:`to_dict` output.
 
-        ``mechanism`` overrides the one stored in ``data``. Bad content raises
-        :class:`SpecError` naming ``source`` and the key.
+        ``mechanism`` overrides the one stored in ``data``; ``default_mechanism`` is
+        used when ``data`` stores none. Bad content raises :class:`SpecError` naming
+        ``source`` and the key.
         """
         try:
             if not isinstance(data, dict) or "positions" not in data:
                 raise SpecError("positions", "a schedule object needs a 'positions' list")
             if mechanism is None:
                 md = data.get("mechanism")
-                if md is None:
+                if md is None and default_mechanism is not None:
+                    mechanism = default_mechanism
+                elif md is None:
                     raise SpecError("mechanism", "missing; give the mechanism or store it in the file")
+            if mechanism is None:
+                if not isinstance(md, dict):
+                    raise SpecError("mechanism", "must be an object")
                 mechanism = Mechanism(
                     axes=tuple(md.get("axes", ["z"])), ideal=bool(md.get("ideal", False)),
                     max_rate=float(md.get("max_rate_rad_s", md.get("max_rate_dps", 10.0) * units.DPS)),
@@ -321,10 +327,12 @@ class Schedule:
             raise SpecError(f"{source}", f"malformed schedule ({e})") from None
 
     @classmethod
-    def load(cls, path, mechanism=None):
+    def load(cls, path, mechanism=None, default_mechanism=None):
         """Read a schedule JSON file (as written by :meth:`save` or ``schedopt design``).
 
         A file holding a design result (with a ``schedule`` key) is accepted too.
+        ``mechanism`` overrides the stored rotation mechanism; ``default_mechanism``
+        serves files that store none.
         """
         try:
             with open(path) as f:
@@ -335,7 +343,7 @@ class Schedule:
             raise SpecError(str(path), f"not valid JSON ({e})") from None
         if isinstance(data, dict) and "schedule" in data and "positions" not in data:
             data = data["schedule"]
-        return cls.from_dict(data, mechanism, source=str(path))
+        return cls.from_dict(data, mechanism, source=str(path), default_mechanism=default_mechanism)
 
     def save(self, path):
         """Write JSON atomically (temporary file, then rename)."""
@@ -353,7 +361,7 @@ class Schedule:
         return f"Schedule([{ps}], total={self.total:g} s)"
 
 
-def mat_bs_from_gimbal(gimbal, xp=None):
+def mat_bs_from_gimbal(gimbal):
     """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad]."""
     g = np.asarray(gimbal, dtype=float)
     return rot_z(g[..., 0]) @ rot_x(g[..., 1]) @ rot_y(g[..., 2])

@@ -402,12 +402,12 @@ class Solver(_Frozen):
     grid_step: float = 0.2617993877991494
 
     def __post_init__(self):
-        for n in ("starts", "max_iter"):
+        for n, top in (("starts", 10_000), ("max_iter", 1_000_000)):
             v = getattr(self, n)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-                raise SpecError(n, "must be an integer >= 1")
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
-            raise SpecError("seed", "must be an integer >= 0")
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= top:
+                raise SpecError(n, f"must be an integer from 1 to {top}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**63:
+            raise SpecError("seed", "must be an integer from 0 to 2**63 - 1")
         _positive("tol", self.tol)
         _positive("grid_step", self.grid_step)
 
@@ -424,11 +424,14 @@ class ReferencePlan(_Frozen):
         Dwell at every position [s].
     axes : tuple of str
         Gimbal axis set by every position.
+    name : str
+        Label of the plan (``"reference"`` when the file gives none).
     """
 
     angles: tuple
     dwells: tuple
     axes: tuple
+    name: str = "reference"
 
     def __post_init__(self):
         n = len(self.angles)
@@ -446,6 +449,8 @@ class ReferencePlan(_Frozen):
         object.__setattr__(self, "angles", tuple(float(a) for a in self.angles))
         object.__setattr__(self, "dwells", tuple(float(d) for d in self.dwells))
         object.__setattr__(self, "axes", tuple(self.axes))
+        if not isinstance(self.name, str) or not self.name:
+            raise SpecError("name", "must be a non-empty string")
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from schedopt import units
+from schedopt.equivalent import drift_summary
 from schedopt.problem import (SCHEMA, ProblemError, describe, load_problem, loads_problem, parse_problem,
                               reference_schedule, schedule_from_args)
 
@@ -190,9 +191,13 @@ def test_malformed_problems_end_in_clear_error(data):
         assert str(e).startswith("fuzz.toml: ")
         assert e.key
         return
-    # Accepted input must be a coherent problem.
+    # Accepted input must be a coherent problem that the drift model can evaluate.
     assert abs(p.site.latitude) < np.pi / 2
     assert p.alignment.fine_time > 0
+    sched = reference_schedule(p)
+    if sched is not None:
+        out = drift_summary(sched, p)
+        assert 0.0 <= out["horizontal_drift_residual"] <= 1.0 + 1e-12
 
 
 @settings(max_examples=150, deadline=None)
@@ -207,3 +212,31 @@ def test_arbitrary_text_ends_in_clear_error(text):
 def test_schema_lists_every_table():
     assert {"site", "imu", "imu.gyro", "imu.accel", "attitude", "alignment", "filter", "mechanism",
             "family", "reference", "objective", "solver"} <= set(SCHEMA)
+
+
+def test_schedule_file_keeps_its_own_mechanism(paper_problem, tmp_path):
+    # A schedule written for instantaneous rotations keeps its total when read back
+    # for a problem with a real turntable; --ideal-rotations forces instantaneous ones.
+    from schedopt.problem import load_schedule_file
+    ideal = schedule_from_args(paper_problem, angles_deg=[0, 180], dwells_s=[120, 120], ideal_rotations=True)
+    f = tmp_path / "ideal.json"
+    ideal.save(f)
+    back = load_schedule_file(paper_problem, f)
+    assert back == ideal and back.total == 240.0
+    real = schedule_from_args(paper_problem, angles_deg=[0, 180], dwells_s=[116.5, 116.5])
+    g = tmp_path / "real.json"
+    real.save(g)
+    assert load_schedule_file(paper_problem, g).rotation_time == 7.0
+    assert load_schedule_file(paper_problem, g, ideal_rotations=True).rotation_time == 0.0
+    # A file without a stored mechanism takes the problem's.
+    import json
+    d = json.loads(g.read_text())
+    del d["mechanism"]
+    g.write_text(json.dumps(d))
+    assert load_schedule_file(paper_problem, g).mechanism == paper_problem.mechanism
+    # An axis the problem's mechanism lacks is refused, naming the file and key.
+    d["positions"][1]["axis"] = "x"
+    d["mechanism"] = {"axes": ["z", "x"], "ideal": True}
+    g.write_text(json.dumps(d))
+    with pytest.raises(ProblemError, match=r"real.json: positions\[1\].axis"):
+        load_schedule_file(paper_problem, g)

@@ -1,0 +1,100 @@
+"""``schedopt design``: the optimal schedule of a problem, with how sure the designer is."""
+
+from .. import units
+from ..problem import load_problem
+from ..spec import OBJECTIVES
+from ._common import add_json_arg, add_problem_arg, print_json
+
+
+def register(sub):
+    p = sub.add_parser(
+        "design", help="design the optimal rotation schedule of a problem",
+        description="Optimal index angles and dwell times (and gimbal axes) for the problem's objective: "
+                    "multi-start IPOPT on a CasADi model, convex (cvxpy) allocations as starts and checks. "
+                    "Reports the status (optimal / locally_optimal / infeasible / failed), the schedule, "
+                    "its metrics from the analysis core and solver statistics. Exit status 1 when the "
+                    "problem is infeasible or the solver failed.")
+    add_problem_arg(p)
+    p.add_argument("--positions", type=int, metavar="N", help="number of positions (default: family.positions)")
+    p.add_argument("--objective", choices=OBJECTIVES, help="objective (default: objective.kind of the problem)")
+    p.add_argument("--ideal-rotations", action="store_true",
+                   help="treat rotations as instantaneous, as the paper does (pass it to the other commands "
+                        "too when they evaluate the designed schedule)")
+    p.add_argument("--starts", type=int, metavar="K", help="seeded random IPOPT starts per axis sequence "
+                                                           "(default: solver.starts)")
+    p.add_argument("--seed", type=int, help="seed of the random starts (default: solver.seed)")
+    p.add_argument("--pareto", type=int, metavar="POINTS",
+                   help="instead, a Pareto front of POINTS designs between drift cancellation and heading "
+                        "accuracy (epsilon constraint on the drift residual)")
+    p.add_argument("--out", metavar="DIR", help="write DIR/design.json (DIR/pareto.json with --pareto)")
+    add_json_arg(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def _print_result(res):
+    print(f"status: {res.status}")
+    print(f"  {res.message}")
+    s = res.schedule
+    if s is None:
+        return
+    print(f"schedule ({s.n_positions} positions, total {s.total:.6g} s, rotations {s.rotation_time:.6g} s):")
+    print(f"  {'pos':>3s} {'axis':>4s} {'angle [deg]':>12s} {'dwell [s]':>10s}   rotation to next")
+    for k, pos in enumerate(s.positions):
+        rot = ""
+        if k < len(s.transitions):
+            t = s.transitions[k]
+            rot = f"{(t.end_angle - t.start_angle) / units.DEG:+.4f} deg in {t.duration:.4f} s"
+        print(f"  {k + 1:3d} {pos.axis:>4s} {pos.angle / units.DEG:12.4f} {pos.dwell:10.4f}   {rot}")
+    m = res.metrics
+    ps = m["predicted_sigma_arcsec"]
+    print(f"metrics: horizontal drift residual r = {m['horizontal_drift_residual']:.6g}; predicted 1-sigma "
+          f"heading {ps['heading']:.4f}, pitch {ps['pitch']:.4f}, roll {ps['roll']:.4f} arcsec; "
+          f"observability rank {m['observability_rank']} of {m['n_states']}, "
+          f"min degree {m['min_observability_degree']:.3g}")
+    o = res.objective
+    unit = f" {o['unit']}" if o.get("unit") else ""
+    print(f"objective {o['kind']}: {o['value']:.9g}{unit}")
+    sv = res.solver
+    print(f"solver: {sv['starts']} starts, {sv['ipopt_runs']} IPOPT runs, {sv['iterations']} iterations, "
+          f"{sv['wall_s']:.3g} s; IPOPT statuses {sv['ipopt_statuses']}")
+
+
+def run(args):
+    # CasADi and cvxpy load only when a design runs, not with every command.
+    from ..design import design, design_pareto
+
+    problem = load_problem(args.problem)
+    if args.pareto is not None:
+        front = design_pareto(problem, args.pareto, positions=args.positions, ideal_rotations=args.ideal_rotations,
+                              starts=args.starts, seed=args.seed)
+        ok = all(r.success for r in front)
+        out = {"status": "ok" if ok else "incomplete", "points": [r.to_dict() for r in front]}
+        if args.out:
+            from pathlib import Path
+
+            from .._io import atomic_write_text
+            from ._common import dumps
+            atomic_write_text(Path(args.out) / "pareto.json", dumps(out) + "\n")
+        if args.json:
+            print_json(out)
+        else:
+            print(f"Pareto front, {len(front)} points (r: horizontal drift residual):")
+            for r in front:
+                if r.success:
+                    print(f"  {r.status:16s} r = {r.metrics['horizontal_drift_residual']:.6g}  heading "
+                          f"{r.metrics['predicted_sigma_arcsec']['heading']:.4f} arcsec  {r.schedule!r}")
+                else:
+                    print(f"  {r.status:16s} {r.message}")
+        return 0 if ok else 1
+    res = design(problem, positions=args.positions, objective=args.objective,
+                 ideal_rotations=args.ideal_rotations, starts=args.starts, seed=args.seed)
+    if args.out:
+        path = res.save(args.out)
+        if not args.json:
+            print(f"wrote {path}")
+    if args.json:
+        print_json(res.to_dict())
+    else:
+        _print_result(res)
+    return 0 if res.success else 1

@@ -1,0 +1,708 @@
+"""Plans and their comparison table.
+
+A *plan* is a named schedule together with the problem it is evaluated under.
+:func:`collect_plans` gathers the plans a comparison usually wants:
+
+* the standard references of the literature, built for the problem's fine
+  alignment time and mechanism (:func:`standard_plans`): ``0/180``,
+  ``0/120/240``, ``0/180/0`` and ``0/90/180/270`` about the first mechanism axis,
+  and the dual-axis three-position plan ``z0/z180/x90`` when the mechanism has both
+  a ``z`` and an ``x`` gimbal (otherwise it is listed as skipped, with the reason);
+  every position dwells equally long, the dwells filling the fine alignment time
+  less the rotation time;
+* the problem's own ``[reference]`` plan;
+* designed plans, one per requested number of positions
+  (:func:`schedopt.design.design`);
+* extra plans from files (:func:`plans_from_file`): a schedule JSON is evaluated
+  under the main problem (its rotations rebuilt with the main problem's
+  mechanism), a problem TOML contributes its own reference plan evaluated under
+  *its own* problem, labelled ``"<problem name>: <plan name>"``.
+
+:func:`compare` evaluates every plan (:func:`schedopt.metrics.evaluate`,
+optionally a Monte Carlo run of :func:`schedopt.sim.simulate`) into one row of
+JSON-ready numbers in engineering units (see :data:`ROW_KEYS`) and ranks the rows
+by any numeric column (:func:`sort_rows`).
+"""
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import units
+from .metrics import evaluate
+from .problem import ProblemError, load_problem, load_schedule_file, reference_schedule
+from .schedule import Schedule
+
+#: Keys of a comparison row, in table order; nested keys are dotted.
+ROW_KEYS = ("name", "source", "problem", "positions", "angles_deg", "axes", "dwells_s", "rotation_s",
+            "total_s", "horizontal_drift_residual", "observability_rank", "n_states",
+            "min_observability_degree", "weakest_state", "predicted_sigma_arcsec.heading",
+            "predicted_sigma_arcsec.pitch", "predicted_sigma_arcsec.roll", "mc_runs", "mc_seed",
+            "mc_heading_mean_arcsec", "mc_heading_rms_arcsec", "mc_heading_one_sigma_arcsec", "design_status")
+
+#: Row keys that hold numbers, the ones a comparison can be ranked by.
+NUMERIC_KEYS = ("positions", "rotation_s", "total_s", "horizontal_drift_residual", "observability_rank", "n_states",
+                "min_observability_degree", "predicted_sigma_arcsec.heading", "predicted_sigma_arcsec.pitch",
+                "predicted_sigma_arcsec.roll", "mc_runs", "mc_seed", "mc_heading_mean_arcsec", "mc_heading_rms_arcsec",
+                "mc_heading_one_sigma_arcsec")
+
+#: Plan sources (``row["source"]``).
+SOURCES = ("standard", "reference", "designed", "schedule", "problem")
+
+#: Standard single-axis references: name -> index angles [deg].
+STANDARD_ANGLES_DEG = {"0/180": (0.0, 180.0), "0/120/240": (0.0, 120.0, 240.0),
+                       "0/180/0": (0.0, 180.0, 0.0), "0/90/180/270": (0.0, 90.0, 180.0, 270.0)}
+#: The dual-axis three-position reference: (axis, angle [deg]) per position.
+DUAL_AXIS_PLAN = (("z", 0.0), ("z", 180.0), ("x", 90.0))
+DUAL_AXIS_NAME = "z0/z180/x90"
+
+#: Designed plans included by default: numbers of positions.
+DEFAULT_DESIGN_POSITIONS = (2, 3)
+
+
+@dataclass
+class Plan:
+    """A named schedule and the problem it is evaluated under.
+
+    Attributes
+    ----------
+    name : str
+        Label, unique within a comparison.
+    schedule : Schedule
+    problem : Problem
+        The problem whose site, attitude, IMU and filter evaluate the schedule.
+    source : str
+        One of :data:`SOURCES`.
+    origin : str
+        Where it came from (file path, or a short note).
+    design : object or None
+        The :class:`schedopt.design.DesignResult` of a designed plan.
+    """
+
+    name: str
+    schedule: Schedule
+    problem: object
+    source: str
+    origin: str = ""
+    design: object = None
+
+
+@dataclass
+class PlanSet:
+    """Plans gathered by :func:`collect_plans` and the ones left out.
+
+    Attributes
+    ----------
+    plans : list of Plan
+    skipped : list of dict
+        ``{"name", "source", "reason"}`` for every plan that was asked for but not
+        built (mechanism without the axis, no time left to dwell, a failed design...).
+    """
+
+    plans: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)
+
+    def extend(self, other):
+        self.plans.extend(other.plans)
+        self.skipped.extend(other.skipped)
+        return self
+
+
+def _mechanism(problem, ideal_rotations):
+    return problem.mechanism.replace(ideal=True) if ideal_rotations else problem.mechanism
+
+
+def _within_bounds(problem, schedule):
+    fa = problem.family
+    return all(fa.angle_min - 1e-12 <= p.angle <= fa.angle_max + 1e-12 for p in schedule.positions)
+
+
+def equal_dwell_schedule(problem, angles, axes, ideal_rotations=False):
+    """Schedule visiting ``angles`` with equal dwells that fill the fine alignment.
+
+    Parameters
+    ----------
+    problem : Problem
+    angles : sequence of float
+        Index angles [rad].
+    axes : sequence of str
+        Gimbal axis of every position.
+    ideal_rotations : bool
+        Instantaneous rotations instead of the mechanism's limits.
+
+    Returns
+    -------
+    Schedule
+        Dwells ``(fine_time - rotation_time) / N`` [s] each.
+
+    Raises
+    ------
+    ProblemError
+        If the rotations leave no time to dwell.
+    """
+    mech = _mechanism(problem, ideal_rotations)
+    n = len(angles)
+    probe = Schedule.from_angles(angles, [0.0] * n, mech, axes)
+    dwell = (problem.alignment.fine_time - probe.rotation_time) / n
+    if dwell <= 0.0:
+        raise ProblemError(problem.source or problem.name, "alignment.fine_s",
+                           f"the rotations take {probe.rotation_time:.6g} s, no time is left to dwell",
+                           f"fine_s > {probe.rotation_time:.6g} s")
+    return Schedule.from_angles(angles, [dwell] * n, mech, axes)
+
+
+def standard_plans(problem, ideal_rotations=False):
+    """The standard reference plans for a problem.
+
+    Parameters
+    ----------
+    problem : Problem
+    ideal_rotations : bool
+        Instantaneous rotations.
+
+    Returns
+    -------
+    PlanSet
+        The single-axis references of :data:`STANDARD_ANGLES_DEG` about the first
+        mechanism axis and, with a ``z`` and an ``x`` gimbal, :data:`DUAL_AXIS_PLAN`.
+        A plan whose angles fall outside the family's angle bounds, or whose rotations
+        leave no time to dwell, is skipped with the reason.
+    """
+    out = PlanSet()
+    axis = problem.mechanism.axes[0]
+    candidates = [(name if axis == "z" else f"{axis}:{name}", [a * units.DEG for a in ang], [axis] * len(ang))
+                  for name, ang in STANDARD_ANGLES_DEG.items()]
+    dual_axes = [a for a, _ in DUAL_AXIS_PLAN]
+    if all(a in problem.mechanism.axes for a in dual_axes):
+        candidates.append((DUAL_AXIS_NAME, [x * units.DEG for _, x in DUAL_AXIS_PLAN], dual_axes))
+    else:
+        axes = list(problem.mechanism.axes)
+        out.skipped.append({"name": DUAL_AXIS_NAME, "source": "standard",
+                            "reason": f"the mechanism has no x gimbal (mechanism.axes = {axes})"})
+    for name, angles, axes in candidates:
+        try:
+            sched = equal_dwell_schedule(problem, angles, axes, ideal_rotations)
+        except ProblemError as e:
+            out.skipped.append({"name": name, "source": "standard", "reason": e.message})
+            continue
+        if not _within_bounds(problem, sched):
+            fa = problem.family
+            out.skipped.append({"name": name, "source": "standard",
+                                "reason": f"angles outside the family bounds [{fa.angle_min / units.DEG:g}, "
+                                          f"{fa.angle_max / units.DEG:g}] deg"})
+            continue
+        out.plans.append(Plan(name, sched, problem, "standard", "standard reference"))
+    return out
+
+
+def reference_name(problem):
+    """Name of the problem's ``[reference]`` plan: ``reference.name`` of its file, else ``"reference"``."""
+    return problem.reference.name if problem.reference is not None else "reference"
+
+
+def reference_plan(problem, ideal_rotations=False, label=None, source="reference"):
+    """The problem's ``[reference]`` plan, or None if it has none.
+
+    Parameters
+    ----------
+    problem : Problem
+    ideal_rotations : bool
+    label : str, optional
+        Plan name (default :func:`reference_name`).
+    source : str
+        Row source, ``"reference"`` or ``"problem"``.
+    """
+    sched = reference_schedule(problem, ideal=True if ideal_rotations else None)
+    if sched is None:
+        return None
+    return Plan(label or reference_name(problem), sched, problem, source, problem.source)
+
+
+def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=False, seed=None):
+    """Designed plans, one per number of positions.
+
+    Parameters
+    ----------
+    problem : Problem
+    positions : sequence of int
+        Numbers of positions to design for.
+    ideal_rotations : bool
+    seed : int, optional
+        Seed of the designer's starts (default: the problem's ``solver.seed``).
+
+    Returns
+    -------
+    PlanSet
+        A design that ends without a schedule is skipped with its solver status and
+        message; it is never shown as a result.
+    """
+    out = PlanSet()
+    if not positions:
+        return out
+    try:
+        from .design import design
+    except ImportError as e:
+        for n in positions:
+            out.skipped.append({"name": f"designed {n}-position", "source": "designed",
+                                "reason": f"the designer is not available ({e})"})
+        return out
+    for n in positions:
+        name = f"designed {n}-position"
+        res = design(problem, positions=int(n), ideal_rotations=ideal_rotations, seed=seed)
+        if getattr(res, "schedule", None) is None:
+            out.skipped.append({"name": name, "source": "designed",
+                                "reason": f"design failed: {res.status}: {res.message}"})
+            continue
+        out.plans.append(Plan(name, res.schedule, problem, "designed", f"design(positions={n})", res))
+    return out
+
+
+def _check_fits(problem, schedule, path):
+    fine = problem.alignment.fine_time
+    if schedule.total > fine * (1 + 1e-9) + 1e-9:
+        raise ProblemError(str(path), "(schedule)",
+                           f"the schedule needs {schedule.total:.6g} s (rotations {schedule.rotation_time:.6g} s) "
+                           f"but the fine alignment of {problem.name!r} lasts {fine:.6g} s",
+                           "dwells plus rotation times <= alignment.fine_s (try --ideal-rotations for a plan "
+                           "designed with instantaneous rotations)")
+
+
+def _is_json(path):
+    if path.suffix.lower() == ".json":
+        return True
+    if path.suffix.lower() == ".toml":
+        return False
+    try:
+        json.loads(path.read_text(encoding="utf-8"))
+        return True
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+
+
+def plans_from_file(problem, path, ideal_rotations=False):
+    """Plan(s) named by an extra file of a comparison.
+
+    Parameters
+    ----------
+    problem : Problem
+        The main problem.
+    path : str or Path
+        A schedule JSON (``.json``; a design result with a ``schedule`` key works too),
+        evaluated under ``problem`` with its mechanism, or a problem TOML, whose
+        ``[reference]`` plan is evaluated under that problem.
+    ideal_rotations : bool
+
+    Returns
+    -------
+    PlanSet
+
+    Raises
+    ------
+    ProblemError
+        Unreadable file, a problem without a reference plan, or a schedule longer than
+        the fine alignment.
+    """
+    path = Path(path)
+    if _is_json(path):
+        sched = load_schedule_file(problem, path, ideal_rotations)
+        _check_fits(problem, sched, path)
+        return PlanSet([Plan(path.stem, sched, problem, "schedule", str(path))])
+    other = load_problem(path)
+    plan = reference_plan(other, ideal_rotations, source="problem")
+    if plan is None:
+        raise ProblemError(str(path), "reference", "the problem has no [reference] plan to compare",
+                           "a problem file with a [reference] table, or a schedule JSON")
+    plan.name = f"{other.name}: {plan.name}"
+    return PlanSet([plan])
+
+
+def _unique_names(plans):
+    """Make names unique: a repeated name gets its source, then a number, appended."""
+    taken = set()
+    for p in plans:
+        name = p.name
+        if name in taken:
+            name = f"{p.name} ({p.source})"
+            k = 2
+            while name in taken:
+                name = f"{p.name} ({p.source} {k})"
+                k += 1
+        p.name = name
+        taken.add(name)
+
+
+def _same_schedule(a, b):
+    return a.axes == b.axes and np.allclose(a.angles, b.angles, rtol=0, atol=1e-9) \
+        and np.allclose(a.dwells, b.dwells, rtol=0, atol=1e-9) and a.mechanism == b.mechanism
+
+
+def collect_plans(problem, files=(), design_positions=DEFAULT_DESIGN_POSITIONS, standard=True, reference=True,
+                  ideal_rotations=False, seed=None):
+    """Gather the plans of a comparison (see the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The main problem.
+    files : sequence of str or Path
+        Extra schedule JSON or problem TOML files (:func:`plans_from_file`).
+    design_positions : sequence of int
+        Designed plans to include; empty for none.
+    standard, reference : bool
+        Include the standard references / the problem's own reference plan.
+    ideal_rotations : bool
+        Instantaneous rotations in every plan built here.
+    seed : int, optional
+        Designer seed.
+
+    Returns
+    -------
+    PlanSet
+        In the order reference, standard, designed, files. A standard plan identical
+        to the problem's reference plan is skipped as a duplicate; names are made unique.
+    """
+    out = PlanSet()
+    ref = reference_plan(problem, ideal_rotations) if reference else None
+    if ref is not None:
+        out.plans.append(ref)
+    if standard:
+        std = standard_plans(problem, ideal_rotations)
+        for p in std.plans:
+            if ref is not None and _same_schedule(p.schedule, ref.schedule):
+                out.skipped.append({"name": p.name, "source": "standard",
+                                    "reason": f"same schedule as the reference plan {ref.name!r}"})
+            else:
+                out.plans.append(p)
+        out.skipped.extend(std.skipped)
+    out.extend(designed_plans(problem, design_positions, ideal_rotations, seed))
+    for f in files:
+        out.extend(plans_from_file(problem, f, ideal_rotations))
+    _unique_names(out.plans)
+    return out
+
+
+# -- evaluation ------------------------------------------------------------------------
+@dataclass
+class PlanResult:
+    """One evaluated plan.
+
+    Attributes
+    ----------
+    plan : Plan
+    metrics : dict
+        :func:`schedopt.metrics.evaluate` output.
+    simulation : object or None
+        :class:`schedopt.sim.SimulationResult` when simulated.
+    row : dict
+        The comparison row (see :func:`plan_row`).
+    """
+
+    plan: Plan
+    metrics: dict
+    simulation: object = None
+    row: dict = None
+
+
+@dataclass
+class Comparison:
+    """Rows of a comparison, ranked.
+
+    Attributes
+    ----------
+    problem : Problem
+        The main problem.
+    results : list of PlanResult
+        In row order.
+    skipped : list of dict
+        Plans left out, with the reason.
+    sort : dict or None
+        ``{"column": key, "descending": bool}`` of the ranking.
+    """
+
+    problem: object
+    results: list
+    skipped: list = field(default_factory=list)
+    sort: dict = None
+
+    @property
+    def rows(self):
+        return [r.row for r in self.results]
+
+    def to_dict(self):
+        """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...]}`` (JSON-ready)."""
+        return {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped)}
+
+    def sorted(self, column, descending=False):
+        """A copy ranked by ``column`` (see :func:`sort_rows`)."""
+        order = _sort_order(self.rows, column, descending)
+        return Comparison(self.problem, [self.results[i] for i in order], list(self.skipped),
+                          {"column": column, "descending": bool(descending)})
+
+
+def _float_or_none(v):
+    return None if v is None else float(v)
+
+
+def plan_row(plan, metrics, simulation=None):
+    """The comparison row of one plan (JSON-ready, engineering units).
+
+    Parameters
+    ----------
+    plan : Plan
+    metrics : dict
+        :func:`schedopt.metrics.evaluate` of the plan.
+    simulation : SimulationResult, optional
+
+    Returns
+    -------
+    dict
+        ``name``, ``source``, ``problem`` (name of the problem evaluated under),
+        ``positions`` (N), ``angles_deg``, ``axes``, ``dwells_s``, ``rotation_s``,
+        ``total_s`` [s], ``horizontal_drift_residual`` [-], ``observability_rank``,
+        ``n_states``, ``min_observability_degree`` [-], ``weakest_state``,
+        ``predicted_sigma_arcsec`` {``heading``, ``pitch``, ``roll``} [arcsec]; for a
+        designed plan ``design_status``; with a simulation also ``mc_runs``,
+        ``mc_seed``, ``mc_heading_mean_arcsec``, ``mc_heading_rms_arcsec`` and
+        ``mc_heading_one_sigma_arcsec`` [arcsec] (1-sigma as in the paper,
+        ``sqrt(sum e^2 / (n - 1))``).
+    """
+    s = plan.schedule
+    ps = metrics["predicted_sigma_arcsec"]
+    row = {
+        "name": plan.name, "source": plan.source, "problem": plan.problem.name,
+        "positions": int(s.n_positions),
+        "angles_deg": [float(a) / units.DEG for a in s.angles],
+        "axes": list(s.axes),
+        "dwells_s": [float(d) for d in s.dwells],
+        "rotation_s": float(metrics["rotation_s"]),
+        "total_s": float(metrics["total_s"]),
+        "horizontal_drift_residual": float(metrics["horizontal_drift_residual"]),
+        "observability_rank": int(metrics["observability_rank"]),
+        "n_states": int(metrics["n_states"]),
+        "min_observability_degree": float(metrics["min_observability_degree"]),
+        "weakest_state": metrics.get("weakest_state"),
+        "predicted_sigma_arcsec": {k: float(ps[k]) for k in ("heading", "pitch", "roll")},
+    }
+    if plan.design is not None:
+        row["design_status"] = getattr(plan.design, "status", None)
+    if simulation is not None:
+        d = simulation.to_dict()
+        h = d["heading_error_arcsec"]
+        row.update({"mc_runs": int(d.get("runs", np.shape(simulation.errors)[0])),
+                    "mc_seed": d.get("seed"),
+                    "mc_heading_mean_arcsec": _float_or_none(h["mean"]),
+                    "mc_heading_rms_arcsec": _float_or_none(h["rms"]),
+                    # None for a single run: the (n - 1) estimate needs two.
+                    "mc_heading_one_sigma_arcsec": _float_or_none(h["one_sigma"])})
+    return row
+
+
+def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=False):
+    """Evaluate one plan.
+
+    Parameters
+    ----------
+    plan : Plan
+    simulate : bool
+        Also run the Monte Carlo simulation.
+    runs : int
+        Monte Carlo runs [-].
+    seed : int
+        Monte Carlo seed [-].
+    workers : int
+        Simulation worker processes [-].
+    progress : bool
+        Show the simulator's progress bar.
+
+    Returns
+    -------
+    PlanResult
+    """
+    metrics = evaluate(plan.problem, plan.schedule)
+    sim = None
+    if simulate:
+        from .sim import simulate as run_sim
+        sim = run_sim(plan.problem, plan.schedule, runs=runs, seed=seed, progress=progress, workers=workers)
+    return PlanResult(plan, metrics, sim, plan_row(plan, metrics, sim))
+
+
+def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, workers=1, sort=None,
+            descending=False, progress=False):
+    """Evaluate plans into a ranked comparison.
+
+    Parameters
+    ----------
+    problem : Problem
+        The main problem.
+    plans : sequence of Plan or PlanSet
+        A :class:`PlanSet` brings its skipped plans along. Repeated names are made
+        unique in place (see :func:`collect_plans`).
+    skipped : sequence of dict
+        Further plans left out, with the reason.
+    simulate : bool
+        Run the Monte Carlo simulation of every plan (same seed for each).
+    runs, seed, workers : int
+        Monte Carlo runs, seed and worker processes.
+    sort : str, optional
+        Column to rank by (any numeric row key, dotted for nested, e.g.
+        ``predicted_sigma_arcsec.heading``); default: keep the plan order.
+    descending : bool
+        Largest first.
+    progress : bool
+        Progress bars of the simulator.
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    ProblemError
+        Unknown or non-numeric sort column.
+    """
+    if sort:
+        # Checked before the (possibly long) evaluation.
+        if sort not in NUMERIC_KEYS:
+            raise ProblemError("command line", "--sort", f"cannot rank by {sort!r}", ", ".join(NUMERIC_KEYS))
+        if sort.startswith("mc_") and not simulate:
+            raise ProblemError("command line", "--sort", f"{sort!r} needs the Monte Carlo simulation",
+                               "--simulate (compare), no --no-simulate (report), or another column")
+    skipped = list(skipped)
+    if isinstance(plans, PlanSet):
+        skipped = list(plans.skipped) + skipped
+        plans = plans.plans
+    plans = list(plans)
+    _unique_names(plans)
+    results = [evaluate_plan(p, simulate, runs, seed, workers, progress) for p in plans]
+    out = Comparison(problem, results, skipped)
+    if sort:
+        out = out.sorted(sort, descending)
+    return out
+
+
+# -- ranking ---------------------------------------------------------------------------
+def row_value(row, column):
+    """Value of a dotted ``column`` in a row (None when absent)."""
+    v = row
+    for part in column.split("."):
+        if not isinstance(v, dict) or part not in v:
+            return None
+        v = v[part]
+    return v
+
+
+def numeric_columns(rows):
+    """Dotted keys whose values are numbers in at least one row, in :data:`NUMERIC_KEYS` order."""
+    found = []
+    for key in NUMERIC_KEYS:
+        if any(_is_number(row_value(r, key)) for r in rows):
+            found.append(key)
+    return found
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _sort_order(rows, column, descending):
+    if column not in numeric_columns(rows):
+        raise ProblemError("command line", "--sort", f"cannot rank by {column!r}",
+                           ", ".join(numeric_columns(rows)))
+    have = [i for i, r in enumerate(rows) if _is_number(row_value(r, column))]
+    missing = [i for i in range(len(rows)) if i not in have]
+    # Stable: ties keep the plan order; rows without the value go last either way.
+    have.sort(key=lambda i: row_value(rows[i], column), reverse=bool(descending))
+    return have + missing
+
+
+def sort_rows(rows, column, descending=False):
+    """Rows ranked by a numeric column.
+
+    Parameters
+    ----------
+    rows : list of dict
+    column : str
+        Dotted key, e.g. ``rotation_s`` or ``predicted_sigma_arcsec.heading``.
+    descending : bool
+        Largest first. Ties keep their order; rows without the value come last.
+
+    Raises
+    ------
+    ProblemError
+        If no row has a number under ``column`` (the message lists the columns).
+    """
+    return [rows[i] for i in _sort_order(rows, column, descending)]
+
+
+# -- text table ------------------------------------------------------------------------
+#: Columns of the text and report tables: (header, unit, row key, format).
+TABLE_COLUMNS = (
+    ("plan", "", "name", "{}"),
+    ("source", "", "source", "{}"),
+    ("N", "", "positions", "{:d}"),
+    ("angles", "deg", "angles_deg", None),
+    ("rotations", "s", "rotation_s", "{:.2f}"),
+    ("drift residual r", "-", "horizontal_drift_residual", "{:.4f}"),
+    ("rank", "", "observability_rank", None),
+    ("weakest degree", "-", "min_observability_degree", "{:.2e}"),
+    ("sigma heading", "arcsec", "predicted_sigma_arcsec.heading", "{:.2f}"),
+    ("sigma pitch", "arcsec", "predicted_sigma_arcsec.pitch", "{:.2f}"),
+    ("sigma roll", "arcsec", "predicted_sigma_arcsec.roll", "{:.2f}"),
+    ("MC heading RMS", "arcsec", "mc_heading_rms_arcsec", "{:.2f}"),
+    ("MC heading 1-sigma", "arcsec", "mc_heading_one_sigma_arcsec", "{:.2f}"),
+)
+
+
+def format_angles(row):
+    """``"z0/z180/x90"`` for several axes, ``"0/180"`` for one; angles to 0.1 deg."""
+    axes = row["axes"]
+    single = len(set(axes)) == 1
+
+    def deg(a):
+        return f"{round(a, 1) + 0.0:g}"   # + 0.0 turns -0.0 into 0
+
+    return "/".join((deg(a) if single else f"{ax}{deg(a)}") for ax, a in zip(axes, row["angles_deg"]))
+
+
+def table_cells(rows):
+    """Header and formatted cells of the comparison table.
+
+    Returns
+    -------
+    header : list of str
+        ``"name [unit]"`` per column; the Monte Carlo columns only when a row has them.
+    cells : list of list of str
+    """
+    cols = [c for c in TABLE_COLUMNS if not c[2].startswith("mc_") or any(c[2] in r for r in rows)]
+    header = [f"{h} [{u}]" if u else h for h, u, _, _ in cols]
+    cells = []
+    for r in rows:
+        line = []
+        for _, _, key, fmt in cols:
+            v = row_value(r, key)
+            if key == "angles_deg":
+                line.append(format_angles(r))
+            elif key == "observability_rank":
+                line.append(f"{r['observability_rank']}/{r['n_states']}")
+            elif v is None:
+                line.append("-")
+            else:
+                line.append(fmt.format(v))
+        cells.append(line)
+    return header, cells
+
+
+def format_table(rows):
+    """The comparison as a fixed-width text table."""
+    header, cells = table_cells(rows)
+    widths = [max(len(h), *(len(c[i]) for c in cells)) if cells else len(h) for i, h in enumerate(header)]
+    left = {0, 1, 3}
+
+    def line(items):
+        return "  ".join(s.ljust(w) if i in left else s.rjust(w) for i, (s, w) in enumerate(zip(items, widths)))
+
+    out = [line(header), "  ".join("-" * w for w in widths)]
+    out += [line(c) for c in cells]
+    return "\n".join(out)

@@ -1,0 +1,314 @@
+"""Convex sub-problems of the schedule design, solved to global optimality with cvxpy.
+
+For a fixed set of candidate IMU orientations, the drift matrix and the
+quasi-static information (:mod:`schedopt.symbolic`) are *affine* in the time spent
+at each orientation. Two convex problems follow:
+
+* **Drift allocation** (SOCP): ``min ||P C_b^n sum_j lambda_j C_j + m_0||`` over
+  ``lambda >= 0`` with a fixed sum, ``P`` the E, N rows. With the scale-factor terms
+  of ``r_g`` (:func:`schedopt.symbolic.drift_objective_terms`) stacked in, it is
+  still a norm of an affine map.
+* **D_s-optimal allocation** (SDP with a log-det cone): ``max log det S`` subject
+  to ``[[I_ss - S, I_sr], [I_rs, I_rr]] >= 0`` with ``I = I_0 + sum_j lambda_j I_j``,
+  i.e. the Schur complement of the states of interest, the inverse of their
+  posterior covariance in the quasi-static model.
+
+Two uses: on a *grid* of orientations (every gimbal angle on
+``solver.grid_step``, rotations treated as free) the optimum is a relaxation of the
+N-position design whose support gives starting points for IPOPT; for the *fixed
+angles* of a schedule (rotations included as a constant term) it is the globally
+optimal dwell allocation for those angles, which checks IPOPT's dwells.
+"""
+
+import warnings
+
+import cvxpy as cp
+import numpy as np
+
+from .. import equivalent as eq
+from .. import symbolic as sy
+from ..schedule import Position, Schedule, mat_bs_from_gimbal
+
+_AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
+
+
+def _solve(prob):
+    """Solve with Clarabel, falling back to SCS; returns the solver name used.
+
+    An inaccurate solve is accepted with its status ``optimal_inaccurate`` (reported
+    by the callers) rather than a warning.
+    """
+    for name in ("CLARABEL", "SCS"):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=name)
+        except (cp.error.SolverError, ValueError):
+            continue
+        if prob.status in ("optimal", "optimal_inaccurate"):
+            return name
+    return None
+
+
+def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
+    """Orientations of one gimbal on ``[0, 2 pi)`` with spacing ``<= step`` [rad].
+
+    Returns
+    -------
+    angles : ndarray (J,)
+        Gimbal angles [rad].
+    mats : ndarray (J, 3, 3)
+        ``C_s^b`` with the other gimbals at ``initial_gimbal``.
+    """
+    j = max(3, int(np.ceil(2 * np.pi / step - 1e-9)))
+    angles = 2 * np.pi * np.arange(j) / j
+    g = np.broadcast_to(np.asarray(initial_gimbal, dtype=float), (j, 3)).copy()
+    g[:, _AXIS_INDEX[axis]] = angles
+    return angles, mat_bs_from_gimbal(g)
+
+
+def _drift_rows(problem, mats_bs):
+    """Per unit time, the stacked affine map of ``r_g`` (rows, J) and its normaliser."""
+    mat_nb = problem.attitude.mat_nb
+    site = problem.site
+    g, a = problem.imu.gyro, problem.imu.accel
+    c_ns = mat_nb @ mats_bs
+    rows = [c_ns[:, :2, :].reshape(len(mats_bs), -1).T]  # (6, J)
+    bg, ba = sy.bias_normalisers(problem)
+    if np.any(g.scale_factor > 0):
+        w_s = np.einsum("jki,k->ji", c_ns, site.rate_n)
+        kg = c_ns * w_s[:, None, :] * g.scale_factor[None, None, :]
+        rows.append(kg[:, :2, :].reshape(len(mats_bs), -1).T / bg)
+    if np.any(a.scale_factor > 0):
+        f_s = np.einsum("jki,k->ji", c_ns, -site.gravity_n)
+        ka = c_ns * f_s[:, None, :] * a.scale_factor[None, None, :]
+        rows.append(ka[:, :2, :].reshape(len(mats_bs), -1).T / ba)
+    return np.vstack(rows)
+
+
+def _rotation_drift_rows(problem, schedule):
+    """The rotations' constant contribution to the stacked map of :func:`_drift_rows`."""
+    mat_nb = problem.attitude.mat_nb
+    site = problem.site
+    g, a = problem.imu.gyro, problem.imu.accel
+    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
+    if zero.total <= 0:  # ideal rotations: nothing outside the dwells
+        return np.zeros(_drift_rows(problem, np.eye(3)[None]).shape[0])
+    out = [eq.drift_integral_matrix(zero, mat_nb)[:2, :].ravel()]
+    bg, ba = sy.bias_normalisers(problem)
+    if np.any(g.scale_factor > 0):
+        cols = [eq.integrated_gyro_drift(zero, mat_nb, site.rate_n, np.zeros(3), np.eye(3)[i] * g.scale_factor[i])
+                for i in range(3)]
+        out.append(np.array(cols).T[:2, :].ravel() / bg)
+    if np.any(a.scale_factor > 0):
+        cols = [eq.integrated_accel_bias(zero, mat_nb, site.gravity_n, np.zeros(3), np.eye(3)[i] * a.scale_factor[i])
+                for i in range(3)]
+        out.append(np.array(cols).T[:2, :].ravel() / ba)
+    return np.concatenate(out)
+
+
+def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
+    """Time allocation over orientations minimising the generalised drift residual.
+
+    Parameters
+    ----------
+    problem : Problem
+    mats_bs : ndarray (J, 3, 3)
+        Candidate ``C_s^b``.
+    budget : float
+        Total time to allocate [s].
+    offset : ndarray, optional
+        Constant term of the stacked map (rotations), from :func:`_rotation_drift_rows`.
+    lower : ndarray (J,), optional
+        Lower bounds of the allocations [s] (default 0).
+
+    Returns
+    -------
+    dict
+        ``status`` (cvxpy), ``solver``, ``value`` (``r_g`` at the optimum, normalised by
+        the fine-alignment time as ``r``) [-], ``weights`` (J,) [s].
+    """
+    t = problem.alignment.fine_time
+    a_ = _drift_rows(problem, mats_bs)
+    lam = cp.Variable(len(mats_bs))
+    lo = np.zeros(len(mats_bs)) if lower is None else np.asarray(lower, dtype=float)
+    expr = a_ @ lam + (0.0 if offset is None else offset)
+    prob = cp.Problem(cp.Minimize(cp.norm(expr, 2)), [lam >= lo, cp.sum(lam) == budget])
+    name = _solve(prob)
+    if name is None:
+        return {"status": prob.status, "solver": None, "value": None, "weights": None}
+    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
+    val = float(np.linalg.norm(a_ @ w + (0.0 if offset is None else offset))) / (t * np.sqrt(2.0))
+    return {"status": prob.status, "solver": name, "value": val, "weights": w}
+
+
+def information_matrices(problem, mats_bs):
+    """Scaled quasi-static information rates (J, 9, 9) [1/s] at ``C_s^b`` (J, 3, 3)."""
+    return sy.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
+
+
+def _rotation_information(problem, schedule):
+    """Information gathered during the rotations of a schedule (9, 9)."""
+    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
+    if zero.total <= 0:
+        return np.zeros((9, 9))
+    t, w = eq.time_nodes(zero)
+    return np.einsum("k,kij->ij", w, sy.information_rate(problem, problem.attitude.mat_nb @ zero.mat_bs(t)))
+
+
+def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, states=sy.ATTITUDE):
+    """Time allocation maximising the quasi-static information of the states of interest.
+
+    Parameters
+    ----------
+    problem : Problem
+    mats_bs : ndarray (J, 3, 3)
+    budget : float
+        Total time [s].
+    offset : ndarray (9, 9), optional
+        Information outside the allocation (rotations); the prior (identity) is
+        always added.
+    lower : ndarray (J,), optional
+        Lower bounds [s].
+    states : sequence of int
+        States of interest.
+
+    Returns
+    -------
+    dict
+        ``status``, ``solver``, ``value`` (the criterion of
+        :func:`schedopt.symbolic.observability_criterion`, lower is better) [-],
+        ``weights`` (J,) [s].
+    """
+    rates = information_matrices(problem, mats_bs)
+    j = len(mats_bs)
+    lam = cp.Variable(j)
+    lo = np.zeros(j) if lower is None else np.asarray(lower, dtype=float)
+    base = np.eye(9) + (0.0 if offset is None else offset)
+    d = _balance(base + budget / j * rates.sum(0))
+    # sum_j lam_j I_j as one affine matrix expression (9 x 9), balanced by D.
+    info = base * np.outer(d, d) + cp.reshape((rates * np.outer(d, d)).reshape(j, 81).T @ lam, (9, 9), order="C")
+    cons = [lam >= lo, cp.sum(lam) == budget]
+    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+    name = _solve(prob)
+    if name is None:
+        return {"status": prob.status, "solver": None, "value": None, "weights": None}
+    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
+    full = base + np.einsum("j,jab->ab", w, rates)
+    return {"status": prob.status, "solver": name, "value": criterion_value(full, states), "weights": w}
+
+
+def _balance(info):
+    """Diagonal scaling ``D`` making ``D I D`` unit-diagonal: the information spans many
+    decades (velocity-aided tilt versus gyrocompass heading), which interior-point
+    solvers handle badly. A diagonal congruence changes ``log det`` of the Schur
+    complement by a constant only, so the optimum is unchanged."""
+    return 1.0 / np.sqrt(np.maximum(np.diag(info), 1e-300))
+
+
+def _schur_logdet(info, states, cons):
+    """``log det S`` with ``S`` bounded by the Schur complement of the states of
+    interest (constraint appended to ``cons``); concave in ``info``."""
+    s_idx = list(states)
+    r_idx = [i for i in range(info.shape[0]) if i not in s_idx]
+    perm = s_idx + r_idx
+    info_p = info[perm, :][:, perm]
+    ns = len(s_idx)
+    s = cp.Variable((ns, ns), symmetric=True)
+    lmi = cp.bmat([[info_p[:ns, :ns] - s, info_p[:ns, ns:]], [info_p[ns:, :ns], info_p[ns:, ns:]]])
+    cons.append(0.5 * (lmi + lmi.T) >> 0)
+    return cp.log_det(s)
+
+
+def criterion_value(info, states=sy.ATTITUDE):
+    """NumPy value of :func:`schedopt.symbolic.observability_criterion` for ``info`` (9, 9)."""
+    s_idx = list(states)
+    cov = np.linalg.inv(0.5 * (info + info.T))
+    sign, logdet = np.linalg.slogdet(cov[np.ix_(s_idx, s_idx)])
+    return float(logdet / len(s_idx)) if sign > 0 else float("inf")
+
+
+def schedule_mats(schedule):
+    """``C_s^b`` of every position of a schedule (N, 3, 3)."""
+    return mat_bs_from_gimbal(schedule.gimbal_angles)
+
+
+def dwell_check(problem, schedule, kind):
+    """Globally optimal dwells for the angles of ``schedule`` (its rotations kept).
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    kind : str
+        ``"drift"`` (generalised drift residual) or ``"observability"``.
+
+    Returns
+    -------
+    dict
+        ``status``, ``solver``, ``value`` (optimum over the dwells), ``schedule_value``
+        (the same measure at the schedule's own dwells), ``dwells_s`` (optimal).
+    """
+    fam = problem.family
+    mats = schedule_mats(schedule)
+    budget = problem.alignment.fine_time - schedule.rotation_time
+    lower = np.full(len(mats), fam.min_dwell)
+    if budget < lower.sum():
+        return {"status": "infeasible", "solver": None, "value": None, "schedule_value": None, "dwells_s": None}
+    if kind == "drift":
+        off = _rotation_drift_rows(problem, schedule)
+        res = drift_allocation(problem, mats, budget, offset=off, lower=lower)
+        own = float(np.linalg.norm(_drift_rows(problem, mats) @ schedule.dwells + off)) / (
+            problem.alignment.fine_time * np.sqrt(2.0))
+    else:
+        off = _rotation_information(problem, schedule)
+        res = d_optimal_allocation(problem, mats, budget, offset=off, lower=lower)
+        own = criterion_value(np.eye(9) + off + np.einsum("j,jab->ab", schedule.dwells,
+                                                           information_matrices(problem, mats)))
+    return {"status": res["status"], "solver": res["solver"], "value": res["value"], "schedule_value": own,
+            "dwells_s": None if res["weights"] is None else res["weights"].tolist()}
+
+
+def observability_bound(problem, axis, states=sy.ATTITUDE):
+    """Lower bound of the quasi-static criterion over *every* schedule turning one gimbal.
+
+    With only gimbal ``axis`` turning (the others at zero), the information rate is a
+    trigonometric polynomial of degree two in the gimbal angle (its entries are
+    products of two entries of ``C_s^n``), so a schedule enters the information only
+    through the first two moments ``m_k = (1/T) int exp(i k alpha(t)) dt`` of its
+    angle history, rotations included. Such moments exist exactly when the Toeplitz
+    matrix ``[[1, m1, m2], [m1*, 1, m1], [m2*, m1*, 1]]`` is positive semidefinite
+    (Caratheodory-Toeplitz), so minimising the criterion over that convex set bounds
+    it from below for every number of positions, every angle and every rotation
+    profile.
+
+    Returns
+    -------
+    dict
+        ``status``, ``solver``, ``value`` (the bound; lower is better) [-], ``moments``.
+    """
+    t = problem.alignment.fine_time
+    nodes = 2 * np.pi * np.arange(5) / 5
+    g = np.zeros((5, 3))
+    g[:, _AXIS_INDEX[axis]] = nodes
+    rates = information_matrices(problem, mat_bs_from_gimbal(g))  # (5, 9, 9)
+    basis = np.stack([np.ones(5), np.cos(nodes), np.sin(nodes), np.cos(2 * nodes), np.sin(2 * nodes)], 1)
+    coef = np.linalg.solve(basis, rates.reshape(5, 81)).reshape(5, 9, 9)
+    x = cp.Variable(4)  # Re m1, Im m1, Re m2, Im m2
+    re = cp.bmat([[1, x[0], x[2]], [x[0], 1, x[0]], [x[2], x[0], 1]])
+    im = cp.bmat([[0, x[1], x[3]], [-x[1], 0, x[1]], [-x[3], -x[1], 0]])
+    # A Hermitian matrix Re + i Im is PSD iff [[Re, -Im], [Im, Re]] is.
+    herm = cp.bmat([[re, -im], [im, re]])
+    cons = [0.5 * (herm + herm.T) >> 0]
+    d = _balance(np.eye(9) + t * coef[0])
+    cf = coef * np.outer(d, d)
+    info = np.diag(d * d) + t * (cf[0] + cf[1] * x[0] + cf[2] * x[1] + cf[3] * x[2] + cf[4] * x[3])
+    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+    name = _solve(prob)
+    if name is None:
+        return {"status": prob.status, "solver": None, "value": None, "moments": None}
+    mv1, mv2 = complex(x.value[0], x.value[1]), complex(x.value[2], x.value[3])
+    full = np.eye(9) + t * (coef[0] + coef[1] * mv1.real + coef[2] * mv1.imag + coef[3] * mv2.real
+                            + coef[4] * mv2.imag)
+    return {"status": prob.status, "solver": name, "value": criterion_value(full, states),
+            "moments": [[mv1.real, mv1.imag], [mv2.real, mv2.imag]]}

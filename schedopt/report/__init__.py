@@ -1,0 +1,453 @@
+"""Reports: one folder with ``report.html``, ``report.md`` and ``results.json``.
+
+:func:`build_report` evaluates a set of plans (:mod:`schedopt.compare`), draws the
+figures (:mod:`schedopt.report.figures` and :mod:`schedopt.figures`) and renders
+the Jinja2 templates of ``templates/``:
+
+``report.html``
+    Self-contained: the figures are embedded as base64 PNG data URIs and the style
+    sheet is inline, so the file opens offline and can be mailed on its own.
+``report.md``
+    The same content in Markdown; its figures are the PNG files in ``figures/``.
+``results.json``
+    Everything the report shows as data (see :func:`build_report`).
+
+The folder is published atomically: everything is written into a temporary
+folder beside the target (same file system) and renamed into place, swapping with
+a previous report when there is one. An interrupted run leaves either the previous
+complete report or none, and no temporary folder.
+"""
+
+import base64
+import ctypes
+import datetime
+import errno
+import importlib.metadata
+import json
+import os
+import platform
+import secrets
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jinja2
+import numpy as np
+
+from .. import __version__, units
+from ..compare import (Comparison, PlanSet, collect_plans, compare, format_angles, table_cells)
+from ..covariance import predict
+from ..observability import analyze
+from ..problem import ProblemError, describe
+from .._io import atomic_write_bytes, atomic_write_text, _umask
+from . import figures as rfig
+
+#: Files and folders a report folder holds; a target folder holding anything else is refused.
+REPORT_ENTRIES = ("report.html", "report.md", "results.json", "figures")
+#: Format version of ``results.json``.
+RESULTS_VERSION = 1
+#: Packages whose versions a report records.
+PACKAGES = ("numpy", "scipy", "casadi", "cvxpy", "matplotlib", "jinja2")
+
+_TMP_TAG = ".report-tmp-"
+
+
+@dataclass
+class Report:
+    """A written report.
+
+    Attributes
+    ----------
+    out_dir : Path
+        The report folder.
+    html, markdown, results : Path
+        ``report.html``, ``report.md`` and ``results.json``.
+    figures : list of Path
+        PNG files under ``out_dir/figures``.
+    comparison : Comparison
+    data : dict
+        The content of ``results.json``.
+    wall_s : float
+        Time taken [s].
+    """
+
+    out_dir: Path
+    html: Path
+    markdown: Path
+    results: Path
+    figures: list
+    comparison: Comparison
+    data: dict
+    wall_s: float
+
+
+def software_versions():
+    """Versions of Python, schedopt and the numerical packages, and the platform.
+
+    Returns
+    -------
+    dict
+        ``python``, ``schedopt``, one key per :data:`PACKAGES` entry (None if not
+        installed) and ``platform``.
+    """
+    out = {"python": platform.python_version(), "schedopt": __version__}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    out["platform"] = platform.platform()
+    return out
+
+
+def _describe_json(problem):
+    return {sec: {k: {"value": v, "unit": u} for k, v, u in rows} for sec, rows in describe(problem).items()}
+
+
+def _fmt_value(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {_fmt_value(x)}" for k, x in v.items())
+    if v is None:
+        return "-"
+    return str(v)
+
+
+def _summary(problem):
+    """Problem summary for the templates: sections of (key, value text, unit)."""
+    return [{"name": sec, "rows": [(k, _fmt_value(v), u) for k, v, u in rows]}
+            for sec, rows in describe(problem).items()]
+
+
+def _differences(other, main):
+    """Keys whose values differ between two problems: (section, key, value, main value, unit)."""
+    a, b = describe(other), describe(main)
+    out = []
+    for sec, rows in a.items():
+        if sec == "problem":
+            continue
+        ref = {k: v for k, v, _ in b.get(sec, [])}
+        for k, v, u in rows:
+            w = ref.get(k)
+            same = _fmt_value(v) == _fmt_value(w) if k in ref else False
+            if not same:
+                out.append((sec, k, _fmt_value(v), _fmt_value(w) if k in ref else "-", u))
+    return out
+
+
+def _json_safe(obj):
+    """Plain JSON types (numpy arrays and scalars converted; NaN/inf become None)."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else None
+    return obj
+
+
+def _check_target(out_dir):
+    out_dir = Path(out_dir)
+    if out_dir.exists() or out_dir.is_symlink():
+        if not out_dir.is_dir() or out_dir.is_symlink():
+            raise ProblemError(str(out_dir), "--out", "exists and is not a folder",
+                               "a new folder, or one holding a previous report")
+        extra = sorted(set(os.listdir(out_dir)) - set(REPORT_ENTRIES))
+        if extra:
+            raise ProblemError(str(out_dir), "--out",
+                               f"holds files that are not part of a report ({', '.join(extra[:5])})",
+                               "a new or empty folder, or one holding a previous report")
+
+
+def _exchange(a, b):
+    """Atomically swap two paths (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _open_permissions(folder):
+    """Ordinary permissions (umask applied) for a folder built with private temporary names."""
+    mask = _umask()
+    os.chmod(folder, 0o777 & ~mask)
+    for root, dirs, files in os.walk(folder):
+        for d in dirs:
+            os.chmod(os.path.join(root, d), 0o777 & ~mask)
+        for f in files:
+            os.chmod(os.path.join(root, f), 0o666 & ~mask)
+
+
+def _publish(tmp, out_dir):
+    """Move the finished folder ``tmp`` to ``out_dir``, replacing a previous report."""
+    if not out_dir.exists():
+        os.rename(tmp, out_dir)
+        return
+    if _exchange(tmp, out_dir):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the previous report
+        return
+    old = Path(str(tmp) + ".old")
+    os.rename(out_dir, old)
+    try:
+        os.rename(tmp, out_dir)
+    except BaseException:
+        os.rename(old, out_dir)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _environment():
+    env = jinja2.Environment(loader=jinja2.PackageLoader("schedopt.report", "templates"),
+                             autoescape=jinja2.select_autoescape(["html", "html.j2"]),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+                             keep_trailing_newline=True)
+    env.filters["md"] = _md_cell
+    return env
+
+
+def _md_cell(text):
+    """Text safe inside a Markdown table cell."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+def _simulation_dict(sim):
+    """Simulation summary plus every run's final pitch/roll/heading errors [arcsec]."""
+    d = sim.to_dict()
+    d["errors_arcsec"] = (np.asarray(sim.errors) / units.ARCSEC).tolist()
+    return d
+
+
+def _design_details(plan):
+    """Status, message, objective and solver statistics of a designed plan (None otherwise)."""
+    d = plan.design
+    if d is None:
+        return None
+    data = d.to_dict() if hasattr(d, "to_dict") else {}
+    objective = getattr(d, "objective", data.get("objective"))
+    if isinstance(objective, dict):
+        kind, value = objective.get("kind"), objective.get("value")
+    else:
+        kind, value = None, objective
+    solver = getattr(d, "solver", None) or data.get("solver") or {}
+    return {"status": getattr(d, "status", data.get("status")), "message": getattr(d, "message", data.get("message")),
+            "objective_kind": kind, "objective_value": value,
+            "solver": {k: solver.get(k) for k in ("starts", "iterations", "wall_s")}, "result": data}
+
+
+def _draw_figures(fig_dir, results, histories, observability, runs, seed):
+    """Draw every figure, write its PNG into ``fig_dir`` and return the figure records."""
+    figs = []
+
+    def add(section, fig_id, fig_title, caption, draw):
+        fig = draw()
+        png = rfig.figure_png(fig)
+        name = f"{len(figs) + 1:02d}_{fig_id}.png"
+        atomic_write_bytes(fig_dir / name, png)
+        figs.append({"section": section, "id": fig_id, "title": fig_title, "caption": caption,
+                     "file": f"figures/{name}",
+                     "data_uri": "data:image/png;base64," + base64.b64encode(png).decode("ascii"),
+                     "width_px": int(round(fig.get_figwidth() * 96))})
+
+    plans = [r.plan for r in results]
+    add("Schedule time line", "timeline", "Schedule time line",
+        "Gimbal angle against time for every plan; dwells shaded green, rotations orange.",
+        lambda: rfig.plot_schedule_timeline(plans))
+    add("Equivalent horizontal drift", "drift", "Equivalent horizontal gyro drift",
+        "East and north equivalent gyro drift (left) and its running integral (right) for the problem's "
+        "1-sigma gyro errors taken as constant errors; a plan that cancels the horizontal drift brings the "
+        "integral back to zero at the end.",
+        lambda: rfig.plot_equivalent_drift(plans))
+    for k, p in enumerate(plans):
+        add("Observability", f"observability_{k + 1}", f"Observability: {p.name}",
+            "Right-singular vectors of the scaled total observability matrix (one panel per singular value, "
+            "largest first, dominant state coloured), as in figure 1 of Guo et al. (2016).",
+            lambda name=p.name: rfig.plot_observability(name, observability[name]))
+    add("Predicted heading accuracy", "heading_sigma", "Predicted heading 1-sigma",
+        "Heading 1-sigma of the Kalman filter over the fine alignment (Riccati prediction), every plan.",
+        lambda: rfig.plot_heading_sigma(histories))
+    sims = {r.plan.name: r.simulation for r in results if r.simulation is not None}
+    if sims:
+        add("Monte Carlo", "monte_carlo", "Monte Carlo heading errors",
+            f"Final heading errors of {runs} Monte Carlo alignments per plan (seed {seed}); shaded band and "
+            "dashed lines: the filter's predicted +-1 sigma; red line: sample mean.",
+            lambda: rfig.plot_mc_heading(sims))
+    return figs
+
+
+def _plan_details(results, observability):
+    """Per-plan records of results.json and the solver table of the designed ones."""
+    plans, designs = [], []
+    for r in results:
+        p = r.plan
+        det = _design_details(p)
+        plans.append({"name": p.name, "source": p.source, "problem": p.problem.name, "origin": p.origin,
+                      "schedule": p.schedule.to_dict(), "metrics": r.metrics,
+                      "observability": observability[p.name].to_dict(),
+                      "simulation": None if r.simulation is None else _simulation_dict(r.simulation),
+                      "design": det})
+        if det is not None:
+            designs.append({"name": p.name, "angles": format_angles(r.row), **det})
+    return plans, designs
+
+
+def _sections(figs):
+    """Figures grouped into consecutive sections, in order."""
+    out = []
+    for f in figs:
+        if not out or out[-1]["name"] != f["section"]:
+            out.append({"name": f["section"], "figures": []})
+        out[-1]["figures"].append(f)
+    return out
+
+
+def _schedules(results):
+    return [{"name": r.plan.name, "problem": r.plan.problem.name, "source": r.plan.source,
+             "origin": r.plan.origin, "ideal": r.plan.schedule.mechanism.ideal,
+             "sequence": " → ".join(f"{p.axis} {p.angle / units.DEG:.6g} deg, {p.dwell:.3f} s"
+                                    for p in r.plan.schedule.positions)}
+            for r in results]
+
+
+def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=0, workers=1, sort=None,
+                 descending=False, progress=False, title=None, command=None):
+    """Evaluate plans and write a report folder atomically.
+
+    Parameters
+    ----------
+    problem : Problem
+        The main problem.
+    out_dir : str or Path
+        Report folder; created, or replaced if it holds a previous report.
+    plans : PlanSet or sequence of Plan, optional
+        Default :func:`schedopt.compare.collect_plans` with its defaults.
+    simulate : bool
+        Run a Monte Carlo simulation of every plan.
+    runs, seed, workers : int
+        Monte Carlo runs, seed and worker processes.
+    sort : str, optional
+        Rank the table by this column (see :func:`schedopt.compare.sort_rows`).
+    descending : bool
+    progress : bool
+        Simulator progress bars.
+    title : str, optional
+        Report title (default from the problem name).
+    command : str, optional
+        Command line recorded in the report.
+
+    Returns
+    -------
+    Report
+
+    Raises
+    ------
+    ProblemError
+        ``out_dir`` exists and holds files that are not a report, or bad input.
+
+    Notes
+    -----
+    ``results.json`` holds ``version``, ``created_utc``, ``title``, ``command``,
+    ``problem`` (every key of :func:`schedopt.problem.describe` as
+    ``{"value", "unit"}``), ``other_problems`` (the same for problems other plans
+    were evaluated under), ``comparison`` (``{"problem", "sort", "rows",
+    "skipped"}``, rows as in :func:`schedopt.compare.plan_row`), ``monte_carlo``
+    (``{"runs", "seed"}`` or None), ``plans`` (per plan: ``name``, ``source``,
+    ``problem``, ``origin``, ``schedule`` (:meth:`Schedule.to_dict`), ``metrics``
+    (:func:`schedopt.metrics.evaluate`), ``observability``
+    (:meth:`ObservabilityResult.to_dict`), ``simulation``
+    (:meth:`SimulationResult.to_dict` or None), ``design`` (status, message,
+    objective, solver statistics and the full design result, or None)),
+    ``figures`` (``id``, ``title``, ``file``), ``software``
+    (:func:`software_versions`) and ``wall_s``.
+    """
+    t_start = time.perf_counter()
+    out_dir = Path(out_dir)
+    _check_target(out_dir)
+    if plans is None:
+        plans = collect_plans(problem)
+    if not isinstance(plans, PlanSet):
+        plans = PlanSet(list(plans))
+    if not plans.plans:
+        raise ProblemError(problem.source or problem.name, "plans", "nothing to report", "at least one plan")
+    comparison = compare(problem, plans, simulate=simulate, runs=runs, seed=seed, workers=workers, sort=sort,
+                         descending=descending, progress=progress)
+    results = comparison.results
+    histories = {r.plan.name: predict(r.plan.problem, r.plan.schedule) for r in results}
+    observability = {r.plan.name: analyze(r.plan.problem, r.plan.schedule, history=histories[r.plan.name])
+                     for r in results}
+    others = {}
+    for r in results:
+        q = r.plan.problem
+        if q is not problem and q.name not in others:
+            others[q.name] = q
+    title = title or f"schedopt report: {problem.name}"
+
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    # The name is chosen before the folder exists, so that an interruption at any
+    # point after its creation is inside the clean-up below.
+    tmp = out_dir.parent / f".{out_dir.name}{_TMP_TAG}{secrets.token_hex(8)}"
+    try:
+        try:
+            os.mkdir(tmp, 0o700)
+        except FileExistsError:
+            tmp = None   # not ours: leave it alone
+            raise
+        (tmp / "figures").mkdir()
+        figs = _draw_figures(tmp / "figures", results, histories, observability, runs, seed)
+        plan_data, designs = _plan_details(results, observability)
+        versions = software_versions()
+        created = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat()
+        simulated = any(r.simulation is not None for r in results)
+        data = _json_safe({
+            "version": RESULTS_VERSION, "created_utc": created, "title": title, "command": command,
+            "problem": _describe_json(problem),
+            "other_problems": {n: _describe_json(q) for n, q in others.items()},
+            "comparison": comparison.to_dict(),
+            "monte_carlo": {"runs": int(runs), "seed": int(seed)} if simulated else None,
+            "plans": plan_data,
+            "figures": [{k: f[k] for k in ("id", "section", "title", "file")} for f in figs],
+            "software": versions,
+            "wall_s": time.perf_counter() - t_start,
+        })
+        atomic_write_text(tmp / "results.json", json.dumps(data, indent=2, allow_nan=False) + "\n")
+        header, cells = table_cells(comparison.rows)
+        context = {
+            "title": title, "created": created, "command": command, "problem": problem,
+            "summary": _summary(problem),
+            "others": [{"name": n, "source": q.source, "description": q.description,
+                        "differences": _differences(q, problem)} for n, q in others.items()],
+            "header": header, "cells": cells, "skipped": comparison.skipped, "sort": comparison.sort,
+            "sections": _sections(figs), "simulated": simulated, "runs": runs, "seed": seed,
+            "designs": designs, "versions": versions, "schedules": _schedules(results),
+        }
+        env = _environment()
+        atomic_write_text(tmp / "report.html", env.get_template("report.html.j2").render(**context))
+        atomic_write_text(tmp / "report.md", env.get_template("report.md.j2").render(**context))
+        _open_permissions(tmp)
+        _check_target(out_dir)
+        _publish(tmp, out_dir)
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return Report(out_dir, out_dir / "report.html", out_dir / "report.md", out_dir / "results.json",
+                  [out_dir / f["file"] for f in figs], comparison, data, time.perf_counter() - t_start)

@@ -1,0 +1,340 @@
+"""Fine-alignment Kalman filter of the simulator (closed loop, zero-velocity measurement).
+
+Model
+    The error model of :mod:`schedopt.errormodel` (``system_matrix``, ``noise_matrix``,
+    ``measurement_matrix``, ``initial_covariance``, ``measurement_noise``), with the
+    IMU-frame drift and bias states mapped into n through ``C_s^n(t)``. Between two
+    measurements the covariance is propagated exactly piece by piece: over a dwell ``F``
+    is constant and one ``discretize_exact`` per dwell and piece length serves all
+    intervals; inside a rotation every IMU sample is a piece, with ``F`` at its midpoint,
+    all of them discretised in one batch by ``discretize``.
+
+Nominal model (default)
+    ``C_s^n(t) = C_b^n C_s^b(t)`` with the problem's attitude and the schedule's gimbal
+    angles. Feedback keeps each run's navigated ``C_s^n`` within its (small)
+    misalignment of this nominal one, so one model serves every run, and the covariance
+    and the gains, which do not depend on the data, are computed once
+    (:class:`NominalFilter`) and applied to all runs.
+Per-run model
+    :class:`PerRunFilter` builds ``F`` from each run's own navigated body attitude
+    ``C^_b^n`` (at the start of every measurement interval) and the gimbal angles,
+    ``C_s^n = C^_b^n C_s^b(t)``, with one covariance and gain per run. It exists to check
+    the nominal choice (their results agree to the size of the misalignment).
+
+Feedback (closed loop) after each update: the attitude ``q_ns <- q(phi^) * q_ns`` (paper
+eq. 24, ``C = (I + [phi^ x]) C'``), the velocity ``v <- v - dV^``, and the drift, bias
+and scale-factor estimates are accumulated and compensate the raw IMU output of the
+following samples; the estimate is then zero, so the state prediction is trivial.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import errormodel as em
+
+_SNAP = 1e-9
+
+
+@dataclass(frozen=True)
+class MeasurementPlan:
+    """Filter intervals on the fine-alignment samples.
+
+    Attributes
+    ----------
+    bounds : ndarray (J + 1,)
+        Sample indices of the interval ends, ``bounds[0] == 0``.
+    update : ndarray (J,) of bool
+        Whether interval ``j`` ends with a zero-velocity update (only a trailing
+        partial interval does not).
+    sample_rate : float
+        IMU rate [Hz].
+    """
+
+    bounds: np.ndarray
+    update: np.ndarray
+    sample_rate: float
+
+    @property
+    def n_intervals(self):
+        """Number of filter intervals ``J``."""
+        return len(self.update)
+
+    @property
+    def times(self):
+        """Interval end times [s] from the start of the fine alignment, ``(J + 1,)``."""
+        return self.bounds / self.sample_rate
+
+
+def measurement_plan(n_fine, sample_rate, measurement_rate):
+    """Zero-velocity updates at ``measurement_rate`` [Hz], on the nearest IMU sample.
+
+    Parameters
+    ----------
+    n_fine : int
+        Samples of the fine alignment.
+    sample_rate, measurement_rate : float
+        [Hz]
+    """
+    step = sample_rate / measurement_rate
+    n_meas = int(np.floor(n_fine / step + 1e-9))
+    idx = np.unique(np.rint(np.arange(1, n_meas + 1) * step).astype(int))
+    idx = idx[(idx >= 1) & (idx <= n_fine)]
+    update = [True] * len(idx)
+    if not len(idx) or idx[-1] < n_fine:
+        idx = np.append(idx, n_fine)
+        update.append(False)
+    return MeasurementPlan(np.concatenate([[0], idx]).astype(int), np.array(update), float(sample_rate))
+
+
+@dataclass(frozen=True)
+class _Pieces:
+    """Elementary pieces of every interval: constant-F dwell pieces and rotation samples."""
+
+    start: np.ndarray      # (P,) [s]
+    length: np.ndarray     # (P,) [s]
+    interval: np.ndarray   # (P,) interval index
+    dwell: np.ndarray      # (P,) dwell index or -1 inside a rotation
+    mid: np.ndarray        # (P,) midpoint [s]
+
+
+def _pieces(schedule, plan):
+    fs = plan.sample_rate
+    t_end = plan.bounds[-1] / fs
+    segs = [(kind, k, a, b) for kind, k, a, b in schedule.segments() if b > a]
+    if not segs:
+        segs = [("dwell", 0, 0.0, t_end)]
+    starts = np.array([s[2] for s in segs])
+    edges = np.arange(plan.bounds[-1] + 1) / fs
+    pts = [plan.times]
+    for kind, k, a, b in segs:
+        if kind == "rotation":
+            inside = edges[(edges > a) & (edges < b)]
+            pts.append(inside)
+        pts.append(np.array([a, b]))
+    pts = np.concatenate(pts)
+    pts = pts[(pts >= 0.0) & (pts <= t_end)]
+    near = np.abs(edges[np.clip(np.rint(pts * fs).astype(int), 0, len(edges) - 1)] - pts) < _SNAP
+    pts = np.where(near, edges[np.clip(np.rint(pts * fs).astype(int), 0, len(edges) - 1)], pts)
+    pts = np.unique(np.concatenate([pts, [0.0, t_end]]))
+    a, b = pts[:-1], pts[1:]
+    mid = 0.5 * (a + b)
+    seg = np.clip(np.searchsorted(starts, mid, side="right") - 1, 0, len(segs) - 1)
+    dwell = np.array([segs[s][1] if segs[s][0] == "dwell" else -1 for s in seg])
+    # A piece past the schedule's end (rounding to whole samples) holds the last position.
+    dwell = np.where(mid > segs[-1][3], schedule.n_positions - 1, dwell)
+    interval = np.searchsorted(plan.times, mid, side="right") - 1
+    return _Pieces(a, b - a, interval, dwell, mid)
+
+
+def _compose(parts):
+    phi, qd = None, None
+    for p, q in parts:
+        if phi is None:
+            phi, qd = p, q
+        else:
+            phi = p @ phi
+            qd = p @ qd @ np.swapaxes(p, -1, -2) + q
+    return phi, qd
+
+
+def _joseph(p, k, h, r):
+    ikh = np.eye(p.shape[-1]) - k @ h
+    out = ikh @ p @ np.swapaxes(ikh, -1, -2) + k @ r @ np.swapaxes(k, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def _gain(p, h, r):
+    ph = p @ h.T
+    s = h @ ph + r
+    return np.swapaxes(np.linalg.solve(s, np.swapaxes(ph, -1, -2)), -1, -2)
+
+
+class NominalFilter:
+    """Covariance and gains of the nominal model, computed once for all runs.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    plan : MeasurementPlan
+    states : str, optional
+        ``"basic"`` or ``"scale_factor"`` (default the problem's).
+
+    Attributes
+    ----------
+    gains : ndarray (J, n, 3)
+        Kalman gain of every interval (zero where there is no update).
+    covariances : ndarray (J + 1, n, n)
+        ``P0`` then the covariance at every interval end (after its update).
+    """
+
+    per_run = False
+
+    def __init__(self, problem, schedule, plan, states=None):
+        self.c = c = em.constants(problem, states)
+        self.plan = plan
+        mat_nb = problem.attitude.mat_nb
+        pc = _pieces(schedule, plan)
+        n = c.n_states
+        r = em.measurement_noise(problem)
+        h = em.measurement_matrix(c)
+        cache = {}
+        rot = pc.dwell < 0
+        rot_parts = {}
+        if np.any(rot):
+            # All rotation pieces at once: the batched Van Loan series of errormodel.discretize
+            # (exact to rounding for steps up to tens of seconds) instead of one expm each.
+            mids = pc.mid[rot]
+            c_ns = mat_nb @ schedule.mat_bs(mids)
+            f = em.system_matrix(c, c_ns, schedule.rate_bs_s(mids).T)
+            q = em.noise_matrix(c, c_ns)
+            phis, qds = em.discretize(f, q, pc.length[rot][:, None, None])
+            qds = 0.5 * (qds + np.swapaxes(qds, -1, -2))
+            rot_parts = dict(zip(np.flatnonzero(rot), zip(phis, qds)))
+        per_interval = [[] for _ in range(plan.n_intervals)]
+        for i in range(len(pc.start)):
+            if pc.dwell[i] >= 0:
+                key = (int(pc.dwell[i]), round(float(pc.length[i]), 9))
+                if key not in cache:
+                    c_ns = mat_nb @ schedule.mat_bs(pc.mid[i])
+                    cache[key] = em.discretize_exact(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns),
+                                                     pc.length[i])
+                part = cache[key]
+            else:
+                part = rot_parts[i]
+            per_interval[pc.interval[i]].append(part)
+        p = em.initial_covariance(problem, c)
+        covs = [p]
+        gains = np.zeros((plan.n_intervals, n, 3))
+        for j, parts in enumerate(per_interval):
+            phi, qd = _compose(parts)
+            p = phi @ p @ phi.T + qd
+            if plan.update[j]:
+                k = _gain(p, h, r)
+                p = _joseph(p, k, h, r)
+                gains[j] = k
+            p = 0.5 * (p + p.T)
+            covs.append(p)
+        self.gains = gains
+        self.covariances = np.array(covs)
+
+    def gain(self, j, mat_nb_hat=None):
+        """Gain ``(n, 3)`` of interval ``j`` (the same for every run)."""
+        return self.gains[j]
+
+    def covariance(self, j):
+        """Covariance ``(n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``)."""
+        return self.covariances[j + 1]
+
+
+class PerRunFilter:
+    """Covariance and gain of every run from its own navigated attitude.
+
+    Call :meth:`gain` once per interval, in order, with the runs' body attitude
+    estimates at the interval start.
+    """
+
+    per_run = True
+
+    def __init__(self, problem, schedule, plan, runs, states=None):
+        self.c = em.constants(problem, states)
+        self.plan = plan
+        self.schedule = schedule
+        self.pieces = _pieces(schedule, plan)
+        self.r = em.measurement_noise(problem)
+        self.h = em.measurement_matrix(self.c)
+        p0 = em.initial_covariance(problem, self.c)
+        self.p = np.broadcast_to(p0, (runs,) + p0.shape).copy()
+        self.history = [self.p.copy()]
+        self._j = 0
+        pc = self.pieces
+        self._by_interval = [np.flatnonzero(pc.interval == j) for j in range(plan.n_intervals)]
+        self._mat_bs = schedule.mat_bs(pc.mid)
+        self._rate = schedule.rate_bs_s(pc.mid)
+
+    def gain(self, j, mat_nb_hat):
+        """Propagate every run's covariance over interval ``j`` and update it.
+
+        Parameters
+        ----------
+        j : int
+            Interval index (must be the next one).
+        mat_nb_hat : ndarray (R, 3, 3)
+            Navigated body attitudes at the interval start.
+
+        Returns
+        -------
+        ndarray (n, 3, R)
+            Gains (zero if the interval has no update).
+        """
+        if j != self._j:
+            raise ValueError("PerRunFilter.gain must be called for consecutive intervals")
+        self._j += 1
+        c = self.c
+        parts = []
+        for i in self._by_interval[j]:
+            c_ns = mat_nb_hat @ self._mat_bs[i]
+            f = em.system_matrix(c, c_ns, self._rate[i])
+            q = em.noise_matrix(c, c_ns)
+            h = self.pieces.length[i]
+            # Batched Taylor-series Van Loan (exact to rounding for these step lengths).
+            parts.append(em.discretize(f, q, h) if self.pieces.dwell[i] >= 0
+                         else em.discretize(f, q, h, order=8, squarings=0))
+        phi, qd = _compose(parts)
+        p = phi @ self.p @ np.swapaxes(phi, -1, -2) + qd
+        n = c.n_states
+        k = np.zeros(p.shape[:1] + (n, 3))
+        if self.plan.update[j]:
+            k = _gain(p, self.h, self.r)
+            p = _joseph(p, k, self.h, self.r)
+        self.p = 0.5 * (p + np.swapaxes(p, -1, -2))
+        self.history.append(self.p.copy())
+        return np.moveaxis(k, 0, -1)
+
+    def covariance(self, j):
+        """Covariances ``(R, n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``)."""
+        return self.history[j + 1]
+
+
+def nees(error, cov):
+    """Normalised estimation error squared of every run.
+
+    States whose variance is zero (error sources the problem leaves out) are skipped.
+
+    Parameters
+    ----------
+    error : ndarray (n, R)
+        True minus estimated state (SI).
+    cov : ndarray (n, n) or (R, n, n)
+        Filter covariance.
+
+    Returns
+    -------
+    values : ndarray (R,)
+    dof : int
+        Number of states used.
+    """
+    cov = np.asarray(cov)
+    d = np.diagonal(cov, axis1=-2, axis2=-1)
+    d = d if d.ndim == 1 else d.max(0)
+    keep = np.flatnonzero(d > 0.0)
+    e = np.asarray(error)[keep].T                                    # (R, m)
+    sub = cov[..., keep[:, None], keep[None, :]]
+    s = np.sqrt(np.diagonal(sub, axis1=-2, axis2=-1))
+    # Scaling to unit diagonal keeps the solve well conditioned across units.
+    corr = sub / (s[..., :, None] * s[..., None, :])
+    z = e / s
+    inv = np.linalg.inv(corr)
+    # An elementwise product and a running sum per run: each run's value is the same whatever
+    # the number of runs evaluated together (a multi-axis sum may reorder its additions).
+    terms = (z[:, :, None] * inv * z[:, None, :]).reshape(len(z), -1)
+    return np.cumsum(terms, axis=1)[:, -1], len(keep)
+
+
+def nees_bounds(dof, runs, level=0.95):
+    """Two-sided ``level`` bounds of the mean NEES of ``runs`` runs with ``dof`` states."""
+    from scipy.stats import chi2          # imported on use: scipy.stats is slow to import
+    a = 0.5 * (1.0 - level)
+    k = dof * runs
+    return float(chi2.ppf(a, k) / runs), float(chi2.ppf(1.0 - a, k) / runs)

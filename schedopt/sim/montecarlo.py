@@ -1,0 +1,541 @@
+"""Monte Carlo validation of a schedule: many simulated alignments, seeded and vectorised.
+
+Time line of one run: coarse alignment at position 1 for ``alignment.coarse_time``
+(IMU static at the first position's gimbal angles), then the schedule, which is the fine
+alignment (``schedule.total`` seconds). At the end the navigated ``C_s^n`` is turned into
+the body attitude with the gimbal angles, ``C^_b^n = C^_s^n (C_s^b)^T`` (the turntable's
+angle readout is taken as exact), and compared with the true ``C_b^n``.
+
+All runs advance together: every quantity carries a run axis, and what is common to all
+runs (ideal increments, the filter's covariance and gains) is computed once. Chunks of
+runs may go to worker processes; a run's numbers depend only on the seed and its index.
+"""
+
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import errormodel as em
+from .. import units
+from ..rotation import euler_from_mat, mat_from_rotvec, quat_from_mat, small_angle_from_mat
+from ..spec import SpecError
+from . import coarse, kalman, strapdown, truth
+
+#: Options accepted by :func:`simulate` with their allowed values.
+OPTIONS = {
+    "initial": ("coarse", "sampled"),
+    "filter_model": ("nominal", "per_run"),
+    "imu_errors": (True, False),
+    "measurement_noise": (True, False),
+    "chunk_size": "an integer >= 1",
+    "segment": "an integer >= 1",
+}
+_DEFAULTS = {"initial": "coarse", "filter_model": "nominal", "imu_errors": True,
+             "measurement_noise": True, "chunk_size": 1000, "segment": 100}
+
+#: Statements printed with every result: what the simulation takes for granted.
+ASSUMPTIONS = (
+    "static base, no lever arm, position known (transport rate zero)",
+    "turntable angle readout exact: C_b^n = C_s^n (C_s^b)^T",
+    "zero-velocity measurement = computed velocity + white noise of filter.velocity_noise "
+    "per update (base disturbance)",
+    "filter model on the nominal C_s^n = C_b^n C_s^b(t); covariance and gains shared by all runs",
+    "closed-loop feedback of attitude, velocity and sensor errors after every update",
+    "Gauss-Markov biases held constant over each IMU sample",
+)
+
+
+def one_sigma(errors):
+    """The paper's statistic ``sqrt(sum e^2 / (n - 1))`` of errors about the truth.
+
+    Parameters
+    ----------
+    errors : array_like, shape (n,) or (n, k)
+        Errors relative to the truth, any unit; statistics along the first axis.
+
+    Returns
+    -------
+    float or ndarray (k,)
+        Same unit as ``errors``.
+    """
+    e = np.asarray(errors, dtype=float)
+    n = e.shape[0]
+    if n < 2:
+        raise ValueError("one_sigma needs at least two errors")
+    out = np.sqrt(np.sum(e * e, axis=0) / (n - 1))
+    return float(out) if out.ndim == 0 else out
+
+
+def _wrap(a):
+    """Angle wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def _stats(e):
+    n = len(e)
+    return {"mean": float(np.mean(e)),
+            "std": float(np.std(e, ddof=1)) if n > 1 else None,
+            "rms": float(np.sqrt(np.mean(e * e))),
+            "one_sigma": one_sigma(e) if n > 1 else None}
+
+
+_ANGLES = ("pitch", "roll", "heading")
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of :func:`simulate`.
+
+    Attributes
+    ----------
+    runs, seed : int
+    errors : ndarray (runs, 3)
+        Final pitch, roll, heading errors, computed minus true [rad]; heading wrapped to
+        (-pi, pi].
+    predicted_sigma : ndarray (3,)
+        Filter 1-sigma of pitch, roll, heading at the end [rad] (per-run model: RMS over runs).
+    nees : dict
+        ``mean``, ``lower``, ``upper`` (95 % chi-square bounds of the mean), ``dof``,
+        ``consistent`` and ``per_run`` (runs,) of the full error state at the end;
+        ``attitude``: the same for the three misalignment states; with ``record``,
+        ``per_time`` (K,) and ``attitude_per_time`` (K,) run means.
+    wall_s : float
+        Wall-clock time [s].
+    history : dict or None
+        With ``record``: ``times`` (K,) [s] from the start of the fine alignment,
+        ``error_mean``, ``error_std`` (K, 3) [rad] over runs, ``predicted_sigma`` (K, 3)
+        [rad], ``errors`` (runs, K, 3) [rad].
+    truth : dict
+        Drawn constants per run (SI, IMU frame): ``gyro_bias``, ``accel_bias``,
+        ``gyro_scale``, ``accel_scale`` (runs, 3).
+    estimates : dict
+        Final filter estimates per run, same keys and units as ``truth``.
+    covariance : ndarray (n, n)
+        Filter covariance of the error states at the end (SI; per-run model: mean over runs).
+    states : tuple of str
+        Names of the error states, in the order of ``covariance``.
+    problem : str
+        Problem name.
+    schedule : dict
+        :meth:`schedopt.schedule.Schedule.to_dict` of the simulated schedule.
+    options : dict
+        Options in force.
+    assumptions : tuple of str
+    """
+
+    runs: int
+    seed: int
+    errors: np.ndarray
+    predicted_sigma: np.ndarray
+    nees: dict
+    wall_s: float
+    history: dict | None = None
+    truth: dict = field(default_factory=dict)
+    estimates: dict = field(default_factory=dict)
+    covariance: np.ndarray | None = None
+    states: tuple = ()
+    problem: str = ""
+    schedule: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
+    assumptions: tuple = ASSUMPTIONS
+
+    def statistics(self):
+        """``{angle: {mean, std, rms, one_sigma}}`` of the errors [rad]."""
+        return {a: _stats(self.errors[:, i]) for i, a in enumerate(_ANGLES)}
+
+    def to_dict(self, per_run=False):
+        """JSON-ready summary in arcsec.
+
+        Parameters
+        ----------
+        per_run : bool
+            Also store every run's errors [rad], NEES and the drawn constants, which
+            :meth:`from_dict` needs to rebuild the result.
+        """
+        out = {"runs": self.runs, "seed": self.seed, "problem": self.problem}
+        for a, s in self.statistics().items():
+            out[f"{a}_error_arcsec"] = {k: (None if v is None else v / units.ARCSEC) for k, v in s.items()}
+        out["predicted_sigma_arcsec"] = {a: float(self.predicted_sigma[i] / units.ARCSEC)
+                                         for i, a in enumerate(_ANGLES)}
+        nees = {k: self.nees[k] for k in ("mean", "lower", "upper", "dof", "consistent")}
+        nees["attitude"] = {k: self.nees["attitude"][k] for k in ("mean", "lower", "upper", "dof", "consistent")}
+        out["nees"] = nees
+        out["wall_s"] = self.wall_s
+        out["options"] = dict(self.options)
+        out["assumptions"] = list(self.assumptions)
+        out["schedule"] = self.schedule
+        if self.history is not None:
+            h = self.history
+            out["history"] = {"times_s": h["times"].tolist(),
+                              "error_mean_arcsec": (h["error_mean"] / units.ARCSEC).tolist(),
+                              "error_std_arcsec": (h["error_std"] / units.ARCSEC).tolist(),
+                              "predicted_sigma_arcsec": (h["predicted_sigma"] / units.ARCSEC).tolist(),
+                              "nees_mean": self.nees["per_time"].tolist(),
+                              "nees_attitude_mean": self.nees["attitude_per_time"].tolist()}
+        if per_run:
+            out["per_run"] = {"errors_rad": self.errors.tolist(),
+                              "nees": self.nees["per_run"].tolist(),
+                              "nees_attitude": self.nees["attitude"]["per_run"].tolist(),
+                              "predicted_sigma_rad": self.predicted_sigma.tolist(),
+                              "truth": {k: v.tolist() for k, v in self.truth.items()},
+                              "estimates": {k: v.tolist() for k, v in self.estimates.items()}}
+        return out
+
+    @classmethod
+    def from_dict(cls, data):
+        """Rebuild from ``to_dict(per_run=True)`` output (the history is not restored)."""
+        if "per_run" not in data:
+            raise SpecError("per_run", "needs a result written with to_dict(per_run=True)")
+        pr = data["per_run"]
+        nees = dict(data["nees"])
+        nees["per_run"] = np.array(pr["nees"])
+        nees["attitude"] = dict(nees["attitude"], per_run=np.array(pr["nees_attitude"]))
+        return cls(runs=int(data["runs"]), seed=int(data["seed"]), errors=np.array(pr["errors_rad"]),
+                   predicted_sigma=np.array(pr["predicted_sigma_rad"]), nees=nees,
+                   wall_s=float(data["wall_s"]),
+                   truth={k: np.array(v) for k, v in pr["truth"].items()},
+                   estimates={k: np.array(v) for k, v in pr["estimates"].items()},
+                   problem=data.get("problem", ""), schedule=data.get("schedule", {}),
+                   options=data.get("options", {}), assumptions=tuple(data.get("assumptions", ASSUMPTIONS)))
+
+
+# -- common data ------------------------------------------------------------------------
+
+@dataclass
+class _Context:
+    problem: object
+    schedule: object
+    seed: int
+    opts: dict
+    ideal: truth.IdealIncrements
+    plan: kalman.MeasurementPlan
+    filt: object          # NominalFilter, or None for the per-run model
+    jac: np.ndarray       # Euler-error Jacobian at the true attitude
+    euler_true: np.ndarray
+    n_states: int
+
+
+def _context(problem, schedule, seed, opts):
+    ideal = truth.ideal_increments(problem, schedule)
+    tl = ideal.timeline
+    plan = kalman.measurement_plan(tl.n_fine, tl.sample_rate, problem.alignment.measurement_rate)
+    filt = kalman.NominalFilter(problem, schedule, plan) if opts["filter_model"] == "nominal" else None
+    mat_nb = problem.attitude.mat_nb
+    return _Context(problem, schedule, seed, opts, ideal, plan, filt,
+                    em.euler_error_jacobian(mat_nb), np.array(euler_from_mat(mat_nb)),
+                    em.constants(problem).n_states)
+
+
+def _euler_errors(ctx, q, k):
+    """Computed minus true Euler angles (R, 3) [rad] from ``q_ns`` (4, R) at fine sample k."""
+    c_ns = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
+    c_nb = c_ns @ ctx.ideal.mat_bs_fine[k].T
+    e = np.stack(euler_from_mat(c_nb), -1) - ctx.euler_true
+    e[:, 1] = _wrap(e[:, 1])
+    e[:, 2] = _wrap(e[:, 2])
+    return e
+
+
+def _attitude_sigma(ctx, p):
+    cov = ctx.jac @ p[..., 3:6, 3:6] @ ctx.jac.T
+    return np.sqrt(np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0))
+
+
+# -- one chunk of runs ------------------------------------------------------------------
+
+def _start(ctx, errs, src, runs):
+    """Run the coarse period; return ``q_ns`` (4, R), velocity (3, R) and the last increments.
+
+    ``initial="coarse"``: analytic coarse alignment at position 1 from the summed increments
+    (running sums, see :mod:`schedopt.sim.strapdown`), velocity zero. ``"sampled"``: the
+    true attitude and zero velocity perturbed by errors drawn from the filter's ``P0``.
+    """
+    problem = ctx.problem
+    tl = ctx.ideal.timeline
+    sum_th = np.zeros((3, runs))
+    sum_dv = np.zeros((3, runs))
+    done = 0
+    while done < tl.n_coarse:
+        n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
+        th, dv = src.next(n)
+        sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
+        sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
+        done += n
+    if ctx.opts["initial"] == "coarse":
+        c_ns = coarse.align(problem, sum_th.T, sum_dv.T, tl.coarse_time)
+        v = np.zeros((3, runs))
+    else:
+        sd = np.sqrt(np.diag(em.initial_covariance(problem)))     # P0 is diagonal
+        phi0 = sd[3:6, None] * errs.initial_phi
+        c_ns = mat_from_rotvec(-phi0.T) @ ctx.ideal.mat_ns_fine[0]
+        v = sd[0:3, None] * errs.initial_velocity
+    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, th[:, -1].copy(), dv[:, -1].copy()
+
+
+def _run_chunk(ctx, first, last, record=False, tick=None):
+    problem, opts = ctx.problem, ctx.opts
+    tl = ctx.ideal.timeline
+    dt = tl.dt
+    runs = last - first
+    enabled = opts["imu_errors"]
+    streams = [truth.run_streams(ctx.seed, i) for i in range(first, last)]
+    errs = truth.draw_errors(problem, [s[0] for s in streams], enabled)
+    src = truth.ImuSource(problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
+                          enabled)
+    plan = ctx.plan
+    n_int = plan.n_intervals
+    sigma_v = problem.alignment.velocity_noise if opts["measurement_noise"] else 0.0
+    meas = np.stack([s[3].standard_normal((n_int, 3)) for s in streams], -1)
+    meas = np.transpose(meas, (1, 0, 2)) * sigma_v                            # (3, J, R)
+
+    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs)
+    ext = ctx.n_states > 12
+    eps_hat = np.zeros((3, runs))
+    nab_hat = np.zeros((3, runs))
+    kg_hat = np.zeros((3, runs))
+    ka_hat = np.zeros((3, runs))
+    filt = ctx.filt if ctx.filt is not None else kalman.PerRunFilter(problem, ctx.schedule, plan, runs)
+    rate_n, grav_n = problem.site.rate_n, problem.site.gravity_n
+    seg = opts["segment"]
+
+    def error_state(k):
+        c_nav = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
+        phi = small_angle_from_mat(ctx.ideal.mat_ns_fine[k], c_nav).T
+        gm = src.markov_now
+        parts = [v, phi, errs.gyro_bias + gm[:3] - eps_hat, errs.accel_bias + gm[3:] - nab_hat]
+        if ext:
+            parts += [errs.gyro_scale - kg_hat, errs.accel_scale - ka_hat]
+        return np.concatenate(parts)
+
+    hist_err, hist_nees, hist_att = [], [], []
+
+    def observe(j, k):
+        e = error_state(k)
+        p = filt.covariance(j)
+        hist_err.append(_euler_errors(ctx, q, k))
+        hist_nees.append(kalman.nees(e, p)[0])
+        hist_att.append(kalman.nees(e[3:6], p[..., 3:6, 3:6])[0])
+
+    if record:
+        observe(-1, 0)
+    for j in range(n_int):
+        k0, k1 = plan.bounds[j], plan.bounds[j + 1]
+        if filt.per_run:
+            c_nb_hat = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0) @ ctx.ideal.mat_bs_fine[k0].T
+            gain = filt.gain(j, c_nb_hat)
+        else:
+            gain = filt.gain(j)
+        k = k0
+        while k < k1:
+            n = min(seg, k1 - k)
+            th, dv = src.next(n)
+            thc = th - eps_hat[:, None, :] * dt
+            dvc = dv - nab_hat[:, None, :] * dt
+            if ext:
+                thc = thc / (1.0 + kg_hat[:, None, :])
+                dvc = dvc / (1.0 + ka_hat[:, None, :])
+            frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
+            q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
+            prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
+            k += n
+        if plan.update[j]:
+            z = v + meas[:, j]
+            if filt.per_run:
+                dx = gain[:, 0] * z[0] + gain[:, 1] * z[1] + gain[:, 2] * z[2]
+            else:
+                dx = gain[:, 0, None] * z[0] + gain[:, 1, None] * z[1] + gain[:, 2, None] * z[2]
+            v = v - dx[0:3]
+            q = strapdown.quat_normalise_c(strapdown.quat_multiply_c(strapdown.quat_from_rotvec_c(dx[3:6]), q))
+            eps_hat = eps_hat + dx[6:9]
+            nab_hat = nab_hat + dx[9:12]
+            if ext:
+                kg_hat = kg_hat + dx[12:15]
+                ka_hat = ka_hat + dx[15:18]
+        if record:
+            observe(j, k1)
+        if tick is not None:
+            tick(1)
+
+    j_last = n_int - 1
+    k_end = plan.bounds[-1]
+    e = error_state(k_end)
+    p_end = filt.covariance(j_last)
+    nees_all, _ = kalman.nees(e, p_end)
+    nees_att, _ = kalman.nees(e[3:6], p_end[..., 3:6, 3:6])
+    out = {
+        "errors": _euler_errors(ctx, q, k_end),
+        "nees": nees_all, "nees_attitude": nees_att,
+        "truth": {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
+                  "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T},
+        "estimates": {"gyro_bias": eps_hat.T, "accel_bias": nab_hat.T,
+                      "gyro_scale": kg_hat.T, "accel_scale": ka_hat.T},
+    }
+    if filt.per_run:
+        out["sigma_sq"] = _attitude_sigma(ctx, p_end) ** 2                      # (R, 3)
+        out["p_end"] = p_end
+        if record:
+            out["hist_sigma_sq"] = np.stack([_attitude_sigma(ctx, filt.covariance(i)) ** 2
+                                             for i in range(-1, n_int)], 1)     # (R, K, 3)
+    if record:
+        out["hist_err"] = np.stack(hist_err, 1)
+        out["hist_nees"] = np.stack(hist_nees, 1)
+        out["hist_att"] = np.stack(hist_att, 1)
+    return out
+
+
+def _worker(args):
+    ctx, first, last, record = args
+    return _run_chunk(ctx, first, last, record)
+
+
+# -- public entry -----------------------------------------------------------------------
+
+def _check_int(key, value, minimum):
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
+        raise SpecError(key, f"must be an integer >= {minimum}")
+    return int(value)
+
+
+def _options(options):
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        raise SpecError(f"simulate.{unknown[0]}", f"unknown option; allowed: {', '.join(OPTIONS)}")
+    opts = dict(_DEFAULTS, **options)
+    for k in ("initial", "filter_model"):
+        if opts[k] not in OPTIONS[k]:
+            raise SpecError(f"simulate.{k}", f"must be one of {list(OPTIONS[k])}")
+    for k in ("imu_errors", "measurement_noise"):
+        if not isinstance(opts[k], bool):
+            raise SpecError(f"simulate.{k}", "must be True or False")
+    for k in ("chunk_size", "segment"):
+        opts[k] = _check_int(f"simulate.{k}", opts[k], 1)
+    return opts
+
+
+def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, workers=1, **options):
+    """Monte Carlo simulation of the alignment with a schedule.
+
+    Parameters
+    ----------
+    problem : Problem
+        Site, IMU error model (1-sigma values to draw from), attitude, alignment timing
+        and filter settings.
+    schedule : Schedule
+        Fine-alignment schedule (its ``total`` is the fine-alignment time).
+    runs : int
+        Number of runs.
+    seed : int
+        Seed; run ``i`` uses ``SeedSequence(seed, spawn_key=(i, ...))``.
+    record : bool
+        Keep time histories (errors, predicted sigma, NEES at every measurement).
+    progress : bool
+        Show a progress bar on stderr.
+    workers : int
+        Worker processes (chunks of runs); the numbers do not depend on it.
+    **options
+        ``initial``: ``"coarse"`` (analytic coarse alignment, default) or ``"sampled"``
+        (start of the fine alignment with errors drawn from the filter's ``P0``, which
+        makes the filter and the truth statistically matched);
+        ``filter_model``: ``"nominal"`` (default, one covariance and gain for all runs)
+        or ``"per_run"``; ``imu_errors`` (default True; False gives error-free IMU
+        data); ``measurement_noise`` (default True); ``chunk_size`` (runs per chunk,
+        default 1000); ``segment`` (samples per vectorised step, default 100).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    SpecError
+        Unknown option or bad value.
+    """
+    t_start = time.perf_counter()
+    runs = _check_int("simulate.runs", runs, 1)
+    seed = _check_int("simulate.seed", seed, 0)
+    workers = _check_int("simulate.workers", workers, 1)
+    opts = _options(options)
+    ctx = _context(problem, schedule, seed, opts)
+    size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
+    chunks = [(a, min(runs, a + size)) for a in range(0, runs, size)]
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        per = ctx.plan.n_intervals if workers == 1 else 1
+        bar = tqdm(total=len(chunks) * per, file=sys.stderr, desc="simulate",
+                   unit="interval" if workers == 1 else "chunk", leave=False)
+    try:
+        if workers == 1 or len(chunks) == 1:
+            tick = bar.update if bar is not None and workers == 1 else None
+            parts = [_run_chunk(ctx, a, b, record, tick) for a, b in chunks]
+            if bar is not None and workers != 1:
+                bar.update(len(chunks))
+        else:
+            parts = []
+            with ProcessPoolExecutor(max_workers=min(workers, len(chunks))) as pool:
+                for part in pool.map(_worker, [(ctx, a, b, record) for a, b in chunks]):
+                    parts.append(part)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return _assemble(ctx, parts, runs, seed, record, time.perf_counter() - t_start)
+
+
+def _cat(parts, key):
+    return np.concatenate([p[key] for p in parts])
+
+
+def _nees_summary(values, dof, runs):
+    lo, hi = kalman.nees_bounds(dof, runs)
+    m = float(np.mean(values))
+    return {"mean": m, "lower": lo, "upper": hi, "dof": int(dof), "consistent": bool(lo <= m <= hi),
+            "per_run": values}
+
+
+def _assemble(ctx, parts, runs, seed, record, wall):
+    errors = _cat(parts, "errors")
+    j_last = ctx.plan.n_intervals - 1
+    if ctx.filt is not None:
+        p_end = ctx.filt.covariance(j_last)
+        sigma = _attitude_sigma(ctx, p_end)
+        dof_all = kalman.nees(np.zeros((len(p_end), 1)), p_end)[1]
+        dof_att = kalman.nees(np.zeros((3, 1)), p_end[3:6, 3:6])[1]
+    else:
+        sigma = np.sqrt(np.mean(_cat(parts, "sigma_sq"), axis=0))
+        p_end = np.mean(_cat(parts, "p_end"), axis=0)
+        p0 = em.initial_covariance(ctx.problem)
+        dof_all = kalman.nees(np.zeros((len(p0), 1)), p0)[1]
+        dof_att = 3
+    nees = _nees_summary(_cat(parts, "nees"), dof_all, runs)
+    nees["attitude"] = _nees_summary(_cat(parts, "nees_attitude"), dof_att, runs)
+    history = None
+    if record:
+        he = _cat(parts, "hist_err")
+        if ctx.filt is not None:
+            hs = np.stack([_attitude_sigma(ctx, ctx.filt.covariance(i)) for i in range(-1, j_last + 1)])
+        else:
+            hs = np.sqrt(np.mean(_cat(parts, "hist_sigma_sq"), axis=0))
+        history = {"times": ctx.plan.times.astype(float), "error_mean": he.mean(0),
+                   "error_std": he.std(0, ddof=1) if runs > 1 else np.zeros(he.shape[1:]),
+                   "predicted_sigma": hs, "errors": he}
+        nees["per_time"] = _cat(parts, "hist_nees").reshape(runs, -1).mean(0)
+        nees["attitude_per_time"] = _cat(parts, "hist_att").reshape(runs, -1).mean(0)
+    opts = dict(ctx.opts)
+    assumptions = list(ASSUMPTIONS)
+    if opts["filter_model"] == "per_run":
+        assumptions[3] = "filter model on each run's navigated C_s^n; one covariance and gain per run"
+    return SimulationResult(
+        runs=runs, seed=seed, errors=errors, predicted_sigma=sigma, nees=nees, wall_s=wall,
+        history=history,
+        truth={k: np.concatenate([p["truth"][k] for p in parts]) for k in parts[0]["truth"]},
+        estimates={k: np.concatenate([p["estimates"][k] for p in parts]) for k in parts[0]["estimates"]},
+        covariance=p_end, states=em.constants(ctx.problem).states,
+        problem=ctx.problem.name, schedule=ctx.schedule.to_dict(), options=opts,
+        assumptions=tuple(assumptions))
