@@ -1,8 +1,11 @@
 """Atomic file output: an interrupted run never leaves a half-written file."""
 
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 
 def _umask():
@@ -35,3 +38,28 @@ def atomic_write_bytes(path, data):
 def atomic_write_text(path, text):
     """Write text (UTF-8) atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def jsonable(obj):
+    """A copy of ``obj`` made of JSON types only.
+
+    NumPy arrays become lists, NumPy scalars Python numbers, tuples lists and dict
+    keys strings; non-finite floats become None (JSON has no NaN), so an output never
+    carries a silent NaN.
+    """
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj

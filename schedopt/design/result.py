@@ -4,30 +4,10 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from .._io import atomic_write_text
+from .._io import atomic_write_text, jsonable
 
 #: Values of :attr:`DesignResult.status`.
 STATUSES = ("optimal", "locally_optimal", "infeasible", "failed")
-
-
-def _plain(o):
-    """Recursively turn NumPy scalars and arrays into JSON-ready Python values."""
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_plain(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain(o.tolist())
-    if isinstance(o, (np.floating, float)):
-        v = float(o)
-        return v if np.isfinite(v) else None
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
 
 
 @dataclass
@@ -85,7 +65,7 @@ class DesignResult:
         positions, objective kind, ideal rotations).
         """
         p = self.problem
-        return _plain({
+        return jsonable({
             "status": self.status,
             "message": self.message,
             "schedule": None if self.schedule is None else self.schedule.to_dict(),

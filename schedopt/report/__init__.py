@@ -40,7 +40,7 @@ from ..compare import (Comparison, PlanSet, collect_plans, compare, format_angle
 from ..covariance import predict
 from ..observability import analyze
 from ..problem import ProblemError, describe
-from .._io import atomic_write_bytes, atomic_write_text, _umask
+from .._io import _umask, atomic_write_bytes, atomic_write_text, jsonable
 from . import figures as rfig
 
 #: Files and folders a report folder holds; a target folder holding anything else is refused.
@@ -137,24 +137,6 @@ def _differences(other, main):
             if not same:
                 out.append((sec, k, _fmt_value(v), _fmt_value(w) if k in ref else "-", u))
     return out
-
-
-def _json_safe(obj):
-    """Plain JSON types (numpy arrays and scalars converted; NaN/inf become None)."""
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if np.isfinite(v) else None
-    return obj
 
 
 def _check_target(out_dir):
@@ -417,7 +399,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         versions = software_versions()
         created = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat()
         simulated = any(r.simulation is not None for r in results)
-        data = _json_safe({
+        data = jsonable({
             "version": RESULTS_VERSION, "created_utc": created, "title": title, "command": command,
             "problem": _describe_json(problem),
             "other_problems": {n: _describe_json(q) for n, q in others.items()},
