@@ -105,6 +105,7 @@ class PlanSet:
     skipped: list = field(default_factory=list)
 
     def extend(self, other):
+        """Append the plans and skipped entries of another :class:`PlanSet`."""
         self.plans.extend(other.plans)
         self.skipped.extend(other.skipped)
         return self

@@ -116,6 +116,7 @@ class FisherInformation:
         return np.sqrt(np.diag(np.linalg.inv(self.matrix)))
 
     def to_dict(self):
+        """JSON-ready summary."""
         return {"logdet": float(self.logdet), "eigenvalues": [float(x) for x in self.eigenvalues],
                 "gramian_rank": self.gramian_rank,
                 "posterior_sigma_scaled": {s: float(v) for s, v in zip(self.states, self.posterior_sigma)}}

@@ -399,6 +399,8 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
         Axis per position (default: the mechanism's first axis).
     ideal_rotations : bool
         Treat rotations as instantaneous.
+    source : str
+        Origin named in error messages for the angle/dwell arguments.
 
     Raises
     ------

@@ -277,6 +277,7 @@ class Schedule:
         }
 
     def to_json(self, indent=2):
+        """The schedule as JSON text (see :meth:`to_dict`)."""
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod

@@ -89,6 +89,7 @@ class LocalSolution:
     lam_x: np.ndarray = field(default=None, repr=False)
 
     def to_dict(self):
+        """JSON-ready statistics of this run."""
         return {"axes": list(self.axes), "angles_deg": np.degrees(self.angles).tolist(),
                 "dwells_s": self.dwells.tolist(), "objective": float(self.objective),
                 "terms": {k: float(v) for k, v in self.terms.items()}, "ipopt_status": self.status,
@@ -280,6 +281,7 @@ class FamilyNLP:
         return out
 
     def x_of(self, angles, dwells):
+        """Decision vector of the programme for angles [rad] and dwells [s]."""
         return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
 
     # -- solving ---------------------------------------------------------------------

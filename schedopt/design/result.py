@@ -78,6 +78,7 @@ class DesignResult:
         })
 
     def to_json(self, indent=2):
+        """The result as JSON text (see :meth:`to_dict`)."""
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
     def save(self, directory):

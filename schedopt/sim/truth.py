@@ -240,6 +240,10 @@ def rotation_vector_increments(problem, schedule, times):
 
     Parameters
     ----------
+    problem : Problem
+        Site (Earth rate) and initial attitude.
+    schedule : Schedule
+        The IMU motion.
     times : array_like, shape (K + 1,)
         Fine-alignment times [s].
 

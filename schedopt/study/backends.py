@@ -28,6 +28,7 @@ class SerialBackend:
     workers = 1
 
     def map_unordered(self, fn, tasks):
+        """Yield ``fn(task)`` for every task, in completion order."""
         for task in tasks:
             try:
                 yield task, fn(task), None
@@ -35,6 +36,7 @@ class SerialBackend:
                 yield task, None, e
 
     def close(self, abort=False):
+        """Release the backend; ``abort`` drops work not yet started."""
         pass
 
 
@@ -122,6 +124,7 @@ class ProcessBackend:
                                          initializer=_worker_init, initargs=(os.getpid(),))
 
     def map_unordered(self, fn, tasks):
+        """Yield ``fn(task)`` for every task, in completion order."""
         with _worker_env():  # spawned workers (no fork server) start here
             futures = {self._pool.submit(fn, t): t for t in tasks}
         try:
@@ -188,6 +191,7 @@ class DaskBackend:
         self.workers = len(self.client.scheduler_info().get("workers", {}))
 
     def map_unordered(self, fn, tasks):
+        """Yield ``fn(task)`` for every task, in completion order."""
         tag = uuid.uuid4().hex[:8]
         futures = {}
         for t in tasks:
@@ -206,6 +210,7 @@ class DaskBackend:
                 self.client.cancel([f for f, _ in futures.values()])
 
     def close(self, abort=False):
+        """Release the backend; ``abort`` drops work not yet started."""
         if self._own:
             self.client.close()
 

@@ -110,6 +110,7 @@ class Journal:
         os.fsync(self._file.fileno())
 
     def close(self):
+        """Flush and close the journal file."""
         if self._file is not None:
             self._file.close()
             self._file = None

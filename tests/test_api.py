@@ -1,0 +1,58 @@
+"""Meta-tests of the public API: documented, and strict about unknown options."""
+
+import importlib
+import inspect
+import pkgutil
+
+import pytest
+
+import schedopt
+
+
+def _public_callables():
+    for m in pkgutil.walk_packages(schedopt.__path__, "schedopt."):
+        parts = m.name.split(".")[1:]
+        if any(p.startswith("_") for p in parts) or parts[0] == "cli":
+            continue
+        mod = importlib.import_module(m.name)
+        for name, obj in vars(mod).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            if inspect.isfunction(obj):
+                yield f"{m.name}.{name}", obj
+            elif inspect.isclass(obj):
+                for k, v in vars(obj).items():
+                    if inspect.isfunction(v) and not k.startswith("_"):
+                        yield f"{m.name}.{name}.{k}", v
+
+
+PUBLIC = sorted(_public_callables(), key=lambda kv: kv[0])
+
+
+def test_there_is_a_public_api():
+    assert len(PUBLIC) > 100
+
+
+@pytest.mark.parametrize("name,func", PUBLIC, ids=[n for n, _ in PUBLIC])
+def test_public_callable_is_documented(name, func):
+    doc = inspect.getdoc(func)
+    assert doc, f"{name} has no docstring"
+    if "Parameters" in doc:
+        params = [p for p in inspect.signature(func).parameters
+                  if p not in ("self", "cls") and not p.startswith("_")]
+        missing = [p for p in params if p not in doc]
+        assert not missing, f"{name}: parameters {missing} are not documented"
+
+
+def test_unknown_simulation_options_are_rejected(paper_problem):
+    from schedopt.problem import reference_schedule
+    from schedopt.sim import simulate
+    from schedopt.spec import SpecError
+    with pytest.raises((SpecError, TypeError)):
+        simulate(paper_problem, reference_schedule(paper_problem), runs=2, bogus_option=1)
+
+
+def test_unknown_design_keywords_are_rejected(paper_problem):
+    from schedopt.design import design
+    with pytest.raises(TypeError):
+        design(paper_problem, bogus_option=1)
