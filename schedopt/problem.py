@@ -59,15 +59,16 @@ SCHEMA = {
     "problem": {"name": ("str", None, "a string"), "description": ("str", None, "a string")},
     "site": {"latitude_deg": ("num", units.DEG, "a number with |value| < 90"),
              "height_m": ("num", 1.0, _NUM)},
-    "imu": {"sample_rate_hz": ("num", 1.0, "a number > 0")},
+    "imu": {"sample_rate_hz": ("num", 1.0, "a number > 0 and <= 10000")},
     "imu.gyro": _sensor_schema(("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
                                ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC)),
     "imu.accel": _sensor_schema(("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
                                 ("bias_instability_ug", units.UG), ("quantization_mps", 1.0)),
     "attitude": {"pitch_deg": ("num", units.DEG, "a number with |value| < 90"),
                  "roll_deg": ("num", units.DEG, _NUM), "heading_deg": ("num", units.DEG, _NUM)},
-    "alignment": {"coarse_s": ("num", 1.0, "a number > 0"), "fine_s": ("num", 1.0, "a number > 0")},
-    "filter": {"measurement_rate_hz": ("num", 1.0, "a number > 0"),
+    "alignment": {"coarse_s": ("num", 1.0, "a number > 0 and <= 86400"),
+                  "fine_s": ("num", 1.0, "a number > 0 and <= 86400")},
+    "filter": {"measurement_rate_hz": ("num", 1.0, "a number > 0 and <= 1000"),
                "velocity_noise_mps": ("num", 1.0, "a number > 0"),
                "initial_velocity_sigma_mps": ("num", 1.0, "a number > 0"),
                "initial_level_sigma_arcsec": ("num", units.ARCSEC, "a number > 0"),
@@ -280,7 +281,7 @@ def _build(t, src):
                           mechanism=mechanism, family=family, objective=objective, solver=solver,
                           reference=reference, description=meta.get("description", ""), source=str(src))
     except SpecError as e:
-        allowed = f"{list(mechanism.axes)}"
+        allowed = "<= imu.sample_rate_hz" if e.key.startswith("filter.") else f"{list(mechanism.axes)}"
         raise ProblemError(src, e.key, e.message, allowed) from None
     if reference is not None:
         sched = reference_schedule(problem)
@@ -288,7 +289,9 @@ def _build(t, src):
     return problem
 
 
-def _check_fits(src, key, schedule, problem):
+def _check_fits(src, key, schedule, problem, check_angles=True):
+    """The schedule is the fine alignment: it must fit in it (and, for the problem's own
+    reference plan, keep the family's angle bounds)."""
     fine = problem.alignment.fine_time
     if schedule.total > fine * (1 + 1e-9) + 1e-9:
         raise ProblemError(
@@ -296,7 +299,7 @@ def _check_fits(src, key, schedule, problem):
             f"the schedule needs {schedule.total:.6g} s (dwells {schedule.dwells.sum():.6g} s + rotations "
             f"{schedule.rotation_time:.6g} s) but the fine alignment lasts {fine:.6g} s",
             "dwells plus rotation times <= alignment.fine_s")
-    for k, p in enumerate(schedule.positions):
+    for k, p in enumerate(schedule.positions if check_angles else ()):
         if not problem.family.angle_min - 1e-12 <= p.angle <= problem.family.angle_max + 1e-12:
             raise ProblemError(src, key.split(".")[0] + ".angles_deg",
                                f"angle {p.angle / units.DEG:g} deg of position {k + 1} is outside the bounds",
@@ -373,7 +376,13 @@ def load_schedule_file(problem, path, ideal_rotations=False):
         sched = Schedule.load(path, problem.mechanism.replace(ideal=True) if ideal_rotations else None,
                               default_mechanism=problem.mechanism)
     except SpecError as e:
-        raise ProblemError(str(path), e.key, e.message) from None
+        key = e.key
+        prefix = f"{path}: "
+        if key.startswith(prefix):
+            key = key[len(prefix):]
+        elif key == str(path):
+            key = "(file)"
+        raise ProblemError(str(path), key, e.message) from None
     for k, p in enumerate(sched.positions):
         if p.axis not in problem.mechanism.axes:
             raise ProblemError(str(path), f"positions[{k}].axis",
@@ -410,7 +419,9 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
     mech = problem.mechanism.replace(ideal=True) if ideal_rotations else problem.mechanism
     try:
         if schedule_path is not None:
-            return load_schedule_file(problem, schedule_path, ideal_rotations)
+            sched = load_schedule_file(problem, schedule_path, ideal_rotations)
+            _check_fits(str(schedule_path), "dwell_s", sched, problem, check_angles=False)
+            return sched
         if angles_deg is not None or dwells_s is not None:
             if angles_deg is None or dwells_s is None:
                 raise ProblemError(source, "--angles/--dwells", "give both", "comma-separated lists of equal length")
@@ -424,7 +435,9 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
             ax = list(axes) if axes else [mech.axes[0]] * len(angles_deg)
             if len(ax) != len(angles_deg):
                 raise ProblemError(source, "--axes", f"{len(ax)} axes for {len(angles_deg)} angles", "one axis per angle")
-            return Schedule.from_angles([a * units.DEG for a in angles_deg], dwells_s, mech, ax)
+            sched = Schedule.from_angles([a * units.DEG for a in angles_deg], dwells_s, mech, ax)
+            _check_fits(source, "--dwells", sched, problem, check_angles=False)
+            return sched
     except SpecError as e:
         raise ProblemError(source, e.key, e.message) from None
     sched = reference_schedule(problem, ideal=True if ideal_rotations else None)

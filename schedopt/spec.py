@@ -16,6 +16,8 @@ from .rotation import mat_from_euler
 GIMBAL_AXES = ("z", "x", "y")
 #: Objectives the designer knows.
 OBJECTIVES = ("drift", "observability", "heading", "weighted")
+#: Longest coarse or fine alignment accepted [s].
+MAX_ALIGNMENT_TIME = 86400.0
 #: Error-state models.
 STATE_MODELS = ("basic", "scale_factor")
 
@@ -177,6 +179,8 @@ class Imu(_Frozen):
 
     def __post_init__(self):
         _positive("sample_rate", self.sample_rate)
+        if self.sample_rate > 10000.0:
+            raise SpecError("sample_rate", "must be <= 10000 Hz")
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,6 +247,12 @@ class Alignment(_Frozen):
         _positive("coarse_time", self.coarse_time)
         _positive("fine_time", self.fine_time)
         _positive("measurement_rate", self.measurement_rate)
+        # An alignment is minutes to hours; a day bounds the memory of every time history.
+        for n in ("coarse_time", "fine_time"):
+            if getattr(self, n) > MAX_ALIGNMENT_TIME:
+                raise SpecError(n, f"must be <= {MAX_ALIGNMENT_TIME:g} s (one day)")
+        if self.measurement_rate > 1000.0:
+            raise SpecError("measurement_rate", "must be <= 1000 Hz")
         _positive("velocity_noise", self.velocity_noise)
         _positive("initial_velocity_sigma", self.initial_velocity_sigma)
         _positive("initial_level_sigma", self.initial_level_sigma)
@@ -485,6 +495,10 @@ class Problem(_Frozen):
     source: str = ""
 
     def __post_init__(self):
+        if self.alignment.measurement_rate > self.imu.sample_rate:
+            raise SpecError("filter.measurement_rate_hz",
+                            f"the filter cannot update faster than the IMU samples "
+                            f"(imu.sample_rate_hz = {self.imu.sample_rate:g})")
         for a in self.family.axes:
             if a not in self.mechanism.axes:
                 raise SpecError("family.axes", f"axis {a!r} is not on the mechanism (mechanism.axes = {list(self.mechanism.axes)})")

@@ -240,3 +240,28 @@ def test_schedule_file_keeps_its_own_mechanism(paper_problem, tmp_path):
     g.write_text(json.dumps(d))
     with pytest.raises(ProblemError, match=r"real.json: positions\[1\].axis"):
         load_schedule_file(paper_problem, g)
+
+
+def test_command_line_schedule_must_fit_the_fine_alignment(paper_problem, tmp_path):
+    # 1e9 s of dwell is not a 240 s fine alignment: refused before any computation.
+    with pytest.raises(ProblemError, match=r"command line: --dwells: the schedule needs 1e\+09 s"):
+        schedule_from_args(paper_problem, angles_deg=[0, 90], dwells_s=[1e9, 1])
+    # Angles outside the design family's bounds may still be evaluated.
+    s = schedule_from_args(paper_problem, angles_deg=[0, 450], dwells_s=[100, 100], ideal_rotations=True)
+    assert s.total == 200.0
+    long = schedule_from_args(make_problem(fine=1000.0), angles_deg=[0, 180], dwells_s=[400, 400])
+    f = tmp_path / "long.json"
+    long.save(f)
+    with pytest.raises(ProblemError, match=r"long.json: dwell_s: the schedule needs 807 s"):
+        schedule_from_args(paper_problem, schedule_path=str(f))
+    with pytest.raises(ProblemError, match=r"nope.json: \(file\): cannot read"):
+        schedule_from_args(paper_problem, schedule_path=str(tmp_path / "nope.json"))
+
+
+@pytest.mark.parametrize("text,key", [
+    (BASE + "[alignment]\nfine_s = 1e6\n", "alignment.fine_s"),
+    (BASE + "[imu]\nsample_rate_hz = 1e6\n", "imu.sample_rate_hz"),
+    (BASE + "[imu]\nsample_rate_hz = 10\n[filter]\nmeasurement_rate_hz = 20\n", "filter.measurement_rate_hz"),
+])
+def test_sizes_beyond_an_alignment_are_refused(text, key):
+    _raises(text, key)

@@ -1,8 +1,8 @@
 """``schedopt design``: the optimal schedule of a problem, with how sure the designer is."""
 
 from .. import units
-from ..problem import load_problem
-from ..spec import OBJECTIVES
+from ..problem import ProblemError, load_problem
+from ..spec import OBJECTIVES, SpecError
 from ._common import add_json_arg, add_problem_arg, print_json
 
 
@@ -65,6 +65,17 @@ def run(args):
     from ..design import design, design_pareto
 
     problem = load_problem(args.problem)
+    try:
+        return _run(args, problem, design, design_pareto)
+    except SpecError as e:
+        # Options given on the command line are reported under their flag names.
+        flag = {"positions": "--positions", "starts": "--starts", "seed": "--seed"}.get(e.key)
+        if flag is None:
+            raise
+        raise ProblemError("command line", flag, e.message) from None
+
+
+def _run(args, problem, design, design_pareto):
     if args.pareto is not None:
         front = design_pareto(problem, args.pareto, positions=args.positions, ideal_rotations=args.ideal_rotations,
                               starts=args.starts, seed=args.seed)
