@@ -337,6 +337,17 @@ def load_problem(path):
     ProblemError
         With the file, the key and what is allowed.
     """
+    return parse_problem(read_toml(path), str(path))
+
+
+def read_toml(path):
+    """Read a TOML file (problem or study) into a dict.
+
+    Raises
+    ------
+    ProblemError
+        Unreadable file, not UTF-8, or not valid TOML, naming the file.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -344,7 +355,10 @@ def load_problem(path):
         raise ProblemError(str(path), "(file)", f"cannot read ({e.strerror})") from None
     except UnicodeDecodeError:
         raise ProblemError(str(path), "(file)", "not UTF-8 text") from None
-    return loads_problem(text, str(path))
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ProblemError(str(path), "(syntax)", f"not valid TOML: {e}") from None
 
 
 def reference_schedule(problem, ideal=None):

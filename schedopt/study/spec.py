@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..problem import SCHEMA, ProblemError, parse_problem
+from ..problem import SCHEMA, ProblemError, parse_problem, read_toml
 
 #: Sweep key that selects a named ``[grades.<name>]`` table of imu.* values.
 GRADE_AXIS = "imu.grade"
@@ -586,15 +586,4 @@ def load_study(path):
     ProblemError
         With the study file, the key and what is allowed.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ProblemError(str(path), "(file)", f"cannot read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise ProblemError(str(path), "(file)", "not UTF-8 text") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ProblemError(str(path), "(syntax)", f"not valid TOML: {e}") from None
-    return parse_study(data, str(path))
+    return parse_study(read_toml(path), str(Path(path)))
