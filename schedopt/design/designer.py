@@ -14,7 +14,7 @@ from .. import units
 from ..schedule import Schedule, mat_bs_from_gimbal
 from ..spec import Objective, SpecError
 from . import convex
-from .nlp import FamilyNLP
+from .nlp import SCREEN_ITER, FamilyNLP
 from .result import DesignResult
 
 #: Largest constraint violation of an accepted local solution [-] (scaled rows).
@@ -623,7 +623,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
         solver.update(extra)
         solver["ipopt_runs"] = len(runs)
         solver["iterations"] = int(sum(max(r.iterations, 0) for r in runs))
-        solver["ipopt_statuses"] = dict(Counter(r.status for r in runs))
+        solver["ipopt_statuses"] = _status_counts(runs)
         solver["runs"] = [r.to_dict() for r in runs]
         solver["wall_s"] = time.perf_counter() - t0
         solver["rejected_schedule"] = schedule.to_dict()
@@ -652,7 +652,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     solver["certificate"] = message if status == "optimal" else None
     solver["ipopt_runs"] = len(runs)
     solver["iterations"] = int(sum(max(r.iterations, 0) for r in runs))
-    solver["ipopt_statuses"] = dict(Counter(r.status for r in runs))
+    solver["ipopt_statuses"] = _status_counts(runs)
     solver["runs"] = [r.to_dict() for r in runs]
     solver["wall_s"] = time.perf_counter() - t0
     return DesignResult(status, message, schedule, mets, objective, solver, prob)
@@ -748,12 +748,18 @@ def _status(prob, weights, terms, best, good, runs):
     return "locally_optimal", f"{local}; no global certificate exists for the {obj.kind} objective"
 
 
+def _status_counts(runs):
+    """IPOPT return statuses counted, screening runs (capped on purpose) apart."""
+    return dict(Counter(f"{r.status} (screening, at most {SCREEN_ITER} iterations)"
+                        if r.origin.endswith(":screen") else r.status for r in runs))
+
+
 def _finish_unsolved(prob, runs, solver, weights, t0):
     statuses = Counter(r.status for r in runs)
     solver = dict(solver)
     solver["ipopt_runs"] = len(runs)
     solver["iterations"] = int(sum(max(r.iterations, 0) for r in runs))
-    solver["ipopt_statuses"] = dict(statuses)
+    solver["ipopt_statuses"] = _status_counts(runs)
     solver["runs"] = [r.to_dict() for r in runs]
     least = min((r.violation for r in runs if np.isfinite(r.violation)), default=float("nan"))
     text = ", ".join(f"{k} x{v}" for k, v in statuses.items())
