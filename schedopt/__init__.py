@@ -32,7 +32,9 @@ Error states (order)
     ``[dV_E, dV_N, dV_U, phi_E, phi_N, phi_U, eps_x, eps_y, eps_z,
     nabla_x, nabla_y, nabla_z]``; drifts ``eps`` and biases ``nabla`` resolved
     in the IMU frame ``s``. Extended models append gyro then accelerometer
-    scale-factor errors ``[kg_x, kg_y, kg_z, ka_x, ka_y, ka_z]``.
+    scale-factor errors ``[kg_x, kg_y, kg_z, ka_x, ka_y, ka_z]``; the
+    ``misalignment`` model then appends the gyro and accelerometer misalignments
+    ``[mg_xy, mg_xz, mg_yx, mg_yz, mg_zx, mg_zy, ma_xy, ..., ma_zy]`` [rad].
 Units
     SI and radians everywhere inside the code. Engineering units (deg, deg/h,
     ug, ...) appear only in problem files, the CLI, reports and JSON output;

@@ -271,7 +271,7 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     problem : Problem
     schedule : Schedule
     states : str, optional
-        ``"basic"`` or ``"scale_factor"`` (default: the problem's).
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     rotation_step : float
         Largest sub-step inside rotations [s].
     p0 : ndarray (n, n), optional

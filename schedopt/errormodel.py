@@ -8,14 +8,19 @@ States (package convention)::
 
     basic:         dV_E dV_N dV_U | phi_E phi_N phi_U | eps_x eps_y eps_z | nab_x nab_y nab_z
     scale_factor:  basic + kg_x kg_y kg_z | ka_x ka_y ka_z
+    misalignment:  scale_factor + mg_xy mg_xz mg_yx mg_yz mg_zx mg_zy
+                                + ma_xy ma_xz ma_yx ma_yz ma_zx ma_zy
 
-with drifts, biases and scale factors in the IMU frame ``s``. On the static base
+with drifts, biases, scale factors and misalignments in the IMU frame ``s``. The
+misalignment element ``m_ij`` (``i != j``) couples the rate or force along axis ``j``
+into the output of axis ``i`` (the off-diagonal of :attr:`schedopt.spec.Sensor.misalignment_matrix`,
+``dM_g``, ``dM_a``). On the static base
 (velocity zero, navigation rate ``w_in^n = w_ie^n``):
 
-* ``phi' = -[w_ie x] phi + dw_in - C_s^n (eps + diag(w_is^s) kg) - C_s^n w_g``
+* ``phi' = -[w_ie x] phi + dw_in - C_s^n (eps + diag(w_is^s) kg + dM_g w_is^s) - C_s^n w_g``
   with ``dw_in = [-dV_N / (R_M + h), dV_E / (R_N + h), dV_E tan L / (R_N + h)]``;
-* ``dV'  = [f^n x] phi - [2 w_ie x] dV + C_s^n (nab + diag(f^s) ka) + C_s^n w_a``;
-* biases and scale factors are random constants.
+* ``dV'  = [f^n x] phi - [2 w_ie x] dV + C_s^n (nab + diag(f^s) ka + dM_a f^s) + C_s^n w_a``;
+* biases, scale factors and misalignments are random constants.
 
 ``w_g`` and ``w_a`` are white with root PSD ARW [rad/sqrt(s)] and VRW [m/s/sqrt(s)].
 The measurement is the velocity, ``z = H x + v``, ``H = [I3 0 ...]``.
@@ -25,18 +30,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import earth
+from . import earth, units
 from ._xp import NP, skew
 
 BASIC_STATES = ("dV_E", "dV_N", "dV_U", "phi_E", "phi_N", "phi_U",
                 "eps_x", "eps_y", "eps_z", "nabla_x", "nabla_y", "nabla_z")
 SCALE_FACTOR_STATES = ("kg_x", "kg_y", "kg_z", "ka_x", "ka_y", "ka_z")
+#: Off-diagonal misalignment elements ``(i, j)``, in the order of
+#: :attr:`schedopt.spec.Sensor.misalignment`.
+MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+_AXES = "xyz"
+MISALIGNMENT_STATES = tuple(f"{k}_{_AXES[i]}{_AXES[j]}" for k in ("mg", "ma") for i, j in MISALIGNMENT_PAIRS)
+#: State names of every model of :data:`schedopt.spec.STATE_MODELS`.
+MODEL_STATES = {"basic": BASIC_STATES,
+                "scale_factor": BASIC_STATES + SCALE_FACTOR_STATES,
+                "misalignment": BASIC_STATES + SCALE_FACTOR_STATES + MISALIGNMENT_STATES}
 IDX_VEL = slice(0, 3)
 IDX_PHI = slice(3, 6)
 IDX_EPS = slice(6, 9)
 IDX_NABLA = slice(9, 12)
 IDX_KG = slice(12, 15)
 IDX_KA = slice(15, 18)
+IDX_MG = slice(18, 24)
+IDX_MA = slice(24, 30)
 
 
 @dataclass(frozen=True)
@@ -74,16 +90,26 @@ class ModelConstants:
 
     @property
     def extended(self):
+        """True if the model carries scale-factor states (and possibly more)."""
         return len(self.states) > 12
+
+    @property
+    def misalignment(self):
+        """True if the model carries the 12 misalignment states."""
+        return len(self.states) > 18
 
 
 def constants(problem, states=None):
-    """:class:`ModelConstants` of a problem (``states``: ``"basic"`` or ``"scale_factor"``,
-    default the problem's ``alignment.states``)."""
+    """:class:`ModelConstants` of a problem (``states``: one of :data:`MODEL_STATES`,
+    ``"basic"``, ``"scale_factor"`` or ``"misalignment"``; default the problem's
+    ``alignment.states``)."""
     kind = states or problem.alignment.states
+    if kind not in MODEL_STATES:
+        from .spec import SpecError
+        raise SpecError("filter.states", f"{kind!r} is not one of {list(MODEL_STATES)}")
     lat, h = problem.site.latitude, problem.site.height
     rm, rn = earth.principal_radii(lat)
-    names = BASIC_STATES + (SCALE_FACTOR_STATES if kind == "scale_factor" else ())
+    names = MODEL_STATES[kind]
     return ModelConstants(rate_ie_n=earth.rate_n(lat), force_n=-earth.gravity_n(lat, h),
                           r_m=float(rm + h), r_n=float(rn + h), tan_lat=float(np.tan(lat)),
                           arw=problem.imu.gyro.noise, vrw=problem.imu.accel.noise, states=names)
@@ -99,7 +125,7 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
         ``C_s^n``; NumPy input may carry batch dimensions.
     rate_bs_s : 3-sequence
         Rotation rate of s relative to b, in s [rad/s] (enters the gyro scale
-        factor); entries may be arrays matching the batch.
+        factor and misalignment); entries may be arrays matching the batch.
     xp : namespace
         :data:`schedopt._xp.NP` or the CasADi namespace.
     """
@@ -124,6 +150,22 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
     rows[2] += [z3, z3]
     rows[3] += [z3, z3]
     rows += [[z3] * 6, [z3] * 6]
+    if not c.misalignment:
+        return xp.block(rows)
+    # Column of m_ij: C_s^n e_i times the j-th input component, i.e. C_s^n S with S (3, 6)
+    # holding the input component at row i.
+    f_is = [xp.entry(f_s, i, 0) for i in range(3)]
+
+    def spread(v):
+        return xp.matrix([[v[j] if r == i else 0.0 for i, j in MISALIGNMENT_PAIRS] for r in range(3)])
+
+    z6 = xp.zeros(3, 6)
+    rows[0] += [z6, mat_ns @ spread(f_is)]
+    rows[1] += [-(mat_ns @ spread(w_is)), z6]
+    for r in rows[2:]:
+        r += [z6, z6]
+    z63 = xp.zeros(6, 3)
+    rows += [[z63] * 6 + [xp.zeros(6, 6)] * 2] * 2
     return xp.block(rows)
 
 
@@ -145,7 +187,13 @@ def measurement_matrix(c):
 
 
 def initial_covariance(problem, c=None):
-    """Initial filter covariance ``P0`` (n, n) after coarse alignment (SI^2)."""
+    """Initial filter covariance ``P0`` (n, n) after coarse alignment (SI^2).
+
+    Diagonal: the coarse-alignment velocity and attitude sigmas, the bias
+    sigmas (constant and instability combined), then the problem's scale-factor
+    1-sigma (floored at 1 ppm) and misalignment 1-sigma (floored at 0.1 arcsec), so
+    that every state has a positive prior variance.
+    """
     c = c or constants(problem)
     al = problem.alignment
     g, a = problem.imu.gyro, problem.imu.accel
@@ -157,6 +205,10 @@ def initial_covariance(problem, c=None):
         # A state of zero prior variance can never be corrected; 1 ppm floors keep the
         # covariance positive definite when the problem declares no scale-factor error.
         d = np.concatenate([d, np.maximum(g.scale_factor, 1e-6), np.maximum(a.scale_factor, 1e-6)])
+    if c.misalignment:
+        # Same reason: a 0.1 arcsec floor on the misalignment states.
+        floor = 0.1 * units.ARCSEC
+        d = np.concatenate([d, np.maximum(g.misalignment, floor), np.maximum(a.misalignment, floor)])
     return np.diag(d**2)
 
 

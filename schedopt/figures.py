@@ -17,7 +17,7 @@ from ._io import atomic_write_bytes
 
 #: Colour of each state group, by name prefix.
 _GROUP_COLOURS = {"dV": "tab:blue", "phi": "tab:red", "eps": "tab:green", "nabla": "tab:orange",
-                  "kg": "tab:purple", "ka": "tab:brown"}
+                  "kg": "tab:purple", "ka": "tab:brown", "mg": "tab:pink", "ma": "tab:olive"}
 
 
 def _new_figure(figsize):
@@ -41,8 +41,8 @@ def _label(name):
     """State name as mathtext, e.g. ``nabla_x`` -> ``$\\nabla_x$``."""
     head, _, tail = name.partition("_")
     sym = {"dV": r"\delta V", "phi": r"\phi", "eps": r"\varepsilon", "nabla": r"\nabla",
-           "kg": r"k_g", "ka": r"k_a"}.get(head, head)
-    if head in ("kg", "ka"):
+           "kg": r"k_g", "ka": r"k_a", "mg": r"m_g", "ma": r"m_a"}.get(head, head)
+    if head in ("kg", "ka", "mg", "ma"):
         return f"${sym[0]}_{{{sym[2]}{tail}}}$"
     return f"${sym}_{{{tail}}}$" if tail else f"${sym}$"
 

@@ -23,7 +23,7 @@ def evaluate(problem, schedule, states=None):
     problem : Problem
     schedule : Schedule
     states : str, optional
-        ``"basic"`` or ``"scale_factor"`` (default: the problem's ``filter.states``).
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's ``filter.states``).
 
     Returns
     -------
@@ -87,6 +87,8 @@ STATE_UNITS = {
     "nabla": (units.UG, "ug"),
     "kg": (units.PPM, "ppm"),
     "ka": (units.PPM, "ppm"),
+    "mg": (units.ARCSEC, "arcsec"),
+    "ma": (units.ARCSEC, "arcsec"),
 }
 
 

@@ -237,7 +237,7 @@ def segments(problem, schedule, states=None, rotations="segment", rotation_step=
     problem : Problem
     schedule : Schedule
     states : str, optional
-        ``"basic"`` or ``"scale_factor"``.
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"``.
     rotations : str
         ``"segment"`` (rotations are segments too, ``F`` at mid-rotation) or
         ``"transition"`` (rotations only propagate).
@@ -393,7 +393,7 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
     problem : Problem
     schedule : Schedule
     states : str, optional
-        ``"basic"`` (12 states) or ``"scale_factor"`` (18), default the problem's.
+        ``"basic"`` (12 states), ``"scale_factor"`` (18) or ``"misalignment"`` (30), default the problem's.
     rotations : str
         ``"segment"`` or ``"transition"`` (see the module docstring).
     fisher : bool

@@ -19,7 +19,7 @@ OBJECTIVES = ("drift", "observability", "heading", "weighted")
 #: Longest coarse or fine alignment accepted [s].
 MAX_ALIGNMENT_TIME = 86400.0
 #: Error-state models.
-STATE_MODELS = ("basic", "scale_factor")
+STATE_MODELS = ("basic", "scale_factor", "misalignment")
 
 
 class SpecError(ValueError):

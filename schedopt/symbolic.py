@@ -595,7 +595,7 @@ class RiccatiModel:
     ----------
     problem : Problem
     states : str, optional
-        ``"basic"`` or ``"scale_factor"`` (default: the problem's).
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     h_max : float, optional
         Longest step [s] (default: the fine-alignment time).
 
@@ -794,7 +794,7 @@ def riccati(ss, problem, states=None, doublings=DOUBLINGS, cruise_substeps=CRUIS
     ss : SymbolicSchedule
     problem : Problem
     states : str, optional
-        ``"basic"`` or ``"scale_factor"`` (default: the problem's).
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     doublings : int
         ``K = 2^doublings + 1`` steps per dwell.
     cruise_substeps : int

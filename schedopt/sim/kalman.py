@@ -159,7 +159,7 @@ class NominalFilter:
     schedule : Schedule
     plan : MeasurementPlan
     states : str, optional
-        ``"basic"`` or ``"scale_factor"`` (default the problem's).
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
 
     Attributes
     ----------

@@ -111,7 +111,9 @@ class SimulationResult:
         [rad], ``errors`` (runs, K, 3) [rad].
     truth : dict
         Drawn constants per run (SI, IMU frame): ``gyro_bias``, ``accel_bias``,
-        ``gyro_scale``, ``accel_scale`` (runs, 3).
+        ``gyro_scale``, ``accel_scale`` (runs, 3), ``gyro_misalignment``,
+        ``accel_misalignment`` (runs, 6) [rad] in the order of
+        :data:`schedopt.errormodel.MISALIGNMENT_PAIRS`.
     estimates : dict
         Final filter estimates per run, same keys and units as ``truth``.
     covariance : ndarray (n, n)
@@ -276,6 +278,22 @@ def _start(ctx, errs, src, runs):
     return np.ascontiguousarray(quat_from_mat(c_ns).T), v, th[:, -1].copy(), dv[:, -1].copy()
 
 
+_OFF_ROW, _OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
+
+
+def _sensor_inverse(scale, mis):
+    """``(I + dK + dM)^-1`` (R, 3, 3) from scale factors (3, R) and misalignments (6, R)."""
+    m = np.zeros((scale.shape[1], 3, 3))
+    m[:, [0, 1, 2], [0, 1, 2]] = 1.0 + scale.T
+    m[:, _OFF_ROW, _OFF_COL] = mis.T
+    return np.linalg.inv(m)
+
+
+def _unapply(inv, x):
+    """``inv_r @ x[:, k, r]`` for every sample k and run r; x (3, n, R)."""
+    return np.einsum("rij,jnr->inr", inv, x)
+
+
 def _run_chunk(ctx, first, last, record=False, tick=None):
     problem, opts = ctx.problem, ctx.opts
     tl = ctx.ideal.timeline
@@ -294,10 +312,15 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
 
     q, v, prev_th, prev_dv = _start(ctx, errs, src, runs)
     ext = ctx.n_states > 12
+    mis = ctx.n_states > 18
     eps_hat = np.zeros((3, runs))
     nab_hat = np.zeros((3, runs))
     kg_hat = np.zeros((3, runs))
     ka_hat = np.zeros((3, runs))
+    mg_hat = np.zeros((6, runs))
+    ma_hat = np.zeros((6, runs))
+    true_mg = errs.gyro_matrix[_OFF_ROW, _OFF_COL]        # (6, R)
+    true_ma = errs.accel_matrix[_OFF_ROW, _OFF_COL]
     filt = ctx.filt if ctx.filt is not None else kalman.PerRunFilter(problem, ctx.schedule, plan, runs)
     rate_n, grav_n = problem.site.rate_n, problem.site.gravity_n
     seg = opts["segment"]
@@ -309,6 +332,8 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         parts = [v, phi, errs.gyro_bias + gm[:3] - eps_hat, errs.accel_bias + gm[3:] - nab_hat]
         if ext:
             parts += [errs.gyro_scale - kg_hat, errs.accel_scale - ka_hat]
+        if mis:
+            parts += [true_mg - mg_hat, true_ma - ma_hat]
         return np.concatenate(parts)
 
     hist_err, hist_nees, hist_att = [], [], []
@@ -329,13 +354,20 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             gain = filt.gain(j, c_nb_hat)
         else:
             gain = filt.gain(j)
+        if mis:
+            # The output is (I + dK + dM) x + b: undo the estimated sensor matrix exactly.
+            gyro_inv = _sensor_inverse(kg_hat, mg_hat)
+            accel_inv = _sensor_inverse(ka_hat, ma_hat)
         k = k0
         while k < k1:
             n = min(seg, k1 - k)
             th, dv = src.next(n)
             thc = th - eps_hat[:, None, :] * dt
             dvc = dv - nab_hat[:, None, :] * dt
-            if ext:
+            if mis:
+                thc = _unapply(gyro_inv, thc)
+                dvc = _unapply(accel_inv, dvc)
+            elif ext:
                 thc = thc / (1.0 + kg_hat[:, None, :])
                 dvc = dvc / (1.0 + ka_hat[:, None, :])
             frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
@@ -355,6 +387,9 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             if ext:
                 kg_hat = kg_hat + dx[12:15]
                 ka_hat = ka_hat + dx[15:18]
+            if mis:
+                mg_hat = mg_hat + dx[18:24]
+                ma_hat = ma_hat + dx[24:30]
         if record:
             observe(j, k1)
         if tick is not None:
@@ -370,9 +405,11 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         "errors": _euler_errors(ctx, q, k_end),
         "nees": nees_all, "nees_attitude": nees_att,
         "truth": {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
-                  "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T},
+                  "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T,
+                  "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T},
         "estimates": {"gyro_bias": eps_hat.T, "accel_bias": nab_hat.T,
-                      "gyro_scale": kg_hat.T, "accel_scale": ka_hat.T},
+                      "gyro_scale": kg_hat.T, "accel_scale": ka_hat.T,
+                      "gyro_misalignment": mg_hat.T, "accel_misalignment": ma_hat.T},
     }
     if filt.per_run:
         out["sigma_sq"] = _attitude_sigma(ctx, p_end) ** 2                      # (R, 3)
