@@ -127,7 +127,7 @@ def _squarings(h):
     return max(0, int(np.ceil(np.log2(max(h, 1e-300) * 16.0))))
 
 
-def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP):
+def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, update=None):
     """Discretise a schedule into measurement intervals.
 
     Parameters
@@ -137,26 +137,38 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP):
     mat_nb : ndarray (3, 3)
         Attitude ``C_b^n``.
     dt : float
-        Measurement interval [s].
+        Measurement interval [s]: intervals end at ``dt, 2 dt, ...`` and at the end of
+        the schedule. Ignored when ``times`` is given.
     rotation_step : float
         Largest sub-step inside rotations [s].
+    times : array_like (K,), optional
+        Explicit increasing interval end times [s] (e.g. measurements on the IMU
+        sample grid); past the schedule's end the last position holds.
+    update : array_like (K,) of bool, optional
+        Whether each explicit interval ends with a measurement (default all).
 
     Returns
     -------
     Intervals
     """
-    total = schedule.total
     n = c.n_states
-    n_meas = int(np.floor(total / dt + 1e-9))
-    times = dt * np.arange(1, n_meas + 1)
-    if total - (times[-1] if n_meas else 0.0) > 1e-9:
-        times = np.append(times, total)
-    update = np.abs(times / dt - np.round(times / dt)) < 1e-9
+    if times is None:
+        total = schedule.total
+        n_meas = int(np.floor(total / dt + 1e-9))
+        times = dt * np.arange(1, n_meas + 1)
+        if total - (times[-1] if n_meas else 0.0) > 1e-9:
+            times = np.append(times, total)
+        update = np.abs(times / dt - np.round(times / dt)) < 1e-9
+    else:
+        times = np.asarray(times, dtype=float)
+        update = np.ones(len(times), dtype=bool) if update is None else np.asarray(update, dtype=bool)
+        total = float(times[-1])
     segs = [s for s in schedule.segments() if s[3] > s[2]]
     if not segs:
         raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
     # Pieces: the time line cut at every measurement time and segment boundary.
-    cuts = np.unique(np.concatenate([[0.0], times, [s[3] for s in segs[:-1]]]))
+    inner = [s[3] for s in segs[:-1] if s[3] < total - 1e-9]
+    cuts = np.unique(np.concatenate([[0.0], times, inner]))
     keep = np.concatenate([[True], np.diff(cuts) > 1e-9])
     cuts = cuts[keep]
     cuts[-1] = total

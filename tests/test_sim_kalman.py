@@ -40,7 +40,8 @@ def test_pieces_cover_the_alignment_and_split_rotations_per_sample(paper_problem
 
 @pytest.mark.parametrize("name", ["two", "single", "ideal"])
 def test_shared_covariance_matches_the_covariance_module(name, paper_problem, single_problem):
-    # Two implementations of the same Riccati recursion (different rotation sub-steps).
+    # The filter's loop (Joseph update, IMU-sample rotation sub-steps) against the
+    # analysis core's (symmetric update, 0.05 s sub-steps) on the same discretisation code.
     p = single_problem if name == "single" else paper_problem
     sched = reference_schedule(p, ideal=True if name == "ideal" else None)
     plan = kalman.measurement_plan(int(round(sched.total * 100)), 100.0, 1.0)

@@ -3,11 +3,11 @@
 Model
     The error model of :mod:`schedopt.errormodel` (``system_matrix``, ``noise_matrix``,
     ``measurement_matrix``, ``initial_covariance``, ``measurement_noise``), with the
-    IMU-frame drift and bias states mapped into n through ``C_s^n(t)``. Between two
-    measurements the covariance is propagated exactly piece by piece: over a dwell ``F``
-    is constant and one ``discretize_exact`` per dwell and piece length serves all
-    intervals; inside a rotation every IMU sample is a piece, with ``F`` at its midpoint,
-    all of them discretised in one batch by ``discretize``.
+    IMU-frame drift and bias states mapped into n through ``C_s^n(t)``. The nominal
+    filter's transition matrices are those of the analysis core
+    (:func:`schedopt.covariance.intervals`) on the simulator's measurement grid, with
+    rotation sub-steps of one IMU sample; the per-run filter discretises each run's own
+    model piece by piece in the same way (dwell pieces, then IMU samples inside rotations).
 
 Nominal model (default)
     ``C_s^n(t) = C_b^n C_s^b(t)`` with the problem's attitude and the schedule's gimbal
@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import covariance
 from .. import errormodel as em
 
 _SNAP = 1e-9
@@ -174,42 +175,20 @@ class NominalFilter:
     def __init__(self, problem, schedule, plan, states=None):
         self.c = c = em.constants(problem, states)
         self.plan = plan
-        mat_nb = problem.attitude.mat_nb
-        pc = _pieces(schedule, plan)
         n = c.n_states
         r = em.measurement_noise(problem)
         h = em.measurement_matrix(c)
-        cache = {}
-        rot = pc.dwell < 0
-        rot_parts = {}
-        if np.any(rot):
-            # All rotation pieces at once: the batched Van Loan series of errormodel.discretize
-            # (exact to rounding for steps up to tens of seconds) instead of one expm each.
-            mids = pc.mid[rot]
-            c_ns = mat_nb @ schedule.mat_bs(mids)
-            f = em.system_matrix(c, c_ns, schedule.rate_bs_s(mids).T)
-            q = em.noise_matrix(c, c_ns)
-            phis, qds = em.discretize(f, q, pc.length[rot][:, None, None])
-            qds = 0.5 * (qds + np.swapaxes(qds, -1, -2))
-            rot_parts = dict(zip(np.flatnonzero(rot), zip(phis, qds)))
-        per_interval = [[] for _ in range(plan.n_intervals)]
-        for i in range(len(pc.start)):
-            if pc.dwell[i] >= 0:
-                key = (int(pc.dwell[i]), round(float(pc.length[i]), 9))
-                if key not in cache:
-                    c_ns = mat_nb @ schedule.mat_bs(pc.mid[i])
-                    cache[key] = em.discretize_exact(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns),
-                                                     pc.length[i])
-                part = cache[key]
-            else:
-                part = rot_parts[i]
-            per_interval[pc.interval[i]].append(part)
+        # The analysis core's discretisation on the simulator's measurement grid, with
+        # rotation sub-steps of one IMU sample (the mechanisation's own step).
+        steps = covariance.intervals(c, schedule, problem.attitude.mat_nb, None,
+                                     rotation_step=1.0 / plan.sample_rate,
+                                     times=plan.times[1:], update=plan.update)
         p = em.initial_covariance(problem, c)
         covs = [p]
         gains = np.zeros((plan.n_intervals, n, 3))
-        for j, parts in enumerate(per_interval):
-            phi, qd = _compose(parts)
-            p = phi @ p @ phi.T + qd
+        for j in range(plan.n_intervals):
+            phi = steps.phi[j]
+            p = phi @ p @ phi.T + steps.qd[j]
             if plan.update[j]:
                 k = _gain(p, h, r)
                 p = _joseph(p, k, h, r)

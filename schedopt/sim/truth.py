@@ -51,7 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..rotation import mat_from_rotvec, rot_x, rot_y
+from ..rotation import mat_from_rotvec
+from ..schedule import rate_bs_s_from_gimbal
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 #: Largest gimbal turn inside one quadrature piece [rad].
@@ -160,16 +161,6 @@ def _breakpoints(schedule):
     return np.array(out, dtype=float)
 
 
-def _rotation_axes(gimbal):
-    """Axes in ``s`` of the z, x and y gimbal rates, (..., 3, 3) with columns z, x, y."""
-    ry_t = np.swapaxes(rot_y(gimbal[..., 2]), -1, -2)
-    rx_t = np.swapaxes(rot_x(gimbal[..., 1]), -1, -2)
-    a_z = (ry_t @ rx_t)[..., :, 2]
-    a_x = ry_t[..., :, 0]
-    a_y = np.broadcast_to(np.array([0.0, 1.0, 0.0]), a_z.shape)
-    return np.stack([a_z, a_x, a_y], -1)
-
-
 def ideal_increments(problem, schedule, sample_rate=None):
     """Exact error-free angle and velocity increments of the simulated alignment.
 
@@ -214,7 +205,9 @@ def ideal_increments(problem, schedule, sample_rate=None):
     mat_sn = np.swapaxes(mat_nb @ schedule.mat_bs(nodes), -1, -2)                # (I, n_sub, 4, 3, 3)
     m_piece = np.einsum("iqg,iqgjk->ijk", weights, mat_sn)                        # int C_n^s dt
     d_gimbal = schedule.gimbal(b) - schedule.gimbal(a)
-    turn = np.einsum("ijk,ik->ij", _rotation_axes(schedule.gimbal(0.5 * (a + b))), d_gimbal)
+    # One gimbal turns at a time and its axis in s is fixed meanwhile, so the turn
+    # integrates exactly to that axis times the angle change (linear in the rates).
+    turn = rate_bs_s_from_gimbal(schedule.gimbal(0.5 * (a + b)), d_gimbal)
 
     m_sample = np.add.reduceat(m_piece, first, axis=0)
     dth_fine = m_sample @ w_n + np.add.reduceat(turn, first, axis=0)
