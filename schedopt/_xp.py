@@ -145,5 +145,20 @@ def skew(v, xp=NP):
 
 
 def mat_bs(gimbal, xp=NP):
-    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` from a 3-sequence of gimbal angles [rad]."""
+    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` from a 3-sequence of gimbal angles [rad].
+
+    With :data:`NP` the angles may be arrays; the result is then (..., 3, 3).
+    """
     return rot("z", gimbal[0], xp) @ rot("x", gimbal[1], xp) @ rot("y", gimbal[2], xp)
+
+
+def rate_bs_s(gimbal, gimbal_rate, xp=NP):
+    """Rate of s relative to b resolved in s [rad/s], a (3, 1) column (``(..., 3, 1)`` batched).
+
+    ``w = Ry(-a_y) Rx(-a_x) [0, 0, dz] + Ry(-a_y) [dx, 0, 0] + [0, dy, 0]`` for gimbal
+    angles ``(a_z, a_x, a_y)`` [rad] and rates ``(dz, dx, dy)`` [rad/s].
+    """
+    ry_t = rot("y", -gimbal[2], xp)
+    dz, dx, dy = gimbal_rate[0], gimbal_rate[1], gimbal_rate[2]
+    return ry_t @ (rot("x", -gimbal[1], xp) @ xp.matrix([[0], [0], [dz]])) \
+        + ry_t @ xp.matrix([[dx], [0], [0]]) + xp.matrix([[0], [dy], [0]])

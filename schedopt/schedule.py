@@ -14,11 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import units
-from .rotation import rot_x, rot_y, rot_z
+from . import _xp, units
 from .spec import GIMBAL_AXES, Mechanism, SpecError
 
-_ROT = {"z": rot_z, "x": rot_x, "y": rot_y}
 _AXIS_INDEX = {a: i for i, a in enumerate(GIMBAL_AXES)}
 
 
@@ -363,24 +361,17 @@ class Schedule:
 
 
 def mat_bs_from_gimbal(gimbal):
-    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad]."""
+    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad], shape (..., 3, 3)."""
     g = np.asarray(gimbal, dtype=float)
-    return rot_z(g[..., 0]) @ rot_x(g[..., 1]) @ rot_y(g[..., 2])
+    return _xp.mat_bs((g[..., 0], g[..., 1], g[..., 2]))
 
 
 def rate_bs_s_from_gimbal(gimbal, gimbal_rate):
     """Rate of s relative to b resolved in s [rad/s] from gimbal angles and rates (..., 3).
 
-    ``w = Ry(-a_y) Rx(-a_x) [0, 0, dz] + Ry(-a_y) [dx, 0, 0] + [0, dy, 0]``.
+    See :func:`schedopt._xp.rate_bs_s` (the same expression serves the CasADi designer).
     """
     g = np.asarray(gimbal, dtype=float)
     r = np.asarray(gimbal_rate, dtype=float)
-    ry_t = np.swapaxes(rot_y(g[..., 2]), -1, -2)
-    rx_t = np.swapaxes(rot_x(g[..., 1]), -1, -2)
-    wz = np.zeros(r.shape)
-    wz[..., 2] = r[..., 0]
-    wx = np.zeros(r.shape)
-    wx[..., 0] = r[..., 1]
-    wy = np.zeros(r.shape)
-    wy[..., 1] = r[..., 2]
-    return (ry_t @ (rx_t @ wz[..., None]))[..., 0] + (ry_t @ wx[..., None])[..., 0] + wy
+    w = _xp.rate_bs_s((g[..., 0], g[..., 1], g[..., 2]), (r[..., 0], r[..., 1], r[..., 2]))
+    return w[..., 0]

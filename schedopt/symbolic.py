@@ -70,7 +70,7 @@ import casadi as ca
 import numpy as np
 
 from . import errormodel as em
-from ._xp import casadi_namespace, mat_bs, rot
+from ._xp import casadi_namespace, mat_bs, rate_bs_s
 from .spec import GIMBAL_AXES
 
 #: Smoothing of ``|d|`` in the rotation duration [rad].
@@ -196,19 +196,6 @@ def _phase_pieces(profile, theta0, n_accel, n_cruise, cruise_pieces=1):
     return pieces
 
 
-def rate_bs_s(gimbal, gimbal_rate, xp=None):
-    """Rate of ``s`` relative to ``b`` resolved in ``s`` [rad/s] (3 x 1), CasADi.
-
-    ``w = Ry(-a_y) Rx(-a_x) [0, 0, dz] + Ry(-a_y) [dx, 0, 0] + [0, dy, 0]`` as in
-    :func:`schedopt.schedule.rate_bs_s_from_gimbal`.
-    """
-    xp = xp or casadi_namespace()
-    ry_t = rot("y", -gimbal[2], xp)
-    rx_t = rot("x", -gimbal[1], xp)
-    dz, dx, dy = gimbal_rate
-    return ry_t @ (rx_t @ ca.vertcat(0, 0, dz)) + ry_t @ ca.vertcat(dx, 0, 0) + ca.vertcat(0, dy, 0)
-
-
 class SymbolicSchedule:
     """A schedule of fixed axis sequence whose angles and dwells are CasADi expressions.
 
@@ -300,7 +287,7 @@ def _orient(points, gimbal, i, xp):
         gg[i] = th
         rr = [0.0, 0.0, 0.0]
         rr[i] = rate
-        out.append((wt, mat_bs(gg, xp), rate_bs_s(gg, rr, xp), gg, rr))
+        out.append((wt, mat_bs(gg, xp), rate_bs_s(gg, rr, xp or casadi_namespace()), gg, rr))
     return out
 
 
