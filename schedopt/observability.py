@@ -215,14 +215,10 @@ def _rotation_transition(c, schedule, mat_nb, t0, t1, step):
     h = t1 - t0
     m = max(1, int(np.ceil(h / step - 1e-9)))
     mids = t0 + (np.arange(m) + 0.5) * h / m
-    a = em.system_matrix(c, mat_nb @ schedule.mat_bs(mids), schedule.rate_bs_s(mids).T) * (h / m)
-    # exp(F h) of the short sub-steps by an 8th-order Taylor series (exact to
-    # rounding at h <= 0.05 s, see schedopt.covariance), batched.
-    phis = np.broadcast_to(np.eye(c.n_states), a.shape).copy()
-    term = phis.copy()
-    for k in range(1, 9):
-        term = term @ a / k
-        phis += term
+    c_ns = mat_nb @ schedule.mat_bs(mids)
+    f = em.system_matrix(c, c_ns, schedule.rate_bs_s(mids).T)
+    # The covariance module's batched sub-step discretisation; only exp(F h) is needed.
+    phis, _ = em.discretize(f, em.noise_matrix(c, c_ns), h / m, order=6, squarings=0)
     out = np.eye(c.n_states)
     for p in phis:
         out = p @ out
