@@ -189,10 +189,12 @@ def measurement_matrix(c):
 def initial_covariance(problem, c=None):
     """Initial filter covariance ``P0`` (n, n) after coarse alignment (SI^2).
 
-    Diagonal: the coarse-alignment velocity and attitude sigmas, the bias
-    sigmas (constant and instability combined), then the problem's scale-factor
-    1-sigma (floored at 1 ppm) and misalignment 1-sigma (floored at 0.1 arcsec), so
-    that every state has a positive prior variance.
+    Diagonal: the coarse-alignment velocity and attitude sigmas, the bias sigmas
+    (constant and instability combined), then the problem's scale-factor and
+    misalignment 1-sigma. A sensor error the problem declares zero has zero prior
+    variance: the state is known exactly, the filter carries it with zero variance
+    (it is never corrected, and the Riccati recursion keeps its row and column zero)
+    and the observability analysis leaves it out (:func:`estimated`).
     """
     c = c or constants(problem)
     al = problem.alignment
@@ -202,14 +204,21 @@ def initial_covariance(problem, c=None):
                         np.sqrt(g.bias**2 + g.bias_instability**2),
                         np.sqrt(a.bias**2 + a.bias_instability**2)])
     if c.extended:
-        # A state of zero prior variance can never be corrected; 1 ppm floors keep the
-        # covariance positive definite when the problem declares no scale-factor error.
-        d = np.concatenate([d, np.maximum(g.scale_factor, 1e-6), np.maximum(a.scale_factor, 1e-6)])
+        d = np.concatenate([d, g.scale_factor, a.scale_factor])
     if c.misalignment:
-        # Same reason: a 0.1 arcsec floor on the misalignment states.
-        floor = 0.1 * units.ARCSEC
-        d = np.concatenate([d, np.maximum(g.misalignment, floor), np.maximum(a.misalignment, floor)])
+        d = np.concatenate([d, g.misalignment, a.misalignment])
     return np.diag(d**2)
+
+
+def estimated(p0):
+    """Mask (n,) of the states the filter estimates: those with a positive prior variance.
+
+    Parameters
+    ----------
+    p0 : ndarray (n, n)
+        Prior covariance (SI^2).
+    """
+    return np.diag(np.asarray(p0)) > 0.0
 
 
 def measurement_noise(problem):

@@ -55,6 +55,17 @@ different magnitude (velocity in m/s, drift in rad/s) become comparable:
    :func:`schedopt.covariance.predict`: the normalised covariance
    ``P~ = D^-1 P D^-1``, its eigenvalues, and per state ``1 - P~_kk`` (the fraction
    of the prior variance removed by the alignment, clipped to [0, 1]).
+
+Rank says whether a direction is observable at all, not whether the alignment
+learns it: the drift along a rotation axis is observable in theory (through the
+Earth rate, at the third derivative of velocity) yet keeps almost all its prior
+uncertainty in minutes. A state whose predicted 1-sigma falls by less than
+:data:`PRACTICAL_FRACTION` of its prior 1-sigma over the alignment is reported as
+*practically unobservable*.
+
+Estimated states: a state whose prior variance is zero (an error source the problem
+declares absent) is known exactly and is left out of every matrix here; it is
+listed in ``not_estimated``.
 """
 
 from dataclasses import dataclass, field
@@ -70,6 +81,9 @@ RANK_RTOL = 1e-12
 #: unobservable directions.
 DIRECTION_CUTOFF = 1e-3
 ROTATION_MODES = ("segment", "transition")
+#: A state whose predicted 1-sigma at the end of the alignment is above ``1 - PRACTICAL_FRACTION``
+#: of its prior 1-sigma is practically unobservable (the alignment removes less than 10 %).
+PRACTICAL_FRACTION = 0.1
 
 
 @dataclass
@@ -158,6 +172,11 @@ class ObservabilityResult:
         Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1].
     normalized_covariance_eigenvalues : ndarray (n,) or None
         Ascending eigenvalues of ``P~`` at the end of the alignment.
+    practically_unobservable : list of str or None
+        States whose predicted 1-sigma falls by less than :data:`PRACTICAL_FRACTION`
+        of the prior over the alignment (None without the covariance prediction).
+    not_estimated : tuple of str
+        States of the model with zero prior variance, left out of the analysis.
     """
 
     rank: int
@@ -175,6 +194,8 @@ class ObservabilityResult:
     fisher: FisherInformation | None = None
     covariance_degrees: np.ndarray | None = None
     normalized_covariance_eigenvalues: np.ndarray | None = field(default=None, repr=False)
+    practically_unobservable: list | None = None
+    not_estimated: tuple = ()
 
     @property
     def observable(self):
@@ -199,7 +220,11 @@ class ObservabilityResult:
             "right_vectors": [[float(x) for x in row] for row in self.right_vectors],
             "unobservable": [{k: float(v) for k, v in d.items()} for d in self.unobservable],
             "min_degree": self.min_degree,
+            "not_estimated": list(self.not_estimated),
         }
+        if self.practically_unobservable is not None:
+            out["practically_unobservable"] = list(self.practically_unobservable)
+            out["practical_fraction"] = PRACTICAL_FRACTION
         if self.covariance_degrees is not None:
             for item, d in zip(out["states"], self.covariance_degrees):
                 item["covariance_degree"] = float(d)
@@ -283,14 +308,17 @@ def observability_matrices(problem, schedule, states=None, rotations="segment"):
 
     Returns
     -------
-    tom, som : ndarray (3 n J, n)
+    tom, som : ndarray (3 n J, m)
         Total and stripped matrices of the ``J`` observed segments, in scaled
-        coordinates (see the module docstring).
-    scale : ndarray (n,)
-        Prior 1-sigma of the states [SI].
+        coordinates (see the module docstring), over the ``m`` estimated states
+        (:func:`schedopt.errormodel.estimated`).
+    scale : ndarray (m,)
+        Prior 1-sigma of the estimated states [SI].
     """
     c = em.constants(problem, states)
-    scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
+    p0 = em.initial_covariance(problem, c)
+    keep = em.estimated(p0)
+    scale = np.sqrt(np.diag(p0))
     h = em.measurement_matrix(c)
     sigma_v = problem.alignment.velocity_noise
     tom, som = [], []
@@ -305,7 +333,7 @@ def observability_matrices(problem, schedule, states=None, rotations="segment"):
     if not tom:
         raise SpecError("dwells", "the schedule has no segment of positive duration to observe; "
                                   "give at least one dwell > 0 s")
-    return np.vstack(tom), np.vstack(som), scale
+    return np.vstack(tom)[:, keep], np.vstack(som)[:, keep], scale[keep]
 
 
 def _rank(s):
@@ -349,7 +377,10 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     FisherInformation
     """
     c = em.constants(problem, states)
-    scale = np.sqrt(np.diag(em.initial_covariance(problem, c)))
+    p0 = em.initial_covariance(problem, c)
+    keep = em.estimated(p0)
+    m = int(keep.sum())
+    scale = np.sqrt(np.diag(p0))[keep]
     dt = 1.0 / problem.alignment.measurement_rate
     w = 1.0 / problem.alignment.velocity_noise ** 2
     steps = cov.intervals(c, schedule, problem.attitude.mat_nb, dt, rotation_step)
@@ -358,17 +389,18 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     for phi, update in zip(steps.phi, steps.update):
         carry = phi @ carry
         if update:
-            rows.append(carry[:3])
-    root = np.concatenate(rows) * (scale * np.sqrt(w)) if rows else np.zeros((0, c.n_states))
-    info = np.eye(c.n_states) + root.T @ root
+            rows.append(carry[:3][:, keep])
+    root = np.concatenate(rows) * (scale * np.sqrt(w)) if rows else np.zeros((0, m))
+    info = np.eye(m) + root.T @ root
     info = 0.5 * (info + info.T)
     ev, evec = np.linalg.eigh(info)
     # The Gramian's own spectrum from the SVD of its square root: forming root' root
     # squares the condition number and drowns directions weaker than ~1e-8 s_max.
-    s = np.linalg.svd(root, compute_uv=False) if rows else np.zeros(c.n_states)
-    s = np.concatenate([s, np.zeros(c.n_states - s.size)])
+    s = np.linalg.svd(root, compute_uv=False) if rows else np.zeros(m)
+    s = np.concatenate([s, np.zeros(m - s.size)])
     transition = carry if rows else np.eye(c.n_states)
-    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), c.states, s, transition)
+    names = tuple(n for n, k in zip(c.states, keep) if k)
+    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), names, s, transition)
 
 
 def _svd_degrees(s, v):
@@ -405,6 +437,8 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
     ObservabilityResult
     """
     c = em.constants(problem, states)
+    keep = em.estimated(em.initial_covariance(problem, c))
+    names = tuple(n for n, k in zip(c.states, keep) if k)
     tom, som, scale = observability_matrices(problem, schedule, states, rotations)
     _, s, vt = np.linalg.svd(tom, full_matrices=False)
     v = vt.T
@@ -412,17 +446,20 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
     s_som = np.linalg.svd(som, compute_uv=False)
     srank, _ = _rank(s_som)
     degrees, dom = _svd_degrees(s, v)
-    unobs = _null_directions(v[:, rank:], c.states)
-    res = ObservabilityResult(rank=rank, stripped_rank=srank, n_states=c.n_states, states=c.states,
+    unobs = _null_directions(v[:, rank:], names)
+    res = ObservabilityResult(rank=rank, stripped_rank=srank, n_states=len(names), states=names,
                               degrees=degrees, singular_values=s, right_vectors=v,
-                              dominant_state=[c.states[i] for i in dom], unobservable=unobs,
-                              tolerance=tol, scale=scale, rotations=rotations)
+                              dominant_state=[names[i] for i in dom], unobservable=unobs,
+                              tolerance=tol, scale=scale, rotations=rotations,
+                              not_estimated=tuple(n for n, k in zip(c.states, keep) if not k))
     if fisher:
         res.fisher = fisher_information(problem, schedule, states)
     if covariance:
         if history is None:
             history = cov.predict(problem, schedule, states)
-        pn = history.final / np.outer(scale, scale)
+        pn = history.final[np.ix_(keep, keep)] / np.outer(scale, scale)
         res.covariance_degrees = np.clip(1.0 - np.diag(pn), 0.0, 1.0)
         res.normalized_covariance_eigenvalues = np.linalg.eigvalsh(0.5 * (pn + pn.T))
+        ratio = np.sqrt(np.maximum(np.diag(pn), 0.0))
+        res.practically_unobservable = [n for n, r in zip(names, ratio) if r > 1.0 - PRACTICAL_FRACTION]
     return res

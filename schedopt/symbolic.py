@@ -591,6 +591,11 @@ class RiccatiModel:
     constants : ModelConstants
     series : TransitionSeries
         Unscaled ``exp(A h)``, ``Gamma(h)``, ``Qy_d(h)``.
+    keep : ndarray (n,) of int
+        Indices of the model states the recursion carries: velocity, attitude and the
+        sensor states with a positive prior (:func:`schedopt.errormodel.estimated`).
+    states : tuple of str
+        Their names.
     scale : ndarray (n,)
         ``D`` [SI].
     p0 : ndarray (n, n)
@@ -609,12 +614,19 @@ class RiccatiModel:
         self.constants = c
         self.series = TransitionSeries(f0[:6, :6], q0[:6, :6], h_max)
         p0 = em.initial_covariance(problem, c)
+        # States of zero prior are known exactly and leave the recursion: their columns of
+        # F never act, and keeping them would put zero next to huge scaled entries.
+        keep = em.estimated(p0)
+        keep[:6] = True
+        self.keep = np.flatnonzero(keep)
+        self.states = tuple(c.states[i] for i in self.keep)
+        p0 = p0[np.ix_(self.keep, self.keep)]
         self.scale = np.sqrt(np.diag(p0))
         self.p0 = p0 / np.outer(self.scale, self.scale)
         dv = self.scale[:3]
         self.r = em.measurement_noise(problem) / np.outer(dv, dv)
         self.rate = problem.alignment.measurement_rate
-        self.n = c.n_states
+        self.n = len(self.keep)
         self._coupling = None
         self._substep = None
         self._dwell = {}
@@ -625,7 +637,7 @@ class RiccatiModel:
             xp = casadi_namespace()
             c = ca.SX.sym("c", 3, 3)
             w = ca.SX.sym("w", 3)
-            b = em.system_matrix(self.constants, c, [w[0], w[1], w[2]], xp=xp)[0:6, 6:]
+            b = em.system_matrix(self.constants, c, [w[0], w[1], w[2]], xp=xp)[0:6, list(self.keep[6:])]
             self._coupling = ca.Function("coupling", [c, w], [b])
         return self._coupling(c_ns, ca.vertcat(rate_s[0], rate_s[1], rate_s[2]))
 
@@ -757,7 +769,7 @@ def riccati_segments(ss, problem, model, cruise_substeps=CRUISE_SUBSTEPS):
 
 
 def riccati_from_segments(model, segments, doublings=DOUBLINGS):
-    """Final covariance (n x n, SI) after the segments; SX or MX inputs."""
+    """Final covariance (SI) over ``model.states`` after the segments; SX or MX inputs."""
     dwell = model.dwell_function(doublings)
     sub = model.substep_function()
     first = segments[0][1]
@@ -770,7 +782,7 @@ def riccati_from_segments(model, segments, doublings=DOUBLINGS):
 
 
 def riccati(ss, problem, states=None, doublings=DOUBLINGS, cruise_substeps=CRUISE_SUBSTEPS, model=None):
-    """Final filter covariance along a symbolic schedule (n x n SX, SI units).
+    """Final filter covariance along a symbolic schedule (SX, SI units) over ``model.states``.
 
     Every dwell takes ``K = 2^doublings + 1`` filter steps of ``tau / K`` (module
     docstring): a propagation, then ``2^doublings`` (update, propagation) pairs

@@ -135,7 +135,7 @@ def _joseph(p, phi, qd, h, r):
 
 
 def _random_case(rng, states="basic"):
-    p = make_problem(states=states, heading=40.0, pitch=2.0, arw=0.001, vrw=20.0)
+    p = make_problem(states=states, heading=40.0, pitch=2.0, arw=0.001, vrw=20.0, gyro_sf=20.0, accel_sf=50.0)
     c = em.constants(p)
     c_ns = p.attitude.mat_nb
     phi, qd = em.discretize_exact(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), 1.0)

@@ -61,7 +61,9 @@ def test_initial_covariance_and_measurement():
     assert_allclose(d[6:9], 0.01 * units.DPH, rtol=1e-12, atol=0)
     assert_allclose(d[9:12], 50 * units.UG, rtol=1e-12, atol=0)
     assert_allclose(d[12:15], 5e-6, rtol=1e-12, atol=0)
-    assert_allclose(d[15:18], 1e-6, rtol=1e-12, atol=0)  # floor for a declared zero
+    # A declared zero is known exactly: zero prior, the state is not estimated.
+    assert np.all(d[15:18] == 0)
+    assert list(em.estimated(em.initial_covariance(p, c))) == [True] * 15 + [False] * 3
     h = em.measurement_matrix(c)
     assert h.shape == (3, 18) and np.all(h[:, :3] == np.eye(3)) and np.all(h[:, 3:] == 0)
     assert_allclose(em.measurement_noise(p), np.eye(3) * 1e-6, rtol=1e-12, atol=0)

@@ -45,9 +45,10 @@ def test_state_names_slices_units_and_prior():
     assert _label("mg_xy") == "$m_{gxy}$" and _colour("ma_zx") != _colour("mg_zx")
     sd = np.sqrt(np.diag(em.initial_covariance(p, c)))
     assert_allclose(sd[18:], 20.0 * ARCSEC, rtol=1e-12, atol=0)
-    # No declared misalignment: the 0.1 arcsec floor keeps P0 positive definite.
+    # No declared misalignment: known to be zero, so not estimated (zero prior).
     q = make_problem(states="misalignment")
-    assert_allclose(np.sqrt(np.diag(em.initial_covariance(q)))[18:], 0.1 * ARCSEC, rtol=1e-12, atol=0)
+    assert np.all(np.diag(em.initial_covariance(q))[18:] == 0)
+    assert not np.any(em.estimated(em.initial_covariance(q))[18:])
     with pytest.raises(SpecError, match="misalignment"):
         em.constants(p, "misalignments")
 

@@ -31,14 +31,15 @@ def report(problem, schedule, states=None, rotations="segment"):
     """The command's result as a JSON-ready dictionary (engineering units)."""
     hist = covariance.predict(problem, schedule, states)
     res = analyze(problem, schedule, states, rotations=rotations, history=hist)
-    sig = hist.sigma[-1]
+    sig = dict(zip(hist.states, hist.sigma[-1]))
     rows = []
     for k, name in enumerate(res.states):
         factor, unit = state_unit(name)
         rows.append({"name": name, "degree": float(res.degrees[k]),
                      "covariance_degree": float(res.covariance_degrees[k]),
-                     "predicted_sigma": float(sig[k] / factor), "prior_sigma": float(res.scale[k] / factor),
-                     "unit": unit, "predicted_sigma_si": float(sig[k])})
+                     "predicted_sigma": float(sig[name] / factor), "prior_sigma": float(res.scale[k] / factor),
+                     "unit": unit, "predicted_sigma_si": float(sig[name]),
+                     "practically_unobservable": name in res.practically_unobservable})
     d = res.to_dict()
     return {
         "rank": res.rank, "stripped_rank": res.stripped_rank, "n_states": res.n_states,
@@ -46,6 +47,9 @@ def report(problem, schedule, states=None, rotations="segment"):
         "states": rows,
         "singular_values": d["singular_values"], "dominant_state": d["dominant_state"],
         "unobservable": d["unobservable"],
+        "practically_unobservable": d["practically_unobservable"],
+        "practical_fraction": d["practical_fraction"],
+        "not_estimated": d["not_estimated"],
         "fisher_logdet": d["fisher"]["logdet"],
         "predicted_sigma_arcsec": {k: float(v / units.ARCSEC) for k, v in zip(_EULER, hist.attitude_sigma[-1])},
         "schedule": schedule.to_dict(),
@@ -73,6 +77,14 @@ def run(args):
         print("unobservable directions (coefficients in prior 1-sigma units):")
         for d in out["unobservable"]:
             print("  " + ", ".join(f"{k} {v:+.4g}" for k, v in d.items()))
+    frac = out["practical_fraction"]
+    if out["practically_unobservable"]:
+        print(f"practically unobservable (1-sigma falls by less than {frac:.0%} of its prior over the "
+              f"alignment): {', '.join(out['practically_unobservable'])}")
+    else:
+        print(f"practically unobservable: none (every state's 1-sigma falls by at least {frac:.0%})")
+    if out["not_estimated"]:
+        print(f"not estimated (zero prior: the problem declares no such error): {', '.join(out['not_estimated'])}")
     ps = out["predicted_sigma_arcsec"]
     print(f"predicted final 1-sigma: heading {ps['heading']:.4g} arcsec, pitch {ps['pitch']:.4g} arcsec, "
           f"roll {ps['roll']:.4g} arcsec")

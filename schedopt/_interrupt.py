@@ -1,0 +1,74 @@
+"""Interrupts that stop a command, whatever library is running.
+
+Ctrl-C (SIGINT) and SIGTERM must end a long command within about two seconds and
+never let a search finish as if nothing happened. Python raises
+:class:`KeyboardInterrupt` in the main thread, but a library may catch it: CasADi
+turns an interrupt during an IPOPT solve into the return status
+``NonIpopt_Exception_Thrown`` and carries on. :func:`handling` therefore records the
+signal before raising, and long loops call :func:`check` after every library call
+that may have swallowed it (every IPOPT solve, every Monte Carlo chunk).
+"""
+
+import signal
+import threading
+from contextlib import contextmanager
+
+
+class Interrupted(KeyboardInterrupt):
+    """The command was interrupted by a signal.
+
+    Attributes
+    ----------
+    signum : int
+        The signal (``signal.SIGINT`` or ``signal.SIGTERM``).
+    """
+
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+    @property
+    def exit_status(self):
+        """Shell convention ``128 + signal``: 130 for SIGINT, 143 for SIGTERM."""
+        return 128 + self.signum
+
+
+_received = None
+
+
+def received():
+    """The signal number received inside :func:`handling`, or None."""
+    return _received
+
+
+def check():
+    """Raise :class:`Interrupted` if a signal arrived (a library may have swallowed it)."""
+    if _received is not None:
+        raise Interrupted(_received)
+
+
+def _handler(signum, frame):
+    global _received
+    _received = signum
+    raise Interrupted(signum)
+
+
+@contextmanager
+def handling(signals=(signal.SIGINT, signal.SIGTERM)):
+    """Turn SIGINT and SIGTERM into :class:`Interrupted` inside the block.
+
+    Only the main thread can own signal handlers; elsewhere the block runs unchanged.
+    The previous handlers are restored on exit and the recorded signal is cleared.
+    """
+    global _received
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _handler) for s in signals}
+    _received = None
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _received = None
