@@ -30,6 +30,56 @@ class Position:
 
 
 @dataclass(frozen=True)
+class Phase:
+    """A piece of the schedule's time line on which the gimbal acceleration is constant.
+
+    Attributes
+    ----------
+    kind : str
+        ``"dwell"`` or one of the rotation phases ``"accel"``, ``"cruise"``, ``"decel"``.
+    index : int
+        Position index of a dwell, transition index of a rotation phase.
+    start, end : float
+        Time span from the start of the schedule [s].
+    axis : str
+        Gimbal of the position (dwell) or the one that turns (rotation).
+    gimbal : ndarray (3,)
+        Gimbal angles (z, x, y) at ``start`` [rad].
+    rate : float
+        Signed rate of the turning gimbal at ``start`` [rad/s] (0 for a dwell).
+    accel : float
+        Signed acceleration of the turning gimbal [rad/s^2] (0 for a dwell and a cruise).
+    """
+
+    kind: str
+    index: int
+    start: float
+    end: float
+    axis: str
+    gimbal: np.ndarray
+    rate: float
+    accel: float
+
+    @property
+    def duration(self):
+        """``end - start`` [s]."""
+        return self.end - self.start
+
+    @property
+    def rotation(self):
+        """True for the phases of a rotation."""
+        return self.kind != "dwell"
+
+    @property
+    def sweep(self):
+        """Absolute angle the gimbal turns through on this phase [rad]."""
+        d = self.duration
+        # The rate keeps its sign within a phase (rest-to-rest turns), so the sweep is
+        # the magnitude of the signed angle change.
+        return abs(self.rate * d + 0.5 * self.accel * d * d)
+
+
+@dataclass(frozen=True)
 class Transition:
     """A rest-to-rest rotation of one gimbal.
 
@@ -220,6 +270,43 @@ class Schedule:
             out.append(("dwell", k, t0, t0 + p.dwell))
             if k < len(self.transitions):
                 out.append(("rotation", k, t0 + p.dwell, t0 + p.dwell + self.transitions[k].duration))
+        return out
+
+    def phases(self, empty=False):
+        """The time line cut wherever the gimbal acceleration changes.
+
+        Every dwell is one phase; every rotation is its acceleration, cruise and
+        deceleration phases. This is the one walk over the time line: integrals,
+        discretisations and the truth generator cut the schedule here.
+
+        Parameters
+        ----------
+        empty : bool
+            Keep phases of zero duration (a zero dwell, the cruise of a triangular
+            turn, every phase of an ideal rotation).
+
+        Returns
+        -------
+        list of Phase
+            In time order, covering ``[0, total]``.
+        """
+        out = []
+        names = ("accel", "cruise", "decel")
+        for kind, k, t0, t1 in self.segments():
+            if kind == "dwell":
+                if empty or t1 > t0:
+                    out.append(Phase("dwell", k, t0, t1, self.positions[k].axis, self.gimbal_angles[k].copy(),
+                                     0.0, 0.0))
+                continue
+            tr = self.transitions[k]
+            i = _AXIS_INDEX[tr.axis]
+            g = self.gimbal_angles[k].copy()
+            t = t0
+            for name, (dur, rate0, acc) in zip(names, tr.phases()):
+                if empty or dur > 0:
+                    out.append(Phase(name, k, t, t + dur, tr.axis, g.copy(), rate0, acc))
+                g[i] += rate0 * dur + 0.5 * acc * dur * dur
+                t += dur
         return out
 
     def gimbal(self, t):

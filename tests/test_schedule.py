@@ -110,3 +110,26 @@ def test_rate_formula_single_axis_is_z():
     g = np.array([[0.7, 0.0, 0.0]])
     assert_allclose(rate_bs_s_from_gimbal(g, [[0.2, 0, 0]]), [[0, 0, 0.2]], atol=1e-16)
     assert Position("z", 0.0, 1.0).axis == "z"
+
+
+def test_phases_walk_the_time_line_with_constant_acceleration():
+    mech = Mechanism(axes=("z", "x"), max_rate=30 * units.DPS, max_accel=30 * units.DPS2)
+    s = Schedule.from_angles(np.radians([0.0, 180.0, 10.0]), [50.0, 40.0, 30.0], mech, ["z", "z", "x"])
+    ph = s.phases()
+    # Phases tile [0, total] without gaps or overlaps.
+    assert ph[0].start == 0.0 and abs(ph[-1].end - s.total) < 1e-12
+    for a, b in zip(ph[:-1], ph[1:]):
+        assert abs(a.end - b.start) < 1e-12
+    kinds = [p.kind for p in ph]
+    # 180 deg at 30 deg/s, 30 deg/s^2 is trapezoidal; 10 deg is triangular (no cruise).
+    assert kinds == ["dwell", "accel", "cruise", "decel", "dwell", "accel", "decel", "dwell"]
+    for p in ph:
+        # The gimbal angles at a phase start are the schedule's own.
+        np.testing.assert_allclose(p.gimbal, s.gimbal(p.start + 1e-12), rtol=0, atol=1e-9)
+        # Angle change over the phase from its constant acceleration.
+        i = "zxy".index(p.axis)
+        end = s.gimbal(p.end - 1e-12)[i] if p.end < s.total else s.gimbal_angles[-1][i]
+        assert abs(abs(end - p.gimbal[i]) - p.sweep) < 1e-9
+    sweeps = sum(p.sweep for p in ph if p.rotation)
+    assert abs(sweeps - np.radians(180.0 + 10.0)) < 1e-12
+    assert len(s.phases(empty=True)) == 3 + 2 * 3  # 3 dwells, 3 phases per rotation
