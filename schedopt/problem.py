@@ -1,8 +1,10 @@
 """Problem files: TOML, parsed and validated in one place.
 
-Every key is listed in :data:`SCHEMA` with its engineering unit; the unit is
-converted to SI once, here. Unknown tables or keys, wrong types and values out
-of range raise :class:`ProblemError` naming the file, the key and what is allowed.
+Every key is a row of :data:`schedopt.keys.KEYS` (unit, physical range, the
+specification field it fills); the unit is converted to SI once, here. Unknown tables
+or keys, wrong types and values out of range raise :class:`ProblemError` naming the
+file, the key and what is allowed. A UTF-8 byte-order mark at the start of a file is
+accepted.
 """
 
 import math
@@ -12,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from . import units
+from .keys import KEYS, TABLES, by_field, table_keys
 from .schedule import Schedule
-from .spec import (GIMBAL_AXES, OBJECTIVES, STATE_MODELS, Alignment, Attitude, Family, Imu,
-                   Mechanism, Objective, Problem, ReferencePlan, Site, SensorErrors, Solver, SpecError)
+from .spec import (GIMBAL_AXES, OBJECTIVES, Alignment, Attitude, Family, Imu, Mechanism, Objective, Problem,
+                   ReferencePlan, Site, SensorErrors, Solver, SpecError)
 
 
 class ProblemError(ValueError):
@@ -38,67 +41,13 @@ class ProblemError(ValueError):
         self.source, self.key, self.message, self.allowed = source, key, message, allowed
 
 
-# kind: "num", "vec3", "vec6", "int", "bool", "str", "axes", "numlist", "table"
-# (kind, unit factor to SI, allowed text)
-_NUM = "a number"
-_V3 = "a number or a list of 3 numbers"
-
-
-def _sensor_schema(bias, noise, instability, quantum):
-    """Keys of a sensor triad; each argument is (key, unit factor)."""
-    return {bias[0]: ("vec3", bias[1], _V3 + " >= 0"),
-            noise[0]: ("num", noise[1], "a number >= 0"),
-            instability[0]: ("vec3", instability[1], _V3 + " >= 0"),
-            "bias_instability_tau_s": ("num", 1.0, "a number > 0"),
-            "scale_factor_ppm": ("vec3", units.PPM, _V3 + " >= 0"),
-            "misalignment_arcsec": ("vec6", units.ARCSEC, "a number or a list of 6 numbers >= 0"),
-            quantum[0]: ("num", quantum[1], "a number >= 0")}
-
-
-SCHEMA = {
-    "problem": {"name": ("str", None, "a string"), "description": ("str", None, "a string")},
-    "site": {"latitude_deg": ("num", units.DEG, "a number with |value| < 90"),
-             "height_m": ("num", 1.0, _NUM)},
-    "imu": {"sample_rate_hz": ("num", 1.0, "a number > 0 and <= 10000")},
-    "imu.gyro": _sensor_schema(("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
-                               ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC)),
-    "imu.accel": _sensor_schema(("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
-                                ("bias_instability_ug", units.UG), ("quantization_mps", 1.0)),
-    "attitude": {"pitch_deg": ("num", units.DEG, "a number with |value| < 90"),
-                 "roll_deg": ("num", units.DEG, _NUM), "heading_deg": ("num", units.DEG, _NUM)},
-    "alignment": {"coarse_s": ("num", 1.0, "a number > 0 and <= 86400"),
-                  "fine_s": ("num", 1.0, "a number > 0 and <= 86400")},
-    "filter": {"measurement_rate_hz": ("num", 1.0, "a number > 0 and <= 1000"),
-               "velocity_noise_mps": ("num", 1.0, "a number > 0"),
-               "initial_velocity_sigma_mps": ("num", 1.0, "a number > 0"),
-               "initial_level_sigma_arcsec": ("num", units.ARCSEC, "a number > 0"),
-               "initial_heading_sigma_deg": ("num", units.DEG, "a number > 0"),
-               "states": ("str", None, " or ".join(STATE_MODELS))},
-    "mechanism": {"axes": ("axes", None, f"a list of distinct values from {list(GIMBAL_AXES)}"),
-                  "max_rate_dps": ("num", units.DPS, "a number > 0"),
-                  "max_accel_dps2": ("num", units.DPS2, "a number > 0"),
-                  "ideal": ("bool", None, "true or false")},
-    "family": {"positions": ("int", None, "an integer from 1 to 32"),
-               "min_dwell_s": ("num", 1.0, "a number > 0"),
-               "angle_min_deg": ("num", units.DEG, _NUM), "angle_max_deg": ("num", units.DEG, _NUM),
-               "first_angle_deg": ("num", units.DEG, "a number within the angle bounds"),
-               "first_angle_free": ("bool", None, "true or false"),
-               "axes": ("axes", None, f"a list of values from {list(GIMBAL_AXES)}")},
-    "reference": {"angles_deg": ("numlist", units.DEG, "a list of numbers"),
-                  "dwells_s": ("numlist", 1.0, "a list of numbers > 0"),
-                  "axes": ("axes_seq", None, f"a list of values from {list(GIMBAL_AXES)}"),
-                  "name": ("str", None, "a string")},
-    "objective": {"kind": ("str", None, " or ".join(OBJECTIVES)),
-                  "weights": ("weights", None, "a table with keys drift, observability, heading"),
-                  "heading_sigma_max_arcsec": ("num", units.ARCSEC, "a number > 0"),
-                  "drift_residual_max": ("num", 1.0, "a number >= 0")},
-    "solver": {"starts": ("int", None, "an integer from 1 to 10000"),
-               "seed": ("int", None, "an integer from 0 to 2**63 - 1"),
-               "max_iter": ("int", None, "an integer from 1 to 1000000"), "tol": ("num", 1.0, "a number > 0"),
-               "grid_step_deg": ("num", units.DEG, "a number > 0")},
-}
-_REQUIRED = {"site": ["latitude_deg"], "imu.gyro": ["bias_dph"], "imu.accel": ["bias_ug"]}
+#: ``{table: {name: Key}}`` of every problem-file table (from :data:`schedopt.keys.KEYS`).
+SCHEMA = {t: {k.name: k for k in table_keys(t)} for t in TABLES}
 _SUBTABLES = {"imu": ("gyro", "accel")}
+#: Specification classes filled from the keys, by the object part of :attr:`Key.field`.
+_SPECS = {"site": Site, "imu.gyro": SensorErrors, "imu.accel": SensorErrors, "attitude": Attitude,
+          "alignment": Alignment, "mechanism": Mechanism, "family": Family, "objective": Objective,
+          "solver": Solver}
 
 
 def _num(x):
@@ -113,13 +62,28 @@ def _finite(x):
         return False
 
 
-def _convert(src, key, kind, factor, allowed, value):
-    def bad(msg="wrong type"):
-        raise ProblemError(src, key, msg, allowed)
+def _weight_terms():
+    return [o for o in OBJECTIVES if o != "weighted"]
 
+
+def _convert(src, k, value):
+    """Engineering-unit value of key ``k`` checked for type and range, converted to SI."""
+    name = k.path
+
+    def bad(msg="wrong type"):
+        raise ProblemError(src, name, msg, k.allowed)
+
+    def in_range(v, where=""):
+        why = k.out_of_range(v)
+        if why:
+            bad(where + why)
+
+    kind = k.kind
     if kind == "str":
         if not isinstance(value, str):
             bad()
+        if k.choices and value not in k.choices:
+            bad(f"{value!r} is not allowed")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -128,13 +92,15 @@ def _convert(src, key, kind, factor, allowed, value):
     if kind == "int":
         if not isinstance(value, int) or isinstance(value, bool):
             bad()
+        in_range(value)
         return value
     if kind == "num":
         if not _num(value):
             bad()
         if not _finite(value):
             bad("must be finite")
-        return float(value) * factor
+        in_range(value)
+        return float(value) * k.factor
     if kind in ("vec3", "vec6"):
         n = 3 if kind == "vec3" else 6
         if _num(value):
@@ -143,13 +109,17 @@ def _convert(src, key, kind, factor, allowed, value):
             bad()
         if not all(_finite(v) for v in value):
             bad("must be finite")
-        return np.array(value, dtype=float) * factor
+        for i, v in enumerate(value):
+            in_range(v, f"element {i + 1}: ")
+        return np.array(value, dtype=float) * k.factor
     if kind == "numlist":
         if not isinstance(value, list) or not value or not all(_num(v) for v in value):
             bad()
         if not all(_finite(v) for v in value):
             bad("must be finite")
-        return [float(v) * factor for v in value]
+        for i, v in enumerate(value):
+            in_range(v, f"element {i + 1}: ")
+        return [float(v) * k.factor for v in value]
     if kind in ("axes", "axes_seq"):
         if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
             bad()
@@ -163,12 +133,16 @@ def _convert(src, key, kind, factor, allowed, value):
         if not isinstance(value, dict):
             bad()
         out = {}
-        for k, v in value.items():
-            if k not in ("drift", "observability", "heading"):
-                raise ProblemError(src, f"{key}.{k}", "unknown key", "drift, observability, heading")
-            if not _num(v) or not _finite(v) or v < 0:
-                raise ProblemError(src, f"{key}.{k}", "must be a number >= 0")
-            out[k] = float(v)
+        terms = _weight_terms()
+        for w, v in value.items():
+            if w not in terms:
+                raise ProblemError(src, f"{name}.{w}", "unknown key", ", ".join(terms))
+            if not _num(v) or not _finite(v):
+                raise ProblemError(src, f"{name}.{w}", "must be a number", k.allowed)
+            why = k.out_of_range(v)
+            if why:
+                raise ProblemError(src, f"{name}.{w}", why, k.allowed)
+            out[w] = float(v)
         return tuple(out.items())
     raise AssertionError(kind)
 
@@ -178,7 +152,7 @@ def _read_tables(data, src):
         raise ProblemError(src, "(top level)", "must be a table")
     tables = {}
     for top, body in data.items():
-        if top not in SCHEMA:
+        if top not in SCHEMA or "." in top:
             raise ProblemError(src, top, "unknown table", ", ".join(k for k in SCHEMA if "." not in k))
         if not isinstance(body, dict):
             raise ProblemError(src, top, "must be a table ([" + top + "])")
@@ -198,83 +172,72 @@ def _read_tables(data, src):
             if k not in schema:
                 allowed = ", ".join(list(schema) + [f"[{name}.{s}]" for s in _SUBTABLES.get(name, ())])
                 raise ProblemError(src, f"{name}.{k}", "unknown key", allowed)
-            kind, factor, allowed = schema[k]
-            conv[k] = _convert(src, f"{name}.{k}", kind, factor, allowed, v)
+            conv[k] = _convert(src, schema[k], v)
         out[name] = conv
-    for name, keys in _REQUIRED.items():
-        for k in keys:
-            if k not in out.get(name, {}):
-                raise ProblemError(src, f"{name}.{k}", "required key is missing", SCHEMA[name][k][2])
+    for k in KEYS:
+        if k.required and k.table != "reference" and k.name not in out.get(k.table, {}):
+            raise ProblemError(src, k.path, "required key is missing", k.allowed)
     return out
 
 
+def _spec_error(src, obj, e):
+    """A :class:`SpecError` of a specification object as a :class:`ProblemError` naming the file key."""
+    k = by_field(f"{obj}.{e.key}" if obj else e.key)
+    if k is None:
+        raise ProblemError(src, f"{obj}.{e.key}" if obj else e.key, e.message) from None
+    raise ProblemError(src, k.path, e.message, k.allowed) from None
+
+
 def _build(t, src):
-    def get(table, key, default=None):
-        return t.get(table, {}).get(key, default)
+    fields = {}
+    for table, items in t.items():
+        for name, value in items.items():
+            k = SCHEMA[table][name]
+            if k.field is None:
+                continue
+            obj, _, attr = k.field.rpartition(".")
+            fields.setdefault(obj, {})[attr] = value
 
-    def spec(table, ctor, mapping, **extra):
-        kwargs = dict(extra)
-        for fkey, (skey, default) in mapping.items():
-            v = get(table, skey, default)
-            if v is not None:
-                kwargs[fkey] = v
+    def spec(obj, **extra):
+        kwargs = dict(fields.get(obj, {}), **extra)
         try:
-            return ctor(**kwargs)
+            return _SPECS[obj](**kwargs)
         except SpecError as e:
-            skey = next((s for f, (s, _) in mapping.items() if f == e.key), e.key)
-            allowed = SCHEMA.get(table, {}).get(skey, (None, None, ""))[2]
-            raise ProblemError(src, f"{table}.{skey}", e.message, allowed) from None
+            _spec_error(src, obj, e)
 
-    site = spec("site", Site, {"latitude": ("latitude_deg", None), "height": ("height_m", 0.0)})
-    sensors = {}
-    for name in ("gyro", "accel"):
-        keys = list(SCHEMA[f"imu.{name}"])
-        fields_ = ("bias", "noise", "bias_instability", "bias_instability_tau", "scale_factor",
-                   "misalignment", "quantization")
-        sensors[name] = spec(f"imu.{name}", SensorErrors, {f: (k, None) for f, k in zip(fields_, keys)})
-    gyro, accel = sensors["gyro"], sensors["accel"]
-    imu = spec("imu", Imu, {"sample_rate": ("sample_rate_hz", None)}, gyro=gyro, accel=accel)
-    attitude = spec("attitude", Attitude, {"pitch": ("pitch_deg", None), "roll": ("roll_deg", None),
-                                           "heading": ("heading_deg", None)})
-    alignment = spec("alignment", Alignment, {"coarse_time": ("coarse_s", None), "fine_time": ("fine_s", None)})
-    alignment = spec("filter", Alignment.replace, {
-        "measurement_rate": ("measurement_rate_hz", None), "velocity_noise": ("velocity_noise_mps", None),
-        "initial_velocity_sigma": ("initial_velocity_sigma_mps", None),
-        "initial_level_sigma": ("initial_level_sigma_arcsec", None),
-        "initial_heading_sigma": ("initial_heading_sigma_deg", None), "states": ("states", None)},
-        self=alignment)
-    mechanism = spec("mechanism", Mechanism, {"axes": ("axes", None), "max_rate": ("max_rate_dps", None),
-                                              "max_accel": ("max_accel_dps2", None), "ideal": ("ideal", None)})
-    fam_axes = get("family", "axes", None)
+    site = spec("site")
+    gyro, accel = spec("imu.gyro"), spec("imu.accel")
+    try:
+        imu = Imu(gyro=gyro, accel=accel, **fields.get("imu", {}))
+    except SpecError as e:
+        _spec_error(src, "imu", e)
+    attitude = spec("attitude")
+    alignment = spec("alignment")
+    mechanism = spec("mechanism")
     extra = {}
-    if fam_axes is None:
+    if "axes" not in fields.get("family", {}):
         extra["axes"] = mechanism.axes
-    if get("family", "first_angle_free", False):
+    if t.get("family", {}).get("first_angle_free", False):
         if "first_angle_deg" in t.get("family", {}):
             raise ProblemError(src, "family.first_angle_free", "conflicts with family.first_angle_deg",
                                "give one of the two")
         extra["first_angle"] = None
-    family = spec("family", Family, {
-        "positions": ("positions", None), "min_dwell": ("min_dwell_s", None),
-        "angle_min": ("angle_min_deg", None), "angle_max": ("angle_max_deg", None),
-        "first_angle": ("first_angle_deg", None), "axes": ("axes", None)}, **extra)
-    objective = spec("objective", Objective, {
-        "kind": ("kind", None), "weights": ("weights", None),
-        "heading_sigma_max": ("heading_sigma_max_arcsec", None),
-        "drift_residual_max": ("drift_residual_max", None)})
-    solver = spec("solver", Solver, {"starts": ("starts", None), "seed": ("seed", None),
-                                     "max_iter": ("max_iter", None), "tol": ("tol", None),
-                                     "grid_step": ("grid_step_deg", None)})
+    family = spec("family", **extra)
+    objective = spec("objective")
+    solver = spec("solver")
     reference = None
     if "reference" in t:
         r = t["reference"]
-        for k in ("angles_deg", "dwells_s"):
-            if k not in r:
-                raise ProblemError(src, f"reference.{k}", "required key is missing", SCHEMA["reference"][k][2])
-        axes = r.get("axes", (mechanism.axes[0],) * len(r["angles_deg"]))
-        reference = spec("reference", ReferencePlan, {"name": ("name", None)}, angles=r["angles_deg"],
-                         dwells=r["dwells_s"], axes=axes)
-    meta = t.get("problem", {})
+        for name in ("angles_deg", "dwells_s"):
+            if name not in r:
+                raise ProblemError(src, f"reference.{name}", "required key is missing", SCHEMA["reference"][name].allowed)
+        ref = dict(fields.get("reference", {}))
+        ref.setdefault("axes", (mechanism.axes[0],) * len(ref["angles"]))
+        try:
+            reference = ReferencePlan(**ref)
+        except SpecError as e:
+            _spec_error(src, "reference", e)
+    meta = fields.get("", {})
     name = meta.get("name", Path(src).stem if src else "problem")
     try:
         problem = Problem(name=name, site=site, imu=imu, attitude=attitude, alignment=alignment,
@@ -314,7 +277,7 @@ def parse_problem(data, source="<string>"):
 def loads_problem(text, source="<string>"):
     """Parse a problem from TOML text."""
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(source, "(syntax)", f"not valid TOML: {e}") from None
     return parse_problem(data, source)
@@ -356,7 +319,8 @@ def read_toml(path):
     except UnicodeDecodeError:
         raise ProblemError(str(path), "(file)", "not UTF-8 text") from None
     try:
-        return tomllib.loads(text)
+        # Editors on some systems start UTF-8 files with a byte-order mark; TOML has none.
+        return tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(str(path), "(syntax)", f"not valid TOML: {e}") from None
 
@@ -462,67 +426,48 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
     return sched
 
 
+def _field_value(problem, field):
+    obj = problem
+    for part in field.split("."):
+        if obj is None:
+            return None
+        obj = getattr(obj, part)
+    return obj
+
+
+def _engineering(k, v):
+    if v is None:
+        return None
+    if k.kind in ("vec3", "vec6", "numlist"):
+        return [float(x) / k.factor for x in v]
+    if k.kind == "num":
+        return float(v) / k.factor
+    if k.kind in ("axes", "axes_seq"):
+        return list(v)
+    if k.kind == "weights":
+        return dict(v)
+    return v
+
+
 def describe(problem):
     """The problem in engineering units, section by section.
 
     Returns
     -------
     dict
-        ``{section: [(key, value, unit), ...]}`` with the keys of the problem file;
-        used by ``schedopt check``, reports and JSON output.
+        ``{section: [(key, value, unit), ...]}`` with the keys of the problem file
+        (:data:`schedopt.keys.KEYS`, plus the file it came from and the site's normal
+        gravity); used by ``schedopt check``, reports and JSON output.
     """
-    u = units
-    g, a = problem.imu.gyro, problem.imu.accel
-    al, me, fa = problem.alignment, problem.mechanism, problem.family
-
-    def v3(x, f):
-        return [float(v) / f for v in x]
-
-    out = {
-        "problem": [("name", problem.name, ""), ("description", problem.description, ""),
-                    ("source", problem.source, "")],
-        "site": [("latitude_deg", problem.site.latitude / u.DEG, "deg"), ("height_m", problem.site.height, "m"),
-                 ("gravity", problem.site.gravity, "m/s^2")],
-        "imu": [("sample_rate_hz", problem.imu.sample_rate, "Hz")],
-        "imu.gyro": [("bias_dph", v3(g.bias, u.DPH), "deg/h"), ("arw_dpsh", g.noise / u.DPSH, "deg/sqrt(h)"),
-                     ("bias_instability_dph", v3(g.bias_instability, u.DPH), "deg/h"),
-                     ("bias_instability_tau_s", g.bias_instability_tau, "s"),
-                     ("scale_factor_ppm", v3(g.scale_factor, u.PPM), "ppm"),
-                     ("misalignment_arcsec", v3(g.misalignment, u.ARCSEC), "arcsec"),
-                     ("quantization_arcsec", g.quantization / u.ARCSEC, "arcsec")],
-        "imu.accel": [("bias_ug", v3(a.bias, u.UG), "ug"), ("vrw_ugpshz", a.noise / u.UGPSHZ, "ug/sqrt(Hz)"),
-                      ("bias_instability_ug", v3(a.bias_instability, u.UG), "ug"),
-                      ("bias_instability_tau_s", a.bias_instability_tau, "s"),
-                      ("scale_factor_ppm", v3(a.scale_factor, u.PPM), "ppm"),
-                      ("misalignment_arcsec", v3(a.misalignment, u.ARCSEC), "arcsec"),
-                      ("quantization_mps", a.quantization, "m/s")],
-        "attitude": [("pitch_deg", problem.attitude.pitch / u.DEG, "deg"),
-                     ("roll_deg", problem.attitude.roll / u.DEG, "deg"),
-                     ("heading_deg", problem.attitude.heading / u.DEG, "deg")],
-        "alignment": [("coarse_s", al.coarse_time, "s"), ("fine_s", al.fine_time, "s")],
-        "filter": [("measurement_rate_hz", al.measurement_rate, "Hz"),
-                   ("velocity_noise_mps", al.velocity_noise, "m/s"),
-                   ("initial_velocity_sigma_mps", al.initial_velocity_sigma, "m/s"),
-                   ("initial_level_sigma_arcsec", al.initial_level_sigma / u.ARCSEC, "arcsec"),
-                   ("initial_heading_sigma_deg", al.initial_heading_sigma / u.DEG, "deg"),
-                   ("states", al.states, "")],
-        "mechanism": [("axes", list(me.axes), ""), ("ideal", me.ideal, ""),
-                      ("max_rate_dps", me.max_rate / u.DPS, "deg/s"),
-                      ("max_accel_dps2", me.max_accel / u.DPS2, "deg/s^2")],
-        "family": [("positions", fa.positions, ""), ("min_dwell_s", fa.min_dwell, "s"),
-                   ("angle_min_deg", fa.angle_min / u.DEG, "deg"), ("angle_max_deg", fa.angle_max / u.DEG, "deg"),
-                   ("first_angle_deg", None if fa.first_angle is None else fa.first_angle / u.DEG, "deg"),
-                   ("axes", list(fa.axes), "")],
-        "objective": [("kind", problem.objective.kind, ""), ("weights", dict(problem.objective.weights), ""),
-                      ("heading_sigma_max_arcsec", None if problem.objective.heading_sigma_max is None
-                       else problem.objective.heading_sigma_max / u.ARCSEC, "arcsec"),
-                      ("drift_residual_max", problem.objective.drift_residual_max, "")],
-        "solver": [("starts", problem.solver.starts, ""), ("seed", problem.solver.seed, ""),
-                   ("max_iter", problem.solver.max_iter, ""), ("tol", problem.solver.tol, ""),
-                   ("grid_step_deg", problem.solver.grid_step / u.DEG, "deg")],
-    }
-    if problem.reference is not None:
-        r = problem.reference
-        out["reference"] = [("angles_deg", [x / u.DEG for x in r.angles], "deg"),
-                            ("dwells_s", list(r.dwells), "s"), ("axes", list(r.axes), ""), ("name", r.name, "")]
+    out = {}
+    for table in TABLES:
+        if table == "reference" and problem.reference is None:
+            continue
+        rows = [(k.name, _engineering(k, _field_value(problem, k.field)), k.unit)
+                for k in table_keys(table) if k.field is not None]
+        if table == "problem":
+            rows.append(("source", problem.source, ""))
+        if table == "site":
+            rows.append(("gravity", problem.site.gravity, "m/s^2"))
+        out[table] = rows
     return out

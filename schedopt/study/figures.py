@@ -23,21 +23,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .._io import atomic_write_bytes
+from ..keys import BY_PATH
 from .point import ERROR
 
 MAX_PANELS = 12
 #: Where the index angles of the schedule figure wrap [deg].
 ANGLE_SEAM = 10.0
 POSITIONS_AXIS = "family.positions"
-_LABELS = {"site.latitude_deg": "latitude [deg]", "site.height_m": "height [m]",
-           "alignment.fine_s": "fine alignment time [s]", "alignment.coarse_s": "coarse alignment time [s]",
-           "family.positions": "positions N", "mechanism.axes": "gimbal axes", "imu.grade": "IMU grade",
-           "imu.gyro.bias_dph": "gyro bias [deg/h]", "imu.gyro.arw_dpsh": "gyro ARW [deg/sqrt(h)]",
-           "imu.accel.bias_ug": "accelerometer bias [ug]",
-           "imu.accel.vrw_ugpshz": "accelerometer VRW [ug/sqrt(Hz)]",
-           "attitude.pitch_deg": "pitch [deg]", "attitude.roll_deg": "roll [deg]",
-           "attitude.heading_deg": "heading [deg]", "mechanism.max_rate_dps": "rotation rate limit [deg/s]",
-           "family.min_dwell_s": "minimum dwell [s]"}
+#: Labels of sweep axes that are not problem keys.
+_LABELS = {"imu.grade": "IMU grade"}
 _STYLES = ("-", "--", ":", "-.")
 _FAILED = ("failed", ERROR, "infeasible")
 
@@ -46,6 +40,9 @@ def axis_label(axis):
     """Axis label with unit for a sweep axis."""
     if axis.key in _LABELS:
         return _LABELS[axis.key]
+    k = BY_PATH.get(axis.key)
+    if k is not None and k.label:
+        return k.label
     return f"{axis.key} [{axis.unit}]" if axis.unit else axis.key
 
 

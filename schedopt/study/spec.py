@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..keys import BY_PATH
 from ..problem import SCHEMA, ProblemError, parse_problem, read_toml
 
 #: Sweep key that selects a named ``[grades.<name>]`` table of imu.* values.
@@ -68,24 +69,18 @@ _TOP = ("study", "set", "sweep", "grades", "marks")
 _RANGE_KEYS = {"start", "stop", "num", "step"}
 _MARK_KEYS = {"label": "a string", "axis": "a sweep axis", "x": "a number",
               "heading_sigma_arcsec": "a number > 0", "positions": "an integer >= 1"}
-# Unit of a problem key, read from its engineering suffix.
-_SUFFIX_UNITS = (("_dps2", "deg/s^2"), ("_dpsh", "deg/sqrt(h)"), ("_dph", "deg/h"), ("_dps", "deg/s"),
-                 ("_ugpshz", "ug/sqrt(Hz)"), ("_ug", "ug"), ("_deg", "deg"), ("_arcsec", "arcsec"),
-                 ("_ppm", "ppm"), ("_mps", "m/s"), ("_hz", "Hz"), ("_m", "m"), ("_s", "s"))
 
 
 def key_unit(key):
-    """Engineering unit of a problem key from its suffix (``''`` when it has none).
+    """Engineering unit of a problem key (``''`` when it has none or is not a problem key).
 
     Parameters
     ----------
     key : str
         Dotted problem key, e.g. ``"site.latitude_deg"``.
     """
-    for suffix, unit in _SUFFIX_UNITS:
-        if key.endswith(suffix):
-            return unit
-    return ""
+    k = BY_PATH.get(key)
+    return k.unit if k is not None else ""
 
 
 def canonical_json(obj):
