@@ -102,3 +102,95 @@ def test_console_script_bad_problem_exit_2(tmp_path):
                        cwd=ROOT)
     assert r.returncode == 2
     assert "bad.toml" in r.stderr and "site.latitude_deg" in r.stderr and "Traceback" not in r.stderr
+
+
+# ---- robustness of the command line ------------------------------------------------
+
+def test_a_schedule_may_start_with_a_negative_angle(capsys):
+    code, out, _ = _run(capsys, "drift", PAPER, "--angles", "-90,90", "--dwells", "100,100", "--ideal-rotations",
+                        "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert [p["angle_deg"] for p in d["schedule"]["positions"]] == [-90.0, 90.0]
+    # A negative dwell is now refused for its sign, not as an unparsable option.
+    code, _, err = _run(capsys, "drift", PAPER, "--angles", "-90,90", "--dwells", "-5,245")
+    assert code == 2 and "--dwells" in err and "> 0" in err
+
+
+@pytest.mark.parametrize("argv,kind", [
+    (["design", PAPER, "--out", "{file}"], "not a folder"),
+    (["simulate", PAPER, "--runs", "2", "--out", "{dir}"], "is a folder"),
+    (["design", PAPER, "--out", "{locked}/sub"], "permission denied"),
+    (["report", PAPER, "--no-design", "--no-simulate", "--out", "{file}"], "not a folder"),
+    (["study", str(ROOT / "studies" / "alignment_time_positions.toml"), "--out", "{file}"], "not a folder"),
+])
+def test_output_paths_are_checked_before_any_work(capsys, tmp_path, argv, kind):
+    import os
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    d = tmp_path / "a_dir"
+    d.mkdir()
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    if kind == "permission denied" and os.access(locked, os.W_OK):
+        pytest.skip("running as a user who can write anywhere (root)")
+    args = [a.format(file=f, dir=d, locked=locked) for a in argv]
+    import time
+    t0 = time.perf_counter()
+    code, out, err = _run(capsys, *args)
+    assert code == 2 and "--out" in err and kind in err, err
+    assert "Traceback" not in err
+    # Refused at once: no design or simulation ran first.
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_json_error_object_on_bad_input(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((PROBLEMS / "paper_two_position.toml").read_text().replace("arw_dpsh = 0.0005", "arw_dpsh = 1e6"))
+    code, out, err = _run(capsys, "check", str(bad), "--json")
+    assert code == 2
+    d = json.loads(out)
+    assert d["valid"] is False and d["error"]["key"] == "imu.gyro.arw_dpsh" and d["error"]["file"] == str(bad)
+    assert "0 to 10" in d["error"]["allowed"]
+    code, out, _ = _run(capsys, "drift", str(bad), "--json")
+    assert code == 2 and json.loads(out)["error"]["key"] == "imu.gyro.arw_dpsh"
+
+
+def test_huge_jobs_are_refused_unless_forced(capsys, tmp_path):
+    study = tmp_path / "huge.toml"
+    study.write_text(f'[study]\nbase = "{PAPER}"\n[sweep]\n"site.latitude_deg" = {{start = 0, stop = 60, num = 150}}\n'
+                     '"alignment.fine_s" = {start = 60, stop = 600, num = 150}\n'
+                     '"imu.gyro.bias_dph" = {start = 0.001, stop = 0.1, num = 150}\n')
+    code, _, err = _run(capsys, "study", str(study), "--out", str(tmp_path / "out"))
+    assert code == 2 and "refused" in err and "--force" in err and "days" in err
+    assert not (tmp_path / "out").exists()
+    code, _, err = _run(capsys, "simulate", PAPER, "--runs", "10000000")
+    assert code == 2 and "refused" in err and "--force" in err
+    dual = PROBLEMS / "three_position_dual_axis.toml"
+    code, _, err = _run(capsys, "design", str(dual), "--positions", "32")
+    assert code == 2 and "axis sequences" in err
+
+
+def test_dry_run_streams_a_huge_study():
+    # 3.4 million points: the first lines come at once and memory stays flat.
+    import os
+    import time
+    study_text = (f'[study]\nbase = "{PAPER}"\n[sweep]\n"site.latitude_deg" = {{start = 0, stop = 60, num = 150}}\n'
+                  '"alignment.fine_s" = {start = 60, stop = 600, num = 150}\n'
+                  '"imu.gyro.bias_dph" = {start = 0.001, stop = 0.1, num = 150}\n')
+    import tempfile
+    with tempfile.TemporaryDirectory() as td:
+        path = os.path.join(td, "huge.toml")
+        with open(path, "w") as fh:
+            fh.write(study_text)
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-m", "schedopt", "study", path, "--dry-run"], stdout=subprocess.PIPE,
+                                text=True, cwd=str(ROOT))
+        lines = [proc.stdout.readline() for _ in range(50)]
+        first = time.perf_counter() - t0
+        proc.kill()
+        proc.wait()
+    assert "3375000 points" in lines[0]
+    assert lines[-1].strip().startswith("48 ")
+    assert first < 30.0

@@ -2,17 +2,22 @@
 
 Every command lives in its own module of this package with ``register(subparsers)``
 and ``run(args) -> int``. Exit status: 0 success, 2 bad input (message on stderr,
-no traceback), 1 a solver or run that failed.
+no traceback; with ``--json`` also a JSON error object on stdout), 1 a solver or run
+that failed, 130 / 143 interrupted by SIGINT / SIGTERM (nothing half-written, no status
+claimed for the interrupted work).
 """
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
 from .. import __version__
+from .._interrupt import Interrupted, handling
 from ..problem import ProblemError
 from ..spec import SpecError
+from ._common import join_negative_values, print_json
 
 #: Commands listed first by ``--help``; any other public module of this package with a
 #: ``register`` function is a command too and follows in alphabetical order.
@@ -37,18 +42,41 @@ def build_parser():
     return parser
 
 
+def _error_object(e):
+    """JSON form of a bad-input error: the file, the key, what is wrong and what is allowed."""
+    if isinstance(e, ProblemError):
+        return {"file": e.source, "key": e.key, "message": e.message, "allowed": e.allowed or None}
+    return {"file": None, "key": e.key, "message": e.message, "allowed": None}
+
+
 def main(argv=None):
     """Entry point of the ``schedopt`` console script; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser.parse_args(join_negative_values(argv))
     try:
-        return int(args.func(args) or 0)
+        with handling():
+            return int(args.func(args) or 0)
     except (ProblemError, SpecError) as e:
         print(f"schedopt {args.command}: error: {e}", file=sys.stderr)
+        if getattr(args, "json", False):
+            out = {"error": _error_object(e)}
+            if args.command == "check":
+                out = {"valid": False, **out}
+            print_json(out)
         return 2
+    except Interrupted as e:
+        print(f"schedopt {args.command}: interrupted by {e}; nothing was written for the interrupted work",
+              file=sys.stderr)
+        return e.exit_status
     except KeyboardInterrupt:
         print(f"schedopt {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (e.g. `| head`): stop quietly, as shell tools do.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -1,11 +1,93 @@
 """Argument helpers shared by the commands."""
 
 import json
+import os
+import re
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from ..problem import ProblemError, load_problem, schedule_from_args
+
+#: Options whose value is a comma-separated list of numbers that may start with a minus sign.
+NUMBER_LIST_FLAGS = ("--angles", "--dwells")
+_NUMBER_LIST = re.compile(r"^-\s*(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def join_negative_values(argv):
+    """``--angles -90,90`` as ``--angles=-90,90``, so argparse does not read ``-90,90`` as an option.
+
+    Parameters
+    ----------
+    argv : list of str
+        Command-line arguments (without the program name).
+    """
+    out = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in NUMBER_LIST_FLAGS and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def _nearest_existing(path):
+    p = path.absolute()
+    while not p.exists():
+        if p.parent == p:
+            break
+        p = p.parent
+    return p
+
+
+def check_out_path(value, kind, flag="--out"):
+    """Refuse an output path that cannot be written, before any work starts.
+
+    Parameters
+    ----------
+    value : str
+        The path given.
+    kind : str
+        ``"dir"`` (a folder that is created or holds the outputs) or ``"file"``.
+    flag : str
+        Option name used in the message.
+
+    Raises
+    ------
+    ProblemError
+        The path is of the wrong kind, or its folder cannot be written.
+    """
+    path = Path(value)
+    if kind == "dir" and path.exists() and not path.is_dir():
+        raise ProblemError("command line", flag, f"{value} exists and is not a folder", "a folder to write into")
+    if kind == "file":
+        if path.is_dir():
+            raise ProblemError("command line", flag, f"{value} is a folder", "a file name, e.g. result.json")
+        if str(value).endswith(os.sep):
+            raise ProblemError("command line", flag, f"{value} names a folder", "a file name, e.g. result.json")
+    base = path if (kind == "dir" and path.exists()) else _nearest_existing(path.parent if kind == "file" else path)
+    if not base.is_dir():
+        raise ProblemError("command line", flag, f"{base} is not a folder, so {value} cannot be created",
+                           "a path under a writable folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ProblemError("command line", flag, f"cannot write in {base} (permission denied)",
+                           "a path under a writable folder")
+    if kind == "file" and path.exists() and not os.access(path, os.W_OK):
+        raise ProblemError("command line", flag, f"{value} exists and cannot be replaced (permission denied)",
+                           "a writable file")
+
+
+def add_progress_args(parser):
+    """``--progress`` / ``--no-progress`` (default: a bar on a terminal, periodic lines otherwise)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--progress", dest="progress", action="store_true", default=None,
+                   help="always show progress on stderr (a bar on a terminal, periodic lines otherwise)")
+    g.add_argument("--no-progress", dest="progress", action="store_false", help="never show progress")
 
 
 def _floats(flag):
@@ -55,6 +137,12 @@ def resolve_schedule(problem, args):
     dwells = _floats("--dwells")(args.dwells) if args.dwells else None
     axes = _axes(args.axes) if getattr(args, "axes", None) else None
     return schedule_from_args(problem, args.schedule, angles, dwells, axes, args.ideal_rotations)
+
+
+def add_force_arg(parser):
+    """``--force``: run work whose estimated time or memory is past the stated limit."""
+    parser.add_argument("--force", action="store_true",
+                        help="run even if the estimated time or memory is past the limit (see schedopt.budget)")
 
 
 def _default(o):

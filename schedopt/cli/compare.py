@@ -2,9 +2,10 @@
 
 import argparse
 
+from .. import budget
 from ..compare import DEFAULT_DESIGN_POSITIONS, collect_plans, compare, format_table
 from ..problem import ProblemError, load_problem
-from ._common import add_json_arg, add_problem_arg, print_json
+from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, print_json
 
 
 def _positions(text):
@@ -89,6 +90,8 @@ def plans_from_args(args):
     """Main problem and the :class:`~schedopt.compare.PlanSet` the arguments name."""
     problem = load_problem(args.problem)
     positions = [] if args.no_design else (_positions(args.design) if args.design else DEFAULT_DESIGN_POSITIONS)
+    for n in positions:
+        budget.enforce(budget.design(problem, n), args.force)
     plans = collect_plans(problem, args.plans, positions, standard=not args.no_standard,
                           reference=not args.no_reference, ideal_rotations=args.ideal_rotations,
                           seed=args.design_seed)
@@ -96,6 +99,17 @@ def plans_from_args(args):
         raise ProblemError("command line", "plans", "no plan to compare",
                            "drop --no-standard/--no-reference/--no-design, or name schedule or problem files")
     return problem, plans
+
+
+def enforce_simulations(plans, args):
+    """Refuse Monte Carlo runs of all plans whose estimate is past the limit (unless --force)."""
+    total = None
+    for p in plans.plans:
+        e = budget.simulate(p.problem, p.schedule, args.runs, args.workers)
+        total = e if total is None else budget.Estimate(f"Monte Carlo runs of {len(plans.plans)} plans",
+                                                        total.seconds + e.seconds, max(total.bytes, e.bytes))
+    if total is not None:
+        budget.enforce(total, args.force)
 
 
 def register(sub):
@@ -112,6 +126,8 @@ def register(sub):
     p.add_argument("--simulate", action="store_true", help="run a Monte Carlo simulation of every plan")
     add_mc_args(p)
     add_rank_args(p)
+    add_progress_args(p)
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -120,6 +136,8 @@ def register(sub):
 def run(args):
     check_mc_args(args)
     problem, plans = plans_from_args(args)
+    if args.simulate:
+        enforce_simulations(plans, args)
     result = compare(problem, plans, simulate=args.simulate, runs=args.runs, seed=args.seed,
                      workers=args.workers, sort=args.sort, descending=args.descending,
                      progress=args.simulate and not args.json)

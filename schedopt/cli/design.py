@@ -1,9 +1,9 @@
 """``schedopt design``: the optimal schedule of a problem, with how sure the designer is."""
 
-from .. import units
+from .. import budget, units
 from ..problem import ProblemError, load_problem
 from ..spec import OBJECTIVES, SpecError
-from ._common import add_json_arg, add_problem_arg, print_json
+from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
 
 
 def register(sub):
@@ -27,6 +27,8 @@ def register(sub):
                    help="instead, a Pareto front of POINTS designs between drift cancellation and heading "
                         "accuracy (epsilon constraint on the drift residual)")
     p.add_argument("--out", metavar="DIR", help="write DIR/design.json (DIR/pareto.json with --pareto)")
+    add_progress_args(p)
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -64,8 +66,14 @@ def run(args):
     # CasADi and cvxpy load only when a design runs, not with every command.
     from ..design import design, design_pareto
 
+    if args.out:
+        check_out_path(args.out, "dir")
     problem = load_problem(args.problem)
     try:
+        est = budget.design(problem, args.positions, args.starts)
+        if args.pareto:
+            est = budget.Estimate(f"{est.what}, {args.pareto + 1} designs", est.seconds * (args.pareto + 1), est.bytes)
+        budget.enforce(est, args.force)
         return _run(args, problem, design, design_pareto)
     except SpecError as e:
         # Options given on the command line are reported under their flag names.

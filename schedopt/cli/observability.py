@@ -1,11 +1,11 @@
 """``schedopt observability``: rank, observability degrees and predicted accuracy of a schedule."""
 
 
-from .. import covariance, units
+from .. import budget, covariance, units
 from ..metrics import state_unit
 from ..observability import ROTATION_MODES, analyze
 from ..spec import STATE_MODELS
-from ._common import add_json_arg, add_problem_arg, add_schedule_args, load, print_json
+from ._common import add_force_arg, add_json_arg, add_problem_arg, add_schedule_args, load, print_json
 
 _EULER = ("pitch", "roll", "heading")
 
@@ -22,6 +22,7 @@ def register(sub):
     p.add_argument("--rotations", choices=ROTATION_MODES, default="segment",
                    help="rotations add observation rows with F at mid-rotation (segment, default) or only "
                         "propagate the state (transition)")
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -58,6 +59,7 @@ def report(problem, schedule, states=None, rotations="segment"):
 
 def run(args):
     problem, schedule = load(args)
+    budget.enforce(budget.predict(problem, schedule), args.force)
     out = report(problem, schedule, args.states, args.rotations)
     if args.json:
         print_json(out)

@@ -7,8 +7,8 @@ import threading
 from contextlib import contextmanager
 
 from ..report import build_report
-from ._common import add_json_arg, add_problem_arg, print_json
-from .compare import add_mc_args, add_plan_args, add_rank_args, check_mc_args, plans_from_args
+from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
+from .compare import add_mc_args, add_plan_args, add_rank_args, check_mc_args, enforce_simulations, plans_from_args
 
 
 def register(sub):
@@ -25,6 +25,8 @@ def register(sub):
     add_mc_args(p)
     add_rank_args(p)
     p.add_argument("--title", help="report title")
+    add_progress_args(p)
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -49,7 +51,12 @@ def _terminate_as_interrupt():
 
 def run(args):
     check_mc_args(args)
+    check_out_path(args.out, "dir")
+    from ..report import check_target
+    check_target(args.out)
     problem, plans = plans_from_args(args)
+    if not args.no_simulate:
+        enforce_simulations(plans, args)
     command = "schedopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["report"] else None
     with _terminate_as_interrupt():
         rep = build_report(problem, args.out, plans, simulate=not args.no_simulate, runs=args.runs, seed=args.seed,

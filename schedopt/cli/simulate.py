@@ -2,10 +2,11 @@
 
 import sys
 
-from .. import units
+from .. import budget, units
 from ..sim import simulate
 from ..sim.montecarlo import OPTIONS
-from ._common import add_json_arg, add_problem_arg, add_schedule_args, dumps, load, print_json
+from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, add_schedule_args,
+                      check_out_path, dumps, load, print_json)
 
 #: Runs times fine-alignment seconds above which the progress bar is shown by default.
 _LONG = 2000.0
@@ -30,10 +31,8 @@ def register(sub):
     p.add_argument("--record", action="store_true", help="keep time histories (written with --json / --out)")
     p.add_argument("--per-run", action="store_true", help="include every run's errors and drawn constants in the JSON")
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON result to this file (atomically)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--progress", dest="progress", action="store_true", default=None,
-                   help="show a progress bar on stderr")
-    g.add_argument("--no-progress", dest="progress", action="store_false", help="never show a progress bar")
+    add_progress_args(p)
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -49,7 +48,10 @@ def run(args):
     _check("--runs", args.runs, 1)
     _check("--seed", args.seed, 0)
     _check("--workers", args.workers, 1)
+    if args.out:
+        check_out_path(args.out, "file")
     problem, schedule = load(args)
+    budget.enforce(budget.simulate(problem, schedule, args.runs, args.workers), args.force)
     progress = args.progress
     if progress is None:
         progress = sys.stderr.isatty() and args.runs * schedule.total > _LONG

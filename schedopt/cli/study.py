@@ -2,9 +2,10 @@
 
 import sys
 
+from .. import budget
 from ..problem import ProblemError
 from ..study import load_study, run_study
-from ._common import add_json_arg, print_json
+from ._common import add_force_arg, add_json_arg, add_progress_args, check_out_path, dumps, print_json
 
 
 def register(sub):
@@ -21,7 +22,10 @@ def register(sub):
                    help="local worker processes (default: the number of CPUs; 1 runs in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask distributed scheduler address (e.g. tcp://host:8786): run the points on that cluster")
-    p.add_argument("--dry-run", action="store_true", help="list the points (id, seed, values) and stop")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the points (id, seed, values) as they are built and checked, and stop")
+    add_progress_args(p)
+    add_force_arg(p)
     add_json_arg(p)
     p.set_defaults(func=run)
     return p
@@ -35,19 +39,14 @@ def run(args):
                            "--workers or --scheduler, not both")
     if args.out is None and not args.dry_run:
         raise ProblemError("command line", "--out", "is required", "an output folder, e.g. --out out/study")
+    if args.out is not None and not args.dry_run:
+        check_out_path(args.out, "dir")
     study = load_study(args.study)
     if args.dry_run:
-        pts = [{"point": p.index, "id": p.id, "seed": p.seed, "params": p.params} for p in study.points]
-        if args.json:
-            print_json({"study": study.path, "name": study.name, "fingerprint": study.fingerprint,
-                        "points": pts})
-        else:
-            print(f"{study.name}: {len(pts)} points, base {study.base_path}")
-            for p in pts:
-                vals = ", ".join(f"{k} = {v}" for k, v in p["params"].items())
-                print(f"  {p['point']:4d}  {p['id']}  seed {p['seed']:10d}  {vals}")
+        _dry_run(study, args.json)
         return 0
-    res = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler)
+    budget.enforce(budget.study(study, args.workers), args.force)
+    res = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler, progress=args.progress)
     summary = res.to_dict()
     if args.json:
         print_json(summary)
@@ -63,3 +62,23 @@ def run(args):
               f"{summary['files']['table']}", file=sys.stderr)
         return 1
     return 0
+
+
+def _dry_run(study, as_json):
+    """Stream the points as they are built and checked: output starts at once and memory stays flat."""
+    import sys
+    points = study.points.validated()
+    if not as_json:
+        print(f"{study.name}: {len(study.points)} points, base {study.base_path}", flush=True)
+        for p in points:
+            vals = ", ".join(f"{k} = {v}" for k, v in p.params.items())
+            print(f"  {p.index:4d}  {p.id}  seed {p.seed:10d}  {vals}")
+        return
+    # One JSON object on stdout, written point by point.
+    head = {"study": study.path, "name": study.name, "fingerprint": study.fingerprint, "count": len(study.points)}
+    text = dumps(head)
+    sys.stdout.write(text[:text.rindex("}")].rstrip() + ',\n  "points": [')
+    for i, p in enumerate(points):
+        item = dumps({"point": p.index, "id": p.id, "seed": p.seed, "params": p.params}).replace("\n", "\n    ")
+        sys.stdout.write(("," if i else "") + "\n    " + item)
+    sys.stdout.write("\n  ]\n}\n")

@@ -139,6 +139,20 @@ def _differences(other, main):
     return out
 
 
+def check_target(out_dir):
+    """Refuse a report folder that exists but is not a report (checked before any work).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+
+    Raises
+    ------
+    ProblemError
+    """
+    _check_target(out_dir)
+
+
 def _check_target(out_dir):
     out_dir = Path(out_dir)
     if out_dir.exists() or out_dir.is_symlink():

@@ -37,7 +37,8 @@ from ..spec import Family
 from .backends import make_backend
 from .._io import jsonable
 from .point import ERROR, run_task
-from .spec import canonical_json
+from .spec import EAGER_POINTS, canonical_json
+from .._progress import Progress
 
 JOURNAL = "points.jsonl"
 TABLE = "results.csv"
@@ -238,7 +239,8 @@ def run_study(study, out_dir, workers=None, scheduler=None, client=None, progres
     client : distributed.Client, optional
         Existing Dask client (instead of ``scheduler``).
     progress : bool, optional
-        Progress bar on stderr (default: when stderr is a terminal).
+        True / False / None (default: a bar on a terminal, periodic lines otherwise;
+        :mod:`schedopt._progress`).
 
     Returns
     -------
@@ -267,14 +269,17 @@ def run_study(study, out_dir, workers=None, scheduler=None, client=None, progres
                                    "simulation settings differ",
                                    "a new --out folder, or remove the journal to start over")
             done[rec["id"]] = rec  # the last record of a point wins (an error retried later)
-        wanted = {p.id for p in study.points}
+        # Every point is checked by the problem parser before any work (small studies were
+        # checked when read).
+        points = list(study.points.validated() if len(study.points) > EAGER_POINTS else study.points)
+        wanted = {p.id for p in points}
         kept = {k: r for k, r in done.items() if r.get("status") != ERROR}
-        pending = [p for p in study.points if p.id not in kept]
+        pending = [p for p in points if p.id not in kept]
         skipped = sum(1 for k in kept if k in wanted)
         backend = make_backend(workers, scheduler, client, pending=len(pending))
-        by_id = {p.id: p for p in study.points}
+        by_id = {p.id: p for p in points}
         computed = 0
-        bar = _progress(len(study.points), skipped, progress, study.name)
+        bar = Progress(len(points), study.name, progress, unit="point", initial=skipped)
         try:
             tasks = (study.task(p) for p in pending)
             for task, result, error in backend.map_unordered(run_task, tasks):
@@ -282,8 +287,7 @@ def run_study(study, out_dir, workers=None, scheduler=None, client=None, progres
                 journal.append(rec)
                 done[rec["id"]] = rec
                 computed += 1
-                if bar is not None:
-                    bar.update(1)
+                bar.update(1)
         except BaseException:
             # Interrupted: what is recorded stays recorded; do not wait for running points.
             backend.close(abort=True)
@@ -292,25 +296,16 @@ def run_study(study, out_dir, workers=None, scheduler=None, client=None, progres
             backend.close()
         finally:
             journal.close()
-            if bar is not None:
-                bar.close()
+            bar.close()
         # Index and values as this study file names them (a longer sweep shifts the
         # indices, a renamed grade its name); the results belong to the id.
-        rows = [dict(done[p.id], index=p.index, params=jsonable(p.params)) for p in study.points]
+        rows = [dict(done[p.id], index=p.index, params=jsonable(p.params)) for p in points]
         failed = sum(1 for r in rows if r["status"] in FAILED_STATUSES)
         result = StudyResult(study, out, rows, computed, skipped, failed, backend.name, backend.workers, 0.0)
         result.files = write_outputs(study, rows, out)
         result.wall_s = time.perf_counter() - t0
         _write_metadata(study, result)
     return result
-
-
-def _progress(total, initial, enabled, name):
-    if enabled is False:
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, initial=initial, desc=name, unit="point", file=sys.stderr,
-                disable=None if enabled is None else False, dynamic_ncols=True)
 
 
 # -- tables ------------------------------------------------------------------------

@@ -49,7 +49,6 @@ designed by :func:`schedopt.design.design` with the point's seed.
 
 import copy
 import hashlib
-import itertools
 import json
 import os
 import tomllib
@@ -187,8 +186,10 @@ class Study:
     grades : dict
         ``{grade name: {problem key: value}}``.
     marks : tuple of Mark
-    points : tuple of StudyPoint
-        The Cartesian product of the axes, in sweep order.
+    points : Points
+        The Cartesian product of the axes, in sweep order: a sequence built on demand
+        (``len``, iteration, indexing), so a study of millions of points costs no memory
+        until its points are used.
     fingerprint : str
         Hash of everything but the sweep that decides a point's result (base data,
         ``[set]``, study seed, simulation settings): results recorded under
@@ -207,7 +208,7 @@ class Study:
     fixed: dict
     grades: dict
     marks: tuple
-    points: tuple = field(repr=False)
+    points: "Points" = field(repr=False)
     fingerprint: str = ""
 
     @property
@@ -243,6 +244,100 @@ class Study:
         return {"index": point.index, "id": point.id, "seed": point.seed,
                 "data": self.point_data(point), "source": self.base_path,
                 "simulate": self.simulate, "runs": self.runs}
+
+
+#: Studies with at most this many points are validated point by point when read; larger
+#: ones are validated as their points are used (``study --dry-run`` streams them).
+EAGER_POINTS = 10000
+
+
+class Points:
+    """The points of a study in sweep order, built on demand.
+
+    Point ``i`` is the ``i``-th combination of the axis values (first axis outermost).
+
+    Parameters
+    ----------
+    axes : tuple of Axis
+    grades : dict
+        ``{grade name: {problem key: value}}``.
+    seed : int
+        Study seed.
+    origin : dict
+        ``{problem key: study key}`` of the ``[set]`` changes (named in error messages).
+    source : str
+        Study file (named in error messages).
+    check : callable, optional
+        ``check(point, where)`` validates a point (raises ProblemError); called when a
+        point is built by :meth:`validated`.
+    """
+
+    def __init__(self, axes, grades, seed, origin, source="study", check=None):
+        self._src = source
+        self._axes = tuple(axes)
+        self._grades = grades
+        self._seed = seed
+        self._origin = dict(origin)
+        self._check = check
+        self._len = 1
+        for a in self._axes:
+            self._len *= len(a.values)
+
+    def __len__(self):
+        return self._len
+
+    def _combo(self, index):
+        out = []
+        for a in reversed(self._axes):
+            index, r = divmod(index, len(a.values))
+            out.append(a.values[r])
+        return tuple(reversed(out))
+
+    def build(self, index):
+        """Point ``index`` and where each of its values was set (for error messages)."""
+        combo = self._combo(index)
+        params = dict(zip((a.key for a in self._axes), combo))
+        overrides, where = {}, dict(self._origin)
+        for k, v in params.items():
+            if k == GRADE_AXIS:
+                for gk, gv in self._grades[v].items():
+                    overrides[gk] = gv
+                    where[gk] = f"grades.{v}.{gk[len('imu.'):]}"
+            else:
+                overrides[k] = v
+                where[k] = f"sweep.{k}"
+        pid = _digest(overrides)[:16]
+        return StudyPoint(index, pid, _point_seed(self._seed, pid), params, overrides), where
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self._len))]
+        if index < 0:
+            index += self._len
+        if not 0 <= index < self._len:
+            raise IndexError("study point index out of range")
+        return self.build(index)[0]
+
+    def __iter__(self):
+        for i in range(self._len):
+            yield self.build(i)[0]
+
+    def validated(self):
+        """Iterate the points, validating each with the problem parser and checking that no two
+        points are the same problem; raises :class:`~schedopt.problem.ProblemError` naming the
+        study key and the point."""
+        first = {}
+        for i in range(self._len):
+            point, where = self.build(i)
+            if self._check is not None:
+                self._check(point, where)
+            if point.id in first:
+                q = self[first[point.id]]
+                raise ProblemError(self._src, "sweep",
+                                   f"points {q.index} and {point.index} are the same problem ({q.params} and "
+                                   f"{point.params})", "axis values (and grades) that change the problem")
+            first[point.id] = i
+            yield point
 
 
 def _bad(src, key, msg, allowed=""):
@@ -520,31 +615,18 @@ def parse_study(data, source, base_dir=None):
     fingerprint = _digest({"base": base_data, "seed": seed, "simulate": simulate,
                            "runs": runs if simulate else None})
 
-    points = []
-    for index, combo in enumerate(itertools.product(*(a.values for a in axes))):
-        params = dict(zip(axis_keys, combo))
-        overrides, where = {}, dict(origin)
-        for k, v in params.items():
-            if k == GRADE_AXIS:
-                for gk, gv in grades[v].items():
-                    overrides[gk] = gv
-                    where[gk] = f"grades.{v}.{gk[len('imu.'):]}"
-            else:
-                overrides[k] = v
-                where[k] = f"sweep.{k}"
-        pid = _digest(overrides)[:16]
-        points.append(StudyPoint(index, pid, _point_seed(seed, pid), params, overrides))
-        _check_point(src, base_data, base_path, points[-1], where)
-    first = {}
-    for p in points:
-        if p.id in first:
-            q = points[first[p.id]]
-            _bad(src, "sweep", f"points {q.index} and {p.index} are the same problem ({q.params} and {p.params})",
-                 "axis values (and grades) that change the problem")
-        first[p.id] = p.index
+    def check(point, where):
+        _check_point(src, base_data, base_path, point, where)
+
+    points = Points(axes, grades, seed, origin, src, check)
+    if len(points) <= EAGER_POINTS:
+        for _ in points.validated():
+            pass
+    else:
+        check(*points.build(0))
     return Study(path=src, name=head.get("name", Path(src).stem), description=head.get("description", ""),
                  base_path=str(base_path), base_data=base_data, seed=seed, simulate=simulate, runs=runs,
-                 axes=axes, fixed=fixed, grades=grades, marks=marks, points=tuple(points),
+                 axes=axes, fixed=fixed, grades=grades, marks=marks, points=points,
                  fingerprint=fingerprint[:16])
 
 
