@@ -8,7 +8,7 @@ schedule; every value comes from the analysis modules (:mod:`schedopt.equivalent
 import numpy as np
 
 from . import covariance as cov
-from . import units
+from . import units, validity
 from .equivalent import drift_integral_matrix, horizontal_drift_residual
 from .observability import analyze
 
@@ -54,6 +54,14 @@ def evaluate(problem, schedule, states=None):
             Time spent rotating and the schedule duration.
         ``states`` : str
             The state model used.
+        ``not_estimated`` : list of str
+            States of the model with zero prior (error sources the problem declares absent).
+        ``practically_unobservable`` : list of str
+            States whose 1-sigma falls by less than
+            :data:`schedopt.observability.PRACTICAL_FRACTION` of the prior.
+        ``warnings`` : list of dict
+            :func:`schedopt.validity.check`: where the linear model behind these
+            numbers cannot be trusted (``{"code", "message"}``).
     """
     kind = states or problem.alignment.states
     hist = cov.predict(problem, schedule, kind)
@@ -75,6 +83,9 @@ def evaluate(problem, schedule, states=None):
         "rotation_s": float(schedule.rotation_time),
         "total_s": float(schedule.total),
         "states": kind,
+        "not_estimated": list(obs.not_estimated),
+        "practically_unobservable": list(obs.practically_unobservable),
+        "warnings": validity.check(problem, schedule),
     }
 
 

@@ -13,7 +13,8 @@ from schedopt.problem import schedule_from_args
 
 KEYS = {"horizontal_drift_residual", "predicted_sigma_arcsec", "predicted_state_sigma", "observability_rank",
         "stripped_rank", "n_states", "min_observability_degree", "weakest_state", "min_covariance_degree",
-        "fisher_logdet", "rotation_s", "total_s", "states"}
+        "fisher_logdet", "rotation_s", "total_s", "states", "not_estimated", "practically_unobservable",
+        "warnings"}
 
 
 def test_single_position():
@@ -27,6 +28,9 @@ def test_single_position():
     ref = cov.predict(p, sched).attitude_sigma[-1] / units.ARCSEC
     assert_allclose([m["predicted_sigma_arcsec"][k] for k in ("pitch", "roll", "heading")], ref, rtol=1e-12, atol=0)
     assert (m["rotation_s"], m["total_s"]) == (0.0, 240.0)
+    assert m["warnings"] == [] and m["not_estimated"] == []
+    # One level position learns nothing about the east drift (the heading error absorbs it).
+    assert "eps_x" in m["practically_unobservable"]
 
 
 @pytest.mark.parametrize("ideal", [True, False])

@@ -1,6 +1,6 @@
 """``schedopt design``: the optimal schedule of a problem, with how sure the designer is."""
 
-from .. import budget, units
+from .. import budget, units, validity
 from ..problem import ProblemError, load_problem
 from ..spec import OBJECTIVES, SpecError
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
@@ -112,8 +112,11 @@ def _run(args, problem, design, design_pareto):
         path = res.save(args.out)
         if not args.json:
             print(f"wrote {path}")
+    warnings = (res.metrics or {}).get("warnings") or validity.check(res.problem)
     if args.json:
-        print_json(res.to_dict())
+        print_json(dict(res.to_dict(), warnings=warnings))
     else:
         _print_result(res)
+        for line in validity.format_warnings(warnings):
+            print(line)
     return 0 if res.success else 1

@@ -1,7 +1,7 @@
 """``schedopt observability``: rank, observability degrees and predicted accuracy of a schedule."""
 
 
-from .. import budget, covariance, units
+from .. import budget, covariance, units, validity
 from ..metrics import state_unit
 from ..observability import ROTATION_MODES, analyze
 from ..spec import STATE_MODELS
@@ -54,6 +54,7 @@ def report(problem, schedule, states=None, rotations="segment"):
         "fisher_logdet": d["fisher"]["logdet"],
         "predicted_sigma_arcsec": {k: float(v / units.ARCSEC) for k, v in zip(_EULER, hist.attitude_sigma[-1])},
         "schedule": schedule.to_dict(),
+        "warnings": validity.check(problem, schedule),
     }
 
 
@@ -90,4 +91,6 @@ def run(args):
     ps = out["predicted_sigma_arcsec"]
     print(f"predicted final 1-sigma: heading {ps['heading']:.4g} arcsec, pitch {ps['pitch']:.4g} arcsec, "
           f"roll {ps['roll']:.4g} arcsec")
+    for line in validity.format_warnings(out["warnings"]):
+        print(line)
     return 0

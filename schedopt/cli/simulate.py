@@ -2,7 +2,7 @@
 
 import sys
 
-from .. import budget, units
+from .. import budget, units, validity
 from ..sim import simulate
 from ..sim.montecarlo import OPTIONS
 from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, add_schedule_args,
@@ -58,6 +58,7 @@ def run(args):
     res = simulate(problem, schedule, runs=args.runs, seed=args.seed, record=args.record, progress=progress,
                    workers=args.workers, initial=args.initial, filter_model=args.filter_model)
     out = res.to_dict(per_run=args.per_run)
+    out["warnings"] = validity.check(problem, schedule) + validity.consistency(res)
     if args.out:
         from .._io import atomic_write_text
         atomic_write_text(args.out, dumps(out) + "\n")
@@ -79,4 +80,6 @@ def run(args):
         print(f"{label}: mean {n['mean']:.3f} for {n['dof']} states, 95 % bounds "
               f"[{n['lower']:.3f}, {n['upper']:.3f}]: {verdict}")
     print("assumptions: " + "; ".join(res.assumptions))
+    for line in validity.format_warnings(out["warnings"]):
+        print(line)
     return 0

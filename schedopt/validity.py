@@ -1,0 +1,171 @@
+"""Where the linearised alignment model cannot be trusted, said before anyone trusts it.
+
+Every prediction of schedopt (the Riccati covariance, observability, the designs built
+on them) comes from the linear error-state model of :mod:`schedopt.errormodel`. It is
+exact for small attitude errors and for a world whose error sources are the ones the
+filter models. :func:`check` lists the ways a problem (and a schedule) leaves that
+domain, each as ``{"code", "message"}``; commands print them as warnings, reports show
+them in a banner, and JSON carries them under ``warnings``.
+
+Checks
+------
+``small_angle_prior``
+    The filter's initial attitude 1-sigma exceeds :data:`SMALL_ANGLE` (the error
+    model uses ``sin(phi) = phi``; at 5 deg that is a 0.1 % error, at 30 deg 5 %, and
+    the neglected products of errors grow with them).
+``coarse_heading``
+    Analytic coarse alignment is expected to leave a heading error larger than the
+    filter's prior, or than :data:`SMALL_ANGLE`. Its 1-sigma is estimated from the
+    gyrocompass error of a static level IMU,
+    ``sqrt((eps_h / (W cos L))^2 + (nabla_h tan L / g)^2 + (ARW / (W cos L sqrt(T_c)))^2)``
+    (``eps_h``, ``nabla_h``: horizontal rms bias, constant and instability; ``T_c``: the
+    coarse time): the single-position limits of the reference digest.
+``latitude``
+    ``|L|`` above :data:`HIGH_LATITUDE`: the horizontal Earth rate ``W cos L`` that
+    carries the heading information vanishes at the poles.
+``unmodelled_truth``
+    The IMU has error sources the filter's state model does not carry (Gauss-Markov
+    bias instability; scale factor or misalignment with the ``basic`` model;
+    quantisation larger than the white noise of a sample): the simulated truth then
+    differs from the filter and the predicted sigma is optimistic.
+``schedule_shorter``
+    The schedule ends before the fine alignment does; predictions and simulations
+    cover the schedule only.
+"""
+
+import numpy as np
+
+from . import earth, units
+
+#: Largest attitude 1-sigma for which the small-angle error model is trusted [rad].
+SMALL_ANGLE = 5.0 * units.DEG
+#: Latitudes above this (in magnitude) weaken gyrocompassing [rad].
+HIGH_LATITUDE = 80.0 * units.DEG
+
+
+def coarse_heading_sigma(problem):
+    """Expected 1-sigma heading error of analytic coarse alignment [rad] (module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+    """
+    lat = problem.site.latitude
+    w_h = earth.RATE * np.cos(lat)
+    g, a = problem.imu.gyro, problem.imu.accel
+    eps = float(np.sqrt(np.mean((g.bias[:2] ** 2 + g.bias_instability[:2] ** 2))))
+    nab = float(np.sqrt(np.mean((a.bias[:2] ** 2 + a.bias_instability[:2] ** 2))))
+    t = problem.alignment.coarse_time
+    terms = (eps / w_h, nab * abs(np.tan(lat)) / problem.site.gravity, g.noise / (w_h * np.sqrt(t)))
+    # Beyond pi the heading is simply unknown.
+    return float(min(np.sqrt(sum(x * x for x in terms)), np.pi))
+
+
+def _deg(x):
+    return f"{x / units.DEG:.3g} deg"
+
+
+def check(problem, schedule=None):
+    """The validity warnings of a problem and, optionally, a schedule.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule, optional
+
+    Returns
+    -------
+    list of dict
+        ``{"code": str, "message": str}`` in the order of the module docstring; empty
+        when the linear model applies.
+    """
+    out = []
+    al = problem.alignment
+
+    def warn(code, message):
+        out.append({"code": code, "message": message})
+
+    big = [(n, v) for n, v in (("heading", al.initial_heading_sigma), ("level", al.initial_level_sigma))
+           if v > SMALL_ANGLE]
+    for n, v in big:
+        warn("small_angle_prior",
+             f"the filter's initial {n} 1-sigma is {_deg(v)}, beyond the small-angle domain of the linear "
+             f"error model (about {_deg(SMALL_ANGLE)}): the predicted sigma assumes a convergence the filter "
+             "may not reach")
+    coarse = coarse_heading_sigma(problem)
+    if coarse > al.initial_heading_sigma or coarse > SMALL_ANGLE:
+        beyond = f", beyond the small-angle domain ({_deg(SMALL_ANGLE)})" if coarse > SMALL_ANGLE else ""
+        prior = (f", more than the filter's initial heading 1-sigma {_deg(al.initial_heading_sigma)}"
+                 if coarse > al.initial_heading_sigma else "")
+        warn("coarse_heading",
+             f"analytic coarse alignment over {al.coarse_time:g} s is expected to leave about {_deg(coarse)} "
+             f"(1-sigma) of heading error{prior}{beyond}: the linear prediction does not describe the start "
+             "of the fine alignment")
+    if abs(problem.site.latitude) > HIGH_LATITUDE:
+        warn("latitude",
+             f"at latitude {problem.site.latitude / units.DEG:.6g} deg the horizontal Earth rate is "
+             f"{np.cos(problem.site.latitude):.3g} of its equator value: heading from gyrocompassing degrades as "
+             f"1/cos(latitude) and vanishes at the pole")
+    g, a = problem.imu.gyro, problem.imu.accel
+    states = al.states
+    missing = []
+    if np.any(g.bias_instability > 0) or np.any(a.bias_instability > 0):
+        missing.append("Gauss-Markov bias instability (the filter has no Gauss-Markov states)")
+    if states == "basic" and (np.any(g.scale_factor > 0) or np.any(a.scale_factor > 0)):
+        missing.append("scale-factor errors (filter.states = \"basic\")")
+    if states != "misalignment" and (np.any(g.misalignment > 0) or np.any(a.misalignment > 0)):
+        missing.append(f"misalignment errors (filter.states = \"{states}\")")
+    dt = 1.0 / problem.imu.sample_rate
+    if g.quantization / np.sqrt(12.0) > g.noise * np.sqrt(dt):
+        missing.append("gyro quantisation larger than its white noise per sample")
+    if a.quantization / np.sqrt(12.0) > a.noise * np.sqrt(dt):
+        missing.append("accelerometer quantisation larger than its white noise per sample")
+    if missing:
+        warn("unmodelled_truth",
+             "the simulated IMU has error sources the filter does not model: " + "; ".join(missing)
+             + ". The predicted sigma is then optimistic; compare it with the Monte Carlo result")
+    if schedule is not None and schedule.total < al.fine_time * (1 - 1e-9) - 1e-9:
+        warn("schedule_shorter",
+             f"the schedule lasts {schedule.total:.6g} s of the {al.fine_time:g} s fine alignment: predictions "
+             f"and simulations cover those {schedule.total:.6g} s only")
+    return out
+
+
+def consistency(result):
+    """Warnings from a Monte Carlo result whose errors refute the filter's predicted covariance.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        From :func:`schedopt.sim.simulate`.
+
+    Returns
+    -------
+    list of dict
+        One ``nees_inconsistent`` warning per state group (or for the whole state when the
+        result has no groups) whose mean NEES lies outside its 95 % chi-square bounds.
+    """
+    nees = result.nees
+    groups = nees.get("groups") or {"all states": nees}
+    out = []
+    for name, g in groups.items():
+        if not g.get("consistent", True):
+            side = "larger" if g["mean"] > g["upper"] else "smaller"
+            out.append({"code": "nees_inconsistent",
+                        "message": f"the Monte Carlo errors of {name} are {side} than the filter predicts: mean "
+                                   f"NEES {g['mean']:.3g} for {g['dof']} states, outside the 95 % bounds "
+                                   f"[{g['lower']:.3g}, {g['upper']:.3g}]: the predicted sigma does not describe "
+                                   "this simulated world"})
+    return out
+
+
+def format_warnings(warnings, prefix="warning: "):
+    """Text lines of a warnings list (empty list: no lines).
+
+    Parameters
+    ----------
+    warnings : list of dict
+        From :func:`check`.
+    prefix : str
+    """
+    return [f"{prefix}{w['message']} [{w['code']}]" for w in warnings]
