@@ -21,13 +21,16 @@ from .spec import GIMBAL_AXES, OBJECTIVES, STATE_MODELS
 
 #: Kinds of value: a number, a number or 3 / 6 numbers (per axis), an integer, a boolean,
 #: a string, a list of distinct gimbal axes, a list of gimbal axes (one per position), a
-#: list of numbers, a table of weights.
-KINDS = ("num", "vec3", "vec6", "int", "bool", "str", "axes", "axes_seq", "numlist", "weights")
+#: list of numbers, a table of weights, a table of uncertain problem keys, an array of
+#: scenario tables.
+KINDS = ("num", "vec3", "vec6", "int", "bool", "str", "axes", "axes_seq", "numlist", "weights", "ranges",
+         "scenarios")
 
 _BASE_TEXT = {"num": "a number", "vec3": "a number or a list of 3 numbers",
               "vec6": "a number or a list of 6 numbers", "int": "an integer", "bool": "true or false",
               "str": "a string", "axes": "a list of distinct gimbal axes", "axes_seq": "a list of gimbal axes",
-              "numlist": "a list of numbers", "weights": "a table of weights"}
+              "numlist": "a list of numbers", "weights": "a table of weights", "ranges": "a table",
+              "scenarios": "an array of tables"}
 
 
 def _g(x):
@@ -133,13 +136,16 @@ class Key:
 
 
 def _sensor(table, prefix, bias, noise, instability, quantum, unit_bias, unit_noise, quantum_unit,
-            bias_hi, noise_hi, quantum_hi):
+            bias_hi, noise_hi, quantum_hi, field_root="imu", required=True):
     """Keys of a sensor triad (gyroscopes or accelerometers)."""
-    f = f"imu.{prefix}"
+    f = f"{field_root}.{prefix}"
     who = "gyro" if prefix == "gyro" else "accelerometer"
+    if field_root == "truth":
+        who = "true " + who
     return [
         Key(table, bias[0], "vec3", f"{f}.bias", unit_bias, bias[1], f"{who} bias [{unit_bias}]", 0, bias_hi,
-            required=True, note="1-sigma per axis, drawn per run; 0: known to be absent, not estimated"),
+            required=required, note="1-sigma per axis, drawn per run" + (
+                "" if field_root == "truth" else "; 0: known to be absent, not estimated")),
         Key(table, noise[0], "num", f"{f}.noise", unit_noise, noise[1], f"{who} white noise [{unit_noise}]",
             0, noise_hi, note="root PSD"),
         Key(table, instability[0], "vec3", f"{f}.bias_instability", unit_bias, instability[1],
@@ -170,7 +176,30 @@ TABLES = {
     "reference": "a fixed plan evaluated when no schedule is given",
     "objective": "what the designer optimises",
     "solver": "designer options",
+    "truth": "the simulated world where it differs from the filter's model (absent: the same)",
+    "truth.imu.gyro": "the true gyros (keys not given: as [imu.gyro])",
+    "truth.imu.accel": "the true accelerometers (keys not given: as [imu.accel])",
+    "truth.sway": "angular sway of the base about the body axes x, y, z",
+    "truth.vibration": "linear vibration of the base along E, N, U",
+    "uncertainty": "parameters not known: ranges, lists or scenarios, and how to sample them",
 }
+
+#: Problem keys an ``[uncertainty]`` section may vary.
+UNCERTAIN_KEYS = ("imu.gyro.bias_dph", "imu.gyro.arw_dpsh", "imu.gyro.bias_instability_dph",
+                  "imu.gyro.scale_factor_ppm", "imu.accel.bias_ug", "imu.accel.vrw_ugpshz",
+                  "imu.accel.bias_instability_ug", "imu.accel.scale_factor_ppm", "filter.velocity_noise_mps",
+                  "site.latitude_deg", "attitude.pitch_deg", "attitude.roll_deg", "attitude.heading_deg")
+
+
+def _oscillation(table, what, unit, factor, hi, axes):
+    return [
+        Key(table, f"amplitude_{'deg' if unit == 'deg' else 'mm'}", "vec3", f"truth.{what}.amplitude", unit, factor,
+            f"{what} amplitude [{unit}]", 0, hi, note=f"per axis {axes}", required=True),
+        Key(table, "period_s", "vec3", f"truth.{what}.period", "s", 1.0, f"{what} period [s]", 0.02, 3600,
+            note=f"per axis {axes}"),
+        Key(table, "phase_deg", "vec3", f"truth.{what}.phase", "deg", units.DEG, f"{what} phase [deg]", -360, 360,
+            note="at the start of the coarse alignment"),
+    ]
 
 #: Every key of a problem file.
 KEYS = tuple([
@@ -237,10 +266,40 @@ KEYS = tuple([
     Key("solver", "max_iter", "int", "solver.max_iter", label="IPOPT iteration limit", lo=1, hi=1000000),
     Key("solver", "tol", "num", "solver.tol", label="IPOPT tolerance", lo=1e-14, hi=1e-2),
     Key("solver", "grid_step_deg", "num", "solver.grid_step", "deg", units.DEG, "convex grid step [deg]", 0.5, 120),
+    Key("truth", "measurement", "str", "truth.measurement", label="zero-velocity measurement disturbance",
+        choices=("filter", "none", "white"),
+        note="filter: white noise of filter.velocity_noise_mps; none: a quiet base; white: of measurement_noise_mps"),
+    Key("truth", "measurement_noise_mps", "num", "truth.measurement_noise", "m/s", 1.0,
+        "true measurement noise [m/s]", 0, 10, note="1-sigma per update, with measurement = \"white\""),
+    *_sensor("truth.imu.gyro", "gyro", ("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
+             ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC),
+             "deg/h", "deg/sqrt(h)", "arcsec", bias_hi=3600, noise_hi=10, quantum_hi=100, field_root="truth",
+             required=False),
+    Key("truth.imu.gyro", "bias_value_dph", "vec3", "truth.gyro_bias_value", "deg/h", units.DPH,
+        "fixed true gyro bias [deg/h]", -3600, 3600, note="signed, the same every run instead of drawn"),
+    *_sensor("truth.imu.accel", "accel", ("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
+             ("bias_instability_ug", units.UG), ("quantization_mps", 1.0),
+             "ug", "ug/sqrt(Hz)", "m/s", bias_hi=1e5, noise_hi=1e4, quantum_hi=0.1, field_root="truth",
+             required=False),
+    Key("truth.imu.accel", "bias_value_ug", "vec3", "truth.accel_bias_value", "ug", units.UG,
+        "fixed true accelerometer bias [ug]", -1e5, 1e5, note="signed, the same every run instead of drawn"),
+    *_oscillation("truth.sway", "sway", "deg", units.DEG, 10, "x, y, z (body)"),
+    *_oscillation("truth.vibration", "vibration", "mm", 1e-3, 1000, "E, N, U"),
+    Key("uncertainty", "sampling", "str", "uncertainty.sampling", label="sampling rule",
+        choices=("vertices", "latin_hypercube", "scenarios")),
+    Key("uncertainty", "samples", "int", "uncertainty.samples", label="Latin-hypercube samples", lo=1, hi=4096),
+    Key("uncertainty", "seed", "int", "uncertainty.seed", label="Latin-hypercube seed", lo=0, hi=2**63 - 1),
+    Key("uncertainty", "ranges", "ranges", None, label="uncertain parameters",
+        note="a table of problem keys, each {min, max} or a list of values; keys: " + ", ".join(UNCERTAIN_KEYS)),
+    Key("uncertainty", "scenarios", "scenarios", None, label="scenarios",
+        note="[[uncertainty.scenarios]] tables of those keys, with an optional name"),
 ])
 
 #: ``{"table.name": Key}``.
 BY_PATH = {k.path: k for k in KEYS}
+#: Tables a file may leave out even when they hold required keys (those keys are then
+#: required only when the table is there).
+OPTIONAL_TABLES = ("reference", "truth.sway", "truth.vibration")
 
 
 def table_keys(table):

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from . import units
-from .keys import KEYS, TABLES, by_field, table_keys
+from .keys import KEYS, OPTIONAL_TABLES, TABLES, by_field, table_keys
 from .schedule import Schedule
-from .spec import (GIMBAL_AXES, OBJECTIVES, Alignment, Attitude, Family, Imu, Mechanism, Objective, Problem,
-                   ReferencePlan, Site, SensorErrors, Solver, SpecError)
+from .spec import (GIMBAL_AXES, OBJECTIVES, Alignment, Attitude, Family, Imu, Mechanism, Objective, Oscillation,
+                   Problem, ReferencePlan, Site, SensorErrors, Solver, SpecError, Truth, Uncertainty)
 
 
 class ProblemError(ValueError):
@@ -43,7 +43,8 @@ class ProblemError(ValueError):
 
 #: ``{table: {name: Key}}`` of every problem-file table (from :data:`schedopt.keys.KEYS`).
 SCHEMA = {t: {k.name: k for k in table_keys(t)} for t in TABLES}
-_SUBTABLES = {"imu": ("gyro", "accel")}
+#: Tables nested in other tables (``[imu.gyro]``, ``[truth.imu.gyro]``); ``truth.imu`` only holds tables.
+_SUBTABLES = {"imu": ("gyro", "accel"), "truth": ("imu", "sway", "vibration"), "truth.imu": ("gyro", "accel")}
 #: Specification classes filled from the keys, by the object part of :attr:`Key.field`.
 _SPECS = {"site": Site, "imu.gyro": SensorErrors, "imu.accel": SensorErrors, "attitude": Attitude,
           "alignment": Alignment, "mechanism": Mechanism, "family": Family, "objective": Objective,
@@ -144,28 +145,95 @@ def _convert(src, k, value):
                 raise ProblemError(src, f"{name}.{w}", why, k.allowed)
             out[w] = float(v)
         return tuple(out.items())
+    if kind == "ranges":
+        if not isinstance(value, dict) or not value:
+            bad("must be a table of problem keys")
+        ranges, lists = [], []
+        for path, spec in value.items():
+            uk = _uncertain_key(src, f"{name}.{path}", path)
+            if isinstance(spec, dict):
+                if set(spec) != {"min", "max"}:
+                    raise ProblemError(src, f"{name}.{path}", "a range needs exactly min and max",
+                                       "{min = low, max = high}, or a list of values")
+                lo, hi = (_uncertain_value(src, f"{name}.{path}.{b}", uk, spec[b]) for b in ("min", "max"))
+                if lo > hi:
+                    raise ProblemError(src, f"{name}.{path}", f"min {lo:g} > max {hi:g}", "min <= max")
+                ranges.append((path, lo, hi))
+            elif isinstance(spec, list) and spec:
+                vals = tuple(_uncertain_value(src, f"{name}.{path}[{i}]", uk, v) for i, v in enumerate(spec))
+                lists.append((path, vals))
+            else:
+                raise ProblemError(src, f"{name}.{path}", "wrong type", "{min = low, max = high}, or a list of values")
+        return tuple(ranges), tuple(lists)
+    if kind == "scenarios":
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+            bad("must be an array of tables ([[uncertainty.scenarios]])")
+        out = []
+        for i, sc in enumerate(value):
+            where = f"{name}[{i}]"
+            label = sc.get("name", f"scenario {i + 1}")
+            if not isinstance(label, str):
+                raise ProblemError(src, f"{where}.name", "must be a string")
+            items = []
+            for path, v in sc.items():
+                if path == "name":
+                    continue
+                uk = _uncertain_key(src, f"{where}.{path}", path)
+                items.append((path, _uncertain_value(src, f"{where}.{path}", uk, v)))
+            if not items:
+                raise ProblemError(src, where, "sets nothing", "problem keys with values")
+            out.append((label, tuple(items)))
+        return tuple(out)
     raise AssertionError(kind)
+
+
+def _uncertain_key(src, where, path):
+    from .keys import BY_PATH, UNCERTAIN_KEYS
+    if path not in UNCERTAIN_KEYS:
+        raise ProblemError(src, where, "not a key an uncertainty set may vary", ", ".join(UNCERTAIN_KEYS))
+    return BY_PATH[path]
+
+
+def _uncertain_value(src, where, k, v):
+    if not _num(v) or not _finite(v):
+        raise ProblemError(src, where, "must be a finite number", k.allowed)
+    why = k.out_of_range(v)
+    if why:
+        raise ProblemError(src, where, why, k.allowed)
+    return float(v)
+
+
+def _flatten_tables(data, src):
+    """``{table: {key: value}}`` of a parsed file, nested tables (``[imu.gyro]``) split out."""
+    tops = [t for t in SCHEMA if "." not in t]
+    tables = {}
+
+    def walk(name, body):
+        if not isinstance(body, dict):
+            raise ProblemError(src, name, f"must be a table ([{name}])")
+        items = dict(body)
+        for sub in _SUBTABLES.get(name, ()):
+            if sub in items:
+                walk(f"{name}.{sub}", items.pop(sub))
+        if name in SCHEMA:
+            tables[name] = items
+        elif items:
+            k = next(iter(items))
+            raise ProblemError(src, f"{name}.{k}", "unknown key",
+                               ", ".join(f"[{name}.{s}]" for s in _SUBTABLES.get(name, ())))
+
+    for top, body in data.items():
+        if top not in tops:
+            raise ProblemError(src, top, "unknown table", ", ".join(tops))
+        walk(top, body)
+    return tables
 
 
 def _read_tables(data, src):
     if not isinstance(data, dict):
         raise ProblemError(src, "(top level)", "must be a table")
-    tables = {}
-    for top, body in data.items():
-        if top not in SCHEMA or "." in top:
-            raise ProblemError(src, top, "unknown table", ", ".join(k for k in SCHEMA if "." not in k))
-        if not isinstance(body, dict):
-            raise ProblemError(src, top, "must be a table ([" + top + "])")
-        items = dict(body)
-        for sub in _SUBTABLES.get(top, ()):
-            if sub in items:
-                sb = items.pop(sub)
-                if not isinstance(sb, dict):
-                    raise ProblemError(src, f"{top}.{sub}", f"must be a table ([{top}.{sub}])")
-                tables[f"{top}.{sub}"] = sb
-        tables[top] = items
     out = {}
-    for name, items in tables.items():
+    for name, items in _flatten_tables(data, src).items():
         schema = SCHEMA[name]
         conv = {}
         for k, v in items.items():
@@ -175,9 +243,39 @@ def _read_tables(data, src):
             conv[k] = _convert(src, schema[k], v)
         out[name] = conv
     for k in KEYS:
-        if k.required and k.table != "reference" and k.name not in out.get(k.table, {}):
-            raise ProblemError(src, k.path, "required key is missing", k.allowed)
+        if not k.required or k.name in out.get(k.table, {}):
+            continue
+        if k.table in OPTIONAL_TABLES and k.table not in out:
+            continue
+        raise ProblemError(src, k.path, "required key is missing", k.allowed)
     return out
+
+
+def _build_truth(t, fields, imu, src):
+    """The ``[truth]`` world, or None when the file has no ``[truth.*]`` table."""
+    if not any(name == "truth" or name.startswith("truth.") for name in t):
+        return None
+
+    def sensor(obj, base):
+        try:
+            return base.replace(**fields.get(obj, {}))
+        except SpecError as e:
+            _spec_error(src, obj, e)
+
+    def osc(obj):
+        if obj not in fields:
+            return None
+        try:
+            return Oscillation(**fields[obj])
+        except SpecError as e:
+            _spec_error(src, obj, e)
+
+    kw = dict(fields.get("truth", {}))
+    try:
+        return Truth(gyro=sensor("truth.gyro", imu.gyro), accel=sensor("truth.accel", imu.accel),
+                     sway=osc("truth.sway"), vibration=osc("truth.vibration"), **kw)
+    except SpecError as e:
+        _spec_error(src, "truth", e)
 
 
 def _spec_error(src, obj, e):
@@ -237,12 +335,24 @@ def _build(t, src):
             reference = ReferencePlan(**ref)
         except SpecError as e:
             _spec_error(src, "reference", e)
+    truth = _build_truth(t, fields, imu, src)
+    uncertainty = None
+    if "uncertainty" in t:
+        u = t["uncertainty"]
+        ranges, lists = u.get("ranges", ((), ()))
+        try:
+            uncertainty = Uncertainty(ranges=ranges, lists=lists, scenarios=u.get("scenarios", ()),
+                                      **fields.get("uncertainty", {}))
+        except SpecError as e:
+            k = SCHEMA["uncertainty"].get(e.key)
+            raise ProblemError(src, f"uncertainty.{e.key}", e.message, k.allowed if k else "") from None
     meta = fields.get("", {})
     name = meta.get("name", Path(src).stem if src else "problem")
     try:
         problem = Problem(name=name, site=site, imu=imu, attitude=attitude, alignment=alignment,
                           mechanism=mechanism, family=family, objective=objective, solver=solver,
-                          reference=reference, description=meta.get("description", ""), source=str(src))
+                          reference=reference, description=meta.get("description", ""), source=str(src),
+                          truth=truth, uncertainty=uncertainty)
     except SpecError as e:
         allowed = "<= imu.sample_rate_hz" if e.key.startswith("filter.") else f"{list(mechanism.axes)}"
         raise ProblemError(src, e.key, e.message, allowed) from None
@@ -449,6 +559,13 @@ def _engineering(k, v):
     return v
 
 
+def table_keys_unit(path):
+    """Engineering unit of a problem key path (``''`` if none)."""
+    from .keys import BY_PATH
+    k = BY_PATH.get(path)
+    return k.unit if k is not None else ""
+
+
 def describe(problem):
     """The problem in engineering units, section by section.
 
@@ -463,11 +580,69 @@ def describe(problem):
     for table in TABLES:
         if table == "reference" and problem.reference is None:
             continue
+        if table.startswith("truth") and problem.truth is None:
+            continue
+        if table in ("truth.sway", "truth.vibration") and getattr(problem.truth, table[6:]) is None:
+            continue
+        if table == "uncertainty" and problem.uncertainty is None:
+            continue
         rows = [(k.name, _engineering(k, _field_value(problem, k.field)), k.unit)
                 for k in table_keys(table) if k.field is not None]
+        if table == "uncertainty":
+            u = problem.uncertainty
+            for key, lo, hi in u.ranges:
+                rows.append((f"ranges.{key}", [lo, hi], table_keys_unit(key)))
+            for key, vals in u.lists:
+                rows.append((f"ranges.{key}", list(vals), table_keys_unit(key)))
+            for label, items in u.scenarios:
+                rows.append((f"scenarios.{label}", dict(items), ""))
         if table == "problem":
             rows.append(("source", problem.source, ""))
         if table == "site":
             rows.append(("gravity", problem.site.gravity, "m/s^2"))
         out[table] = rows
     return out
+
+
+def with_values(problem, values, source="values"):
+    """The problem with some keys set, each validated like a problem file's.
+
+    Parameters
+    ----------
+    problem : Problem
+    values : dict
+        ``{problem key: value}`` in the key's engineering unit, e.g.
+        ``{"imu.gyro.arw_dpsh": 0.001}``.
+    source : str
+        Origin named in error messages.
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    ProblemError
+        Unknown key, a value outside its physical range, or an incoherent result.
+    """
+    from .keys import BY_PATH
+    out = problem
+    for path, value in values.items():
+        k = BY_PATH.get(path)
+        if k is None or k.field is None:
+            raise ProblemError(source, path, "not a problem key that holds a value",
+                               "keys of the problem-file reference (schedopt.keys)")
+        si = _convert(source, k, value)
+        if k.kind in ("axes", "axes_seq", "weights"):
+            si = tuple(si)
+        try:
+            out = _replace_path(out, k.field.split("."), si)
+        except SpecError as e:
+            raise ProblemError(source, path, e.message, k.allowed) from None
+    return out
+
+
+def _replace_path(obj, parts, value):
+    if len(parts) == 1:
+        return obj.replace(**{parts[0]: value})
+    return obj.replace(**{parts[0]: _replace_path(getattr(obj, parts[0]), parts[1:], value)})

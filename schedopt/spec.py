@@ -463,6 +463,155 @@ class ReferencePlan(_Frozen):
             raise SpecError("name", "must be a non-empty string")
 
 
+#: What disturbs the simulated zero-velocity measurement: the filter's own assumption
+#: (white noise of ``filter.velocity_noise``), nothing (a quiet base), or white noise of a
+#: stated level.
+MEASUREMENT_MODES = ("filter", "none", "white")
+
+
+def _vec3_any(key, value):
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.size == 1:
+        v = np.repeat(v, 3)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise SpecError(key, "expected a finite number or a list of 3 finite numbers")
+    v.setflags(write=False)
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class Oscillation(_Frozen):
+    """Sinusoidal motion per axis: ``a_i sin(2 pi t / T_i + p_i)``.
+
+    Parameters
+    ----------
+    amplitude : array_like, shape (3,)
+        Amplitude per axis [rad] (angular sway about body x, y, z) or [m] (linear
+        displacement along E, N, U).
+    period : array_like, shape (3,)
+        Period per axis [s].
+    phase : array_like, shape (3,)
+        Phase at the start of the coarse alignment [rad].
+    """
+
+    amplitude: np.ndarray
+    period: np.ndarray = field(default_factory=lambda: np.full(3, 10.0))
+    phase: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        object.__setattr__(self, "amplitude", _vec3("amplitude", self.amplitude))
+        object.__setattr__(self, "period", _vec3("period", self.period))
+        object.__setattr__(self, "phase", _vec3_any("phase", self.phase))
+        if np.any(self.period <= 0):
+            raise SpecError("period", "must be > 0")
+
+    @property
+    def active(self):
+        """True if any axis moves."""
+        return bool(np.any(self.amplitude > 0))
+
+
+@dataclass(frozen=True, eq=False)
+class Truth(_Frozen):
+    """The simulated world where it differs from what the filter assumes.
+
+    Parameters
+    ----------
+    gyro, accel : SensorErrors
+        The IMU's true error model (1-sigma values the simulator draws from).
+    gyro_bias_value, accel_bias_value : array_like (3,) or None
+        Fixed constant bias of every run (signed) [rad/s], [m/s^2]; None: drawn per run
+        from the 1-sigma of ``gyro.bias`` / ``accel.bias``.
+    measurement : str
+        One of :data:`MEASUREMENT_MODES`.
+    measurement_noise : float
+        1-sigma of the white disturbance of each zero-velocity measurement with
+        ``measurement = "white"`` [m/s].
+    sway : Oscillation or None
+        Angular sway of the base about the body axes [rad].
+    vibration : Oscillation or None
+        Linear vibration of the base along E, N, U [m].
+    """
+
+    gyro: SensorErrors
+    accel: SensorErrors
+    gyro_bias_value: np.ndarray | None = None
+    accel_bias_value: np.ndarray | None = None
+    measurement: str = "filter"
+    measurement_noise: float = 0.0
+    sway: Oscillation | None = None
+    vibration: Oscillation | None = None
+
+    def __post_init__(self):
+        for n in ("gyro_bias_value", "accel_bias_value"):
+            v = getattr(self, n)
+            if v is not None:
+                object.__setattr__(self, n, _vec3_any(n, v))
+        if self.measurement not in MEASUREMENT_MODES:
+            raise SpecError("measurement", f"must be one of {list(MEASUREMENT_MODES)}")
+        _positive("measurement_noise", self.measurement_noise, allow_zero=True)
+        if self.measurement == "white" and self.measurement_noise <= 0:
+            raise SpecError("measurement_noise", "measurement = \"white\" needs a level > 0")
+
+    @property
+    def base_motion(self):
+        """True if the base sways or vibrates."""
+        return bool((self.sway is not None and self.sway.active)
+                    or (self.vibration is not None and self.vibration.active))
+
+
+#: Sampling rules of an uncertainty set: every corner of the box, a seeded Latin
+#: hypercube, or the scenarios given.
+SAMPLING_RULES = ("vertices", "latin_hypercube", "scenarios")
+
+
+@dataclass(frozen=True, eq=False)
+class Uncertainty(_Frozen):
+    """Parameters the user does not know, as ranges or lists, and how to sample them.
+
+    Parameters
+    ----------
+    ranges : tuple of (str, float, float)
+        ``(problem key, low, high)`` in the key's engineering unit.
+    lists : tuple of (str, tuple of float)
+        ``(problem key, values)`` in the key's engineering unit.
+    scenarios : tuple of (str, tuple of (str, float))
+        Named scenarios ``(name, ((key, value), ...))`` for ``sampling = "scenarios"``.
+    sampling : str
+        One of :data:`SAMPLING_RULES`.
+    samples : int
+        Number of Latin-hypercube samples.
+    seed : int
+        Seed of the Latin hypercube.
+    """
+
+    ranges: tuple = ()
+    lists: tuple = ()
+    scenarios: tuple = ()
+    sampling: str = "vertices"
+    samples: int = 16
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.sampling not in SAMPLING_RULES:
+            raise SpecError("sampling", f"must be one of {list(SAMPLING_RULES)}")
+        if self.sampling == "scenarios" and not self.scenarios:
+            raise SpecError("scenarios", "sampling = \"scenarios\" needs at least one [[uncertainty.scenarios]]")
+        if self.sampling != "scenarios" and not (self.ranges or self.lists):
+            raise SpecError("ranges", "give at least one range or list to sample")
+        for key, lo, hi in self.ranges:
+            if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
+                raise SpecError("ranges", f"{key}: needs min <= max")
+        if not isinstance(self.samples, (int, np.integer)) or isinstance(self.samples, bool) \
+                or not 1 <= self.samples <= 4096:
+            raise SpecError("samples", "must be an integer from 1 to 4096")
+
+    @property
+    def keys(self):
+        """Problem keys that vary, in file order."""
+        return tuple(k for k, *_ in self.ranges) + tuple(k for k, _ in self.lists)
+
+
 @dataclass(frozen=True, eq=False)
 class Problem(_Frozen):
     """A complete schedule-design problem.
@@ -479,6 +628,11 @@ class Problem(_Frozen):
         Free text.
     source : str
         File the problem was read from ('' when built in code).
+    truth : Truth or None
+        The simulated world where it differs from the filter's model (None: the world is
+        the filter's model, see :attr:`world`).
+    uncertainty : Uncertainty or None
+        Parameters the user does not know (robust designs, regret, sensitivities).
     """
 
     name: str
@@ -493,6 +647,27 @@ class Problem(_Frozen):
     reference: ReferencePlan | None = None
     description: str = ""
     source: str = ""
+    truth: Truth | None = None
+    uncertainty: Uncertainty | None = None
+
+    @property
+    def world(self):
+        """The simulated world: :attr:`truth`, or the filter's own model when none is given
+        (the IMU of ``imu``, drawn per run, and white measurement noise of
+        ``filter.velocity_noise``)."""
+        if self.truth is not None:
+            return self.truth
+        return Truth(gyro=self.imu.gyro, accel=self.imu.accel)
+
+    @property
+    def world_differs(self):
+        """True when the simulated world is not the filter's model (predictions and Monte Carlo
+        results then answer different questions)."""
+        t = self.truth
+        if t is None:
+            return False
+        return bool(t.gyro != self.imu.gyro or t.accel != self.imu.accel or t.gyro_bias_value is not None
+                    or t.accel_bias_value is not None or t.measurement != "filter" or t.base_motion)
 
     def __post_init__(self):
         if self.alignment.measurement_rate > self.imu.sample_rate:

@@ -24,6 +24,49 @@ bias_ug = 30
 """
 
 
+WORLD = """
+[truth]
+measurement = "white"
+measurement_noise_mps = 0.001
+[truth.imu.gyro]
+bias_value_dph = [0.003, -0.004, 0.002]
+[truth.imu.accel]
+bias_value_ug = [10, -20, 5]
+[truth.sway]
+amplitude_deg = [0.01, 0.02, 0.005]
+[truth.vibration]
+amplitude_mm = [0.1, 0.1, 0.2]
+period_s = 0.5
+[uncertainty]
+sampling = "vertices"
+[uncertainty.ranges]
+"imu.gyro.arw_dpsh" = {min = 0.0005, max = 0.002}
+"""
+
+
+def test_world_and_uncertainty_sections():
+    p = loads_problem(BASE + WORLD)
+    assert p.world_differs and p.truth.base_motion and p.truth.measurement == "white"
+    np.testing.assert_allclose(p.truth.gyro_bias_value, np.array([0.003, -0.004, 0.002]) * units.DPH, rtol=1e-15)
+    np.testing.assert_allclose(p.truth.vibration.amplitude, [1e-4, 1e-4, 2e-4], rtol=1e-15)
+    assert p.truth.gyro == p.imu.gyro          # keys not given take the filter's values
+    assert p.uncertainty.ranges == (("imu.gyro.arw_dpsh", 0.0005, 0.002),)
+    q = loads_problem(BASE)
+    assert q.truth is None and not q.world_differs and q.world.measurement == "filter"
+    for text, key in [('[truth]\nmeasurement = "white"\n', "truth.measurement_noise_mps"),
+                      ("[truth.sway]\nperiod_s = 3\n", "truth.sway.amplitude_deg"),
+                      ("[truth.imu.gyro]\nbias_value_dph = 1e5\n", "truth.imu.gyro.bias_value_dph"),
+                      ("[truth.imu]\nbias_dph = 1\n", "truth.imu.bias_dph"),
+                      ('[uncertainty.ranges]\n"site.height_m" = [1, 2]\n', "uncertainty.ranges.site.height_m"),
+                      ('[uncertainty.ranges]\n"imu.gyro.arw_dpsh" = {min = 2, max = 1}\n',
+                       "uncertainty.ranges.imu.gyro.arw_dpsh"),
+                      ('[uncertainty.ranges]\n"imu.gyro.arw_dpsh" = [1e3]\n', "uncertainty.ranges.imu.gyro.arw_dpsh"),
+                      ('[uncertainty]\nsampling = "scenarios"\n', "uncertainty.scenarios")]:
+        with pytest.raises(ProblemError) as e:
+            loads_problem(BASE + text, "w.toml")
+        assert f"w.toml: {key}" in str(e.value), str(e.value)
+
+
 def test_readme_reference_is_the_key_table():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     m = re.search(r"<!-- keys -->\n(.*?)\n<!-- /keys -->", text, re.S)
@@ -33,11 +76,14 @@ def test_readme_reference_is_the_key_table():
 
 def test_every_key_is_parsed_and_described():
     assert {k.path for k in keys.KEYS} == {f"{t}.{n}" for t, names in SCHEMA.items() for n in names}
-    p = loads_problem((PROBLEMS / "paper_two_position.toml").read_text())
+    p = loads_problem((PROBLEMS / "paper_two_position.toml").read_text() + WORLD)
     described = {f"{sec}.{name}" for sec, rows in describe(p).items() for name, _, _ in rows}
     for k in keys.KEYS:
         if k.field is not None:
             assert k.path in described, k.path
+    # Without a [truth] or [uncertainty] the world is the filter's model and nothing is uncertain.
+    plain = describe(loads_problem((PROBLEMS / "paper_two_position.toml").read_text()))
+    assert not any(sec.startswith(("truth", "uncertainty")) for sec in plain)
     assert key_unit("imu.gyro.arw_dpsh") == "deg/sqrt(h)" and key_unit("family.positions") == ""
 
 

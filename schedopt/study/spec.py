@@ -64,7 +64,7 @@ from ..problem import SCHEMA, ProblemError, parse_problem, read_toml
 GRADE_AXIS = "imu.grade"
 _STUDY_KEYS = {"name": "a string", "description": "a string", "base": "a path to a problem file",
                "seed": "an integer >= 0", "simulate": "true or false", "runs": "an integer >= 1"}
-_TOP = ("study", "set", "sweep", "grades", "marks")
+_TOP = ("study", "set", "sweep", "grades", "marks", "uncertainty")
 _RANGE_KEYS = {"start", "stop", "num", "step"}
 _MARK_KEYS = {"label": "a string", "axis": "a sweep axis", "x": "a number",
               "heading_sigma_arcsec": "a number > 0", "positions": "an integer >= 1"}
@@ -612,6 +612,9 @@ def parse_study(data, source, base_dir=None):
 
     for k, v in fixed.items():
         _assign(base_data, k, v)
+    if "uncertainty" in data:
+        # A study's [uncertainty] applies to every point (checked by the problem parser with the points).
+        base_data["uncertainty"] = copy.deepcopy(data["uncertainty"])
     fingerprint = _digest({"base": base_data, "seed": seed, "simulate": simulate,
                            "runs": runs if simulate else None})
 
