@@ -20,7 +20,11 @@ into the output of axis ``i`` (the off-diagonal of :attr:`schedopt.spec.Sensor.m
 * ``phi' = -[w_ie x] phi + dw_in - C_s^n (eps + diag(w_is^s) kg + dM_g w_is^s) - C_s^n w_g``
   with ``dw_in = [-dV_N / (R_M + h), dV_E / (R_N + h), dV_E tan L / (R_N + h)]``;
 * ``dV'  = [f^n x] phi - [2 w_ie x] dV + C_s^n (nab + diag(f^s) ka + dM_a f^s) + C_s^n w_a``;
-* biases, scale factors and misalignments are random constants.
+* biases, scale factors and misalignments are random constants;
+* with ``filter.markov_states`` the model appends first-order Gauss-Markov biases
+  ``b_g`` (gyro) and ``b_a`` (accelerometer), ``b' = -b / tau + w_b`` with
+  ``E[w_b w_b^T] = 2 sigma^2 / tau`` (stationary 1-sigma ``sigma``), which add to the
+  constant drift and bias: ``phi'`` gains ``-C_s^n b_g`` and ``dV'`` gains ``C_s^n b_a``.
 
 ``w_g`` and ``w_a`` are white with root PSD ARW [rad/sqrt(s)] and VRW [m/s/sqrt(s)].
 The measurement is the velocity, ``z = H x + v``, ``H = [I3 0 ...]``.
@@ -36,6 +40,8 @@ from ._xp import NP, skew
 BASIC_STATES = ("dV_E", "dV_N", "dV_U", "phi_E", "phi_N", "phi_U",
                 "eps_x", "eps_y", "eps_z", "nabla_x", "nabla_y", "nabla_z")
 SCALE_FACTOR_STATES = ("kg_x", "kg_y", "kg_z", "ka_x", "ka_y", "ka_z")
+#: Gauss-Markov bias states appended with ``filter.markov_states`` (gyro, then accelerometer).
+MARKOV_STATES = ("bg_x", "bg_y", "bg_z", "ba_x", "ba_y", "ba_z")
 #: Off-diagonal misalignment elements ``(i, j)``, in the order of
 #: :attr:`schedopt.spec.Sensor.misalignment`.
 MISALIGNMENT_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
@@ -73,6 +79,13 @@ class ModelConstants:
         Gyro and accelerometer white-noise root PSD [rad/sqrt(s)], [m/s/sqrt(s)].
     states : tuple of str
         State names.
+    model : str
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"``.
+    markov_tau : ndarray (6,) or None
+        Correlation times of the Gauss-Markov bias states (gyro x, y, z, accel x, y, z) [s];
+        None without them.
+    markov_sigma : ndarray (6,) or None
+        Their stationary 1-sigma [rad/s], [m/s^2].
     """
 
     rate_ie_n: np.ndarray
@@ -83,6 +96,9 @@ class ModelConstants:
     arw: float
     vrw: float
     states: tuple
+    model: str = "basic"
+    markov_tau: np.ndarray | None = None
+    markov_sigma: np.ndarray | None = None
 
     @property
     def n_states(self):
@@ -91,28 +107,48 @@ class ModelConstants:
     @property
     def extended(self):
         """True if the model carries scale-factor states (and possibly more)."""
-        return len(self.states) > 12
+        return self.model in ("scale_factor", "misalignment")
 
     @property
     def misalignment(self):
         """True if the model carries the 12 misalignment states."""
-        return len(self.states) > 18
+        return self.model == "misalignment"
+
+    @property
+    def markov(self):
+        """True if the model carries the 6 Gauss-Markov bias states (the last 6)."""
+        return self.markov_tau is not None
 
 
-def constants(problem, states=None):
-    """:class:`ModelConstants` of a problem (``states``: one of :data:`MODEL_STATES`,
-    ``"basic"``, ``"scale_factor"`` or ``"misalignment"``; default the problem's
-    ``alignment.states``)."""
+def constants(problem, states=None, markov=None):
+    """:class:`ModelConstants` of a problem.
+
+    Parameters
+    ----------
+    problem : Problem
+    states : str, optional
+        One of :data:`MODEL_STATES` (default the problem's ``alignment.states``).
+    markov : bool, optional
+        Append the Gauss-Markov bias states (default the problem's
+        ``alignment.markov_states``).
+    """
     kind = states or problem.alignment.states
     if kind not in MODEL_STATES:
         from .spec import SpecError
         raise SpecError("filter.states", f"{kind!r} is not one of {list(MODEL_STATES)}")
+    markov = problem.alignment.markov_states if markov is None else bool(markov)
     lat, h = problem.site.latitude, problem.site.height
     rm, rn = earth.principal_radii(lat)
     names = MODEL_STATES[kind]
+    g, a = problem.imu.gyro, problem.imu.accel
+    tau = sigma = None
+    if markov:
+        names = names + MARKOV_STATES
+        tau = np.array([g.bias_instability_tau] * 3 + [a.bias_instability_tau] * 3)
+        sigma = np.concatenate([g.bias_instability, a.bias_instability])
     return ModelConstants(rate_ie_n=earth.rate_n(lat), force_n=-earth.gravity_n(lat, h),
                           r_m=float(rm + h), r_n=float(rn + h), tan_lat=float(np.tan(lat)),
-                          arw=problem.imu.gyro.noise, vrw=problem.imu.accel.noise, states=names)
+                          arw=g.noise, vrw=a.noise, states=names, model=kind, markov_tau=tau, markov_sigma=sigma)
 
 
 def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
@@ -138,7 +174,7 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
     f_pp = -skew(w, xp)
     rows = [[f_vv, f_vp, z3, mat_ns], [f_pv, f_pp, -mat_ns, z3], [z3, z3, z3, z3], [z3, z3, z3, z3]]
     if not c.extended:
-        return xp.block(rows)
+        return _with_markov(c, rows, [3, 3, 3, 3], mat_ns, xp)
     mat_sn = xp.transpose(mat_ns)
     w_s = mat_sn @ xp.matrix([[w[0]], [w[1]], [w[2]]])
     f_s = mat_sn @ xp.matrix([[f[0]], [f[1]], [f[2]]])
@@ -151,7 +187,7 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
     rows[3] += [z3, z3]
     rows += [[z3] * 6, [z3] * 6]
     if not c.misalignment:
-        return xp.block(rows)
+        return _with_markov(c, rows, [3] * 6, mat_ns, xp)
     # Column of m_ij: C_s^n e_i times the j-th input component, i.e. C_s^n S with S (3, 6)
     # holding the input component at row i.
     f_is = [xp.entry(f_s, i, 0) for i in range(3)]
@@ -166,6 +202,23 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
         r += [z6, z6]
     z63 = xp.zeros(6, 3)
     rows += [[z63] * 6 + [xp.zeros(6, 6)] * 2] * 2
+    return _with_markov(c, rows, [3] * 6 + [6, 6], mat_ns, xp)
+
+
+def _with_markov(c, rows, heights, mat_ns, xp):
+    """Append the Gauss-Markov bias columns and rows (when the model has them) and assemble."""
+    if not c.markov:
+        return xp.block(rows)
+    z3 = xp.zeros(3, 3)
+    # Velocity rows gain C_s^n b_a, attitude rows -C_s^n b_g; the other rows nothing.
+    rows[0] += [z3, mat_ns]
+    rows[1] += [-mat_ns, z3]
+    for r, h in zip(rows[2:], heights[2:]):
+        r += [xp.zeros(h, 3), xp.zeros(h, 3)]
+    zl = [xp.zeros(3, h) for h in heights]
+    inv = [-1.0 / t for t in c.markov_tau]
+    rows.append(zl + [xp.diag(inv[:3]), z3])
+    rows.append(zl + [z3, xp.diag(inv[3:])])
     return xp.block(rows)
 
 
@@ -176,7 +229,12 @@ def noise_matrix(c, mat_ns, xp=NP):
     qa = c.vrw**2 * (mat_ns @ xp.transpose(mat_ns))
     qg = c.arw**2 * (mat_ns @ xp.transpose(mat_ns))
     top = xp.block([[qa, z3], [z3, qg]])
-    return xp.block([[top, xp.zeros(6, n - 6)], [xp.zeros(n - 6, 6), xp.zeros(n - 6, n - 6)]])
+    if not c.markov:
+        return xp.block([[top, xp.zeros(6, n - 6)], [xp.zeros(n - 6, 6), xp.zeros(n - 6, n - 6)]])
+    m = n - 12
+    qb = xp.diag([2.0 * s * s / t for s, t in zip(c.markov_sigma, c.markov_tau)])
+    return xp.block([[top, xp.zeros(6, n - 6)], [xp.zeros(m, 6), xp.zeros(m, n - 6)],
+                     [xp.zeros(6, 6), xp.zeros(6, m), qb]])
 
 
 def measurement_matrix(c):
@@ -190,8 +248,9 @@ def initial_covariance(problem, c=None):
     """Initial filter covariance ``P0`` (n, n) after coarse alignment (SI^2).
 
     Diagonal: the coarse-alignment velocity and attitude sigmas, the bias sigmas
-    (constant and instability combined), then the problem's scale-factor and
-    misalignment 1-sigma. A sensor error the problem declares zero has zero prior
+    (constant and instability combined, or the constant part alone when the
+    Gauss-Markov states carry the instability), then the problem's scale-factor and
+    misalignment 1-sigma, then the stationary Gauss-Markov 1-sigma. A sensor error the problem declares zero has zero prior
     variance: the state is known exactly, the filter carries it with zero variance
     (it is never corrected, and the Riccati recursion keeps its row and column zero)
     and the observability analysis leaves it out (:func:`estimated`).
@@ -199,14 +258,19 @@ def initial_covariance(problem, c=None):
     c = c or constants(problem)
     al = problem.alignment
     g, a = problem.imu.gyro, problem.imu.accel
+    if c.markov:
+        # The instability has states of its own (stationary prior); the constant states keep the rest.
+        eps, nab = g.bias, a.bias
+    else:
+        eps, nab = np.sqrt(g.bias**2 + g.bias_instability**2), np.sqrt(a.bias**2 + a.bias_instability**2)
     d = np.concatenate([np.full(3, al.initial_velocity_sigma),
-                        [al.initial_level_sigma, al.initial_level_sigma, al.initial_heading_sigma],
-                        np.sqrt(g.bias**2 + g.bias_instability**2),
-                        np.sqrt(a.bias**2 + a.bias_instability**2)])
+                        [al.initial_level_sigma, al.initial_level_sigma, al.initial_heading_sigma], eps, nab])
     if c.extended:
         d = np.concatenate([d, g.scale_factor, a.scale_factor])
     if c.misalignment:
         d = np.concatenate([d, g.misalignment, a.misalignment])
+    if c.markov:
+        d = np.concatenate([d, c.markov_sigma])
     return np.diag(d**2)
 
 

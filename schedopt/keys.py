@@ -232,6 +232,8 @@ KEYS = tuple([
     Key("filter", "initial_heading_sigma_deg", "num", "alignment.initial_heading_sigma", "deg", units.DEG,
         "initial heading 1-sigma [deg]", 1e-4, 180),
     Key("filter", "states", "str", "alignment.states", label="error-state model", choices=STATE_MODELS),
+    Key("filter", "markov_states", "bool", "alignment.markov_states", label="Gauss-Markov bias states",
+        note="append first-order Gauss-Markov bias states for the bias instability"),
     Key("mechanism", "axes", "axes", "mechanism.axes", label="gimbal axes", note=f"from {list(GIMBAL_AXES)}"),
     Key("mechanism", "max_rate_dps", "num", "mechanism.max_rate", "deg/s", units.DPS, "rotation rate limit [deg/s]",
         0.01, 3600),

@@ -232,6 +232,8 @@ class Alignment(_Frozen):
         Initial up misalignment 1-sigma after coarse alignment [rad].
     states : str
         Error-state model, one of :data:`STATE_MODELS`.
+    markov_states : bool
+        Append first-order Gauss-Markov bias states for the bias instability.
     """
 
     coarse_time: float = 60.0
@@ -242,6 +244,7 @@ class Alignment(_Frozen):
     initial_level_sigma: float = 1e-3
     initial_heading_sigma: float = 0.02
     states: str = "basic"
+    markov_states: bool = False
 
     def __post_init__(self):
         _positive("coarse_time", self.coarse_time)
@@ -259,6 +262,8 @@ class Alignment(_Frozen):
         _positive("initial_heading_sigma", self.initial_heading_sigma)
         if self.states not in STATE_MODELS:
             raise SpecError("states", f"must be one of {list(STATE_MODELS)}")
+        if not isinstance(self.markov_states, bool):
+            raise SpecError("markov_states", "must be true or false")
 
 
 @dataclass(frozen=True, eq=False)

@@ -109,8 +109,8 @@ def check(problem, schedule=None):
     g, a = problem.imu.gyro, problem.imu.accel
     states = al.states
     missing = []
-    if np.any(g.bias_instability > 0) or np.any(a.bias_instability > 0):
-        missing.append("Gauss-Markov bias instability (the filter has no Gauss-Markov states)")
+    if (np.any(g.bias_instability > 0) or np.any(a.bias_instability > 0)) and not al.markov_states:
+        missing.append("Gauss-Markov bias instability (filter.markov_states = false)")
     if states == "basic" and (np.any(g.scale_factor > 0) or np.any(a.scale_factor > 0)):
         missing.append("scale-factor errors (filter.states = \"basic\")")
     if states != "misalignment" and (np.any(g.misalignment > 0) or np.any(a.misalignment > 0)):

@@ -153,3 +153,80 @@ def test_batched_system_matrix_matches_loop():
     batch = em.system_matrix(c, c_ns, rates.T)
     for k in range(len(t)):
         assert_allclose(batch[k], em.system_matrix(c, c_ns[k], rates[k]), rtol=0, atol=1e-15)
+
+
+def _markov_problem(tau=300.0, markov=True):
+    from schedopt.problem import loads_problem
+    text = f"""
+[site]
+latitude_deg = 30.0
+[imu.gyro]
+bias_dph = 0.5
+arw_dpsh = 0.02
+bias_instability_dph = [0.2, 0.3, 0.4]
+bias_instability_tau_s = {tau}
+[imu.accel]
+bias_ug = 100
+vrw_ugpshz = 30
+bias_instability_ug = 50
+bias_instability_tau_s = {tau / 2}
+[filter]
+markov_states = {'true' if markov else 'false'}
+[reference]
+angles_deg = [0, 180]
+dwells_s = [110, 110]
+"""
+    return loads_problem(text, "gm.toml")
+
+
+def test_gauss_markov_states_couple_like_the_constant_biases():
+    p = _markov_problem()
+    c = em.constants(p)
+    assert c.markov and c.states[-6:] == em.MARKOV_STATES and c.n_states == 18 and not c.extended
+    c_ns = mat_from_euler(0.1, -0.2, 1.3)
+    f = em.system_matrix(c, c_ns)
+    # A Gauss-Markov bias enters the velocity and attitude exactly as the constant one does.
+    assert_allclose(f[:6, 12:15], f[:6, 6:9], rtol=0, atol=0)
+    assert_allclose(f[:6, 15:18], f[:6, 9:12], rtol=0, atol=0)
+    assert_allclose(np.diag(f)[12:], -1.0 / np.array([300.0] * 3 + [150.0] * 3), rtol=1e-15, atol=0)
+    q = em.noise_matrix(c, c_ns)
+    sig = np.concatenate([np.array([0.2, 0.3, 0.4]) * units.DPH, np.full(3, 50 * units.UG)])
+    assert_allclose(np.diag(q)[12:], 2 * sig**2 / np.array([300.0] * 3 + [150.0] * 3), rtol=1e-14, atol=0)
+    p0 = np.diag(em.initial_covariance(p, c))
+    assert_allclose(p0[6:9], (0.5 * units.DPH) ** 2, rtol=1e-14, atol=0)   # constant part alone
+    assert_allclose(p0[12:], sig**2, rtol=1e-14, atol=0)                   # stationary Gauss-Markov prior
+    # The same model in CasADi.
+    from schedopt._xp import casadi_namespace
+    import casadi as ca
+    fc = np.array(ca.evalf(em.system_matrix(c, ca.DM(c_ns), xp=casadi_namespace())))
+    assert_allclose(fc, f, rtol=0, atol=1e-16)
+
+
+def test_gauss_markov_discretisation_is_the_closed_form():
+    p = _markov_problem()
+    c = em.constants(p)
+    c_ns = p.attitude.mat_nb
+    h = 7.0
+    phi, qd = em.discretize_exact(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), h)
+    tau = np.array([300.0] * 3 + [150.0] * 3)
+    sig2 = np.diag(em.initial_covariance(p, c))[12:]
+    assert_allclose(np.diag(phi)[12:], np.exp(-h / tau), rtol=1e-13, atol=0)
+    assert_allclose(np.diag(qd)[12:], sig2 * (1 - np.exp(-2 * h / tau)), rtol=1e-12, atol=0)
+
+
+def test_slow_gauss_markov_bias_is_a_constant_bias():
+    # tau much longer than the alignment: the instability acts as a second constant bias,
+    # so the prediction equals that of the model that folds it into the constant prior.
+    from schedopt import covariance as cov
+    from schedopt.problem import reference_schedule
+    s = reference_schedule(_markov_problem())
+
+    def gap(tau):
+        a = cov.predict(_markov_problem(tau=tau), s).attitude_sigma[-1]
+        b = cov.predict(_markov_problem(tau=tau, markov=False), s).attitude_sigma[-1]
+        return np.abs(a / b - 1).max()
+
+    # The models differ by O(T / tau): ten times the correlation time, a tenth of the gap.
+    g5, g6 = gap(1e5), gap(1e6)
+    assert g6 < 2e-3 and 0.07 < g6 / g5 < 0.13
+    assert gap(30.0) > 2e-2
