@@ -22,6 +22,13 @@ A *plan* is a named schedule together with the problem it is evaluated under.
 optionally a Monte Carlo run of :func:`schedopt.sim.simulate`) into one row of
 JSON-ready numbers in engineering units (see :data:`ROW_KEYS`) and ranks the rows
 by any numeric column (:func:`sort_rows`).
+
+Monte Carlo numbers come with their 95 % intervals (:mod:`schedopt.stats`): the
+t interval of the mean heading error and the chi-square interval of the heading
+1-sigma about the truth, which the RMS and the paper's ``sqrt(sum e^2 / (n - 1))``
+both estimate. :func:`mark_best` names the plan with the smallest Monte Carlo
+heading RMS and marks every plan whose RMS the F test of
+:func:`schedopt.stats.mean_square_test` cannot tell from it at 95 %.
 """
 
 import json
@@ -30,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import units
+from . import stats, units
 from .metrics import evaluate
 from .problem import ProblemError, load_problem, load_schedule_file, reference_schedule
 from .schedule import Schedule
@@ -40,7 +47,10 @@ ROW_KEYS = ("name", "source", "problem", "positions", "angles_deg", "axes", "dwe
             "total_s", "horizontal_drift_residual", "observability_rank", "n_states",
             "min_observability_degree", "weakest_state", "predicted_sigma_arcsec.heading",
             "predicted_sigma_arcsec.pitch", "predicted_sigma_arcsec.roll", "mc_runs", "mc_seed",
-            "mc_heading_mean_arcsec", "mc_heading_rms_arcsec", "mc_heading_one_sigma_arcsec", "design_status")
+            "mc_heading_mean_arcsec", "mc_heading_rms_arcsec", "mc_heading_one_sigma_arcsec",
+            "mc_heading_mean_ci95_arcsec", "mc_heading_rms_ci95_arcsec", "mc_heading_one_sigma_ci95_arcsec",
+            "mc_heading_best_plan", "mc_heading_f_test_p", "mc_heading_not_distinguishable_from_best",
+            "design_status")
 
 #: Row keys that hold numbers, the ones a comparison can be ranked by.
 NUMERIC_KEYS = ("positions", "rotation_s", "total_s", "horizontal_drift_residual", "observability_rank", "n_states",
@@ -467,7 +477,13 @@ def plan_row(plan, metrics, simulation=None):
         designed plan ``design_status``; with a simulation also ``mc_runs``,
         ``mc_seed``, ``mc_heading_mean_arcsec``, ``mc_heading_rms_arcsec`` and
         ``mc_heading_one_sigma_arcsec`` [arcsec] (1-sigma as in the paper,
-        ``sqrt(sum e^2 / (n - 1))``).
+        ``sqrt(sum e^2 / (n - 1))``), and their 95 % intervals ``[low, high]``
+        [arcsec]: ``mc_heading_mean_ci95_arcsec`` (Student t),
+        ``mc_heading_rms_ci95_arcsec`` and ``mc_heading_one_sigma_ci95_arcsec``
+        (chi-square with ``n`` degrees of freedom, the same interval: both estimate
+        the heading 1-sigma about the truth; see :mod:`schedopt.stats`). The mean and
+        1-sigma and their intervals are None for a single run. The marks against the
+        best plan are added by :func:`mark_best`.
     """
     s = plan.schedule
     ps = metrics["predicted_sigma_arcsec"]
@@ -497,7 +513,80 @@ def plan_row(plan, metrics, simulation=None):
                     "mc_heading_rms_arcsec": _float_or_none(h["rms"]),
                     # None for a single run: the (n - 1) estimate needs two.
                     "mc_heading_one_sigma_arcsec": _float_or_none(h["one_sigma"])})
+        row.update(mc_intervals(np.asarray(simulation.errors)[:, 2] / units.ARCSEC))
     return row
+
+
+def mc_intervals(errors_arcsec, confidence=stats.CONFIDENCE):
+    """The interval keys of a comparison row from the Monte Carlo heading errors.
+
+    Parameters
+    ----------
+    errors_arcsec : array_like, shape (n,)
+        Final heading errors of the runs, computed minus true [arcsec].
+    confidence : float
+        Confidence level [-]; the key names say 95 %, the level of the rows.
+
+    Returns
+    -------
+    dict
+        ``mc_heading_mean_ci95_arcsec``, ``mc_heading_rms_ci95_arcsec``,
+        ``mc_heading_one_sigma_ci95_arcsec``: ``[low, high]`` [arcsec], the mean and
+        1-sigma ones None for fewer than two runs.
+    """
+    e = np.asarray(errors_arcsec, dtype=float)
+    several = e.size >= 2
+    return {"mc_heading_mean_ci95_arcsec": list(stats.mean_interval(e, confidence)) if several else None,
+            "mc_heading_rms_ci95_arcsec": list(stats.rms_interval(e, confidence)),
+            "mc_heading_one_sigma_ci95_arcsec": list(stats.one_sigma_interval(e, confidence)) if several else None}
+
+
+def _has_mc(row):
+    return _is_number(row.get("mc_heading_rms_arcsec")) and _is_number(row.get("mc_runs")) and row["mc_runs"] >= 1
+
+
+def mark_best(rows, confidence=stats.CONFIDENCE):
+    """Mark the Monte Carlo rows that are not distinguishable from the best one.
+
+    The best row has the smallest ``mc_heading_rms_arcsec`` (the first in row order
+    on a tie). Every row with a Monte Carlo result gains, in place:
+
+    ``mc_heading_best_plan``
+        Name of the best row.
+    ``mc_heading_f_test_p``
+        p-value [-] of the two-sided F test of equal heading RMS against the best
+        (:func:`schedopt.stats.mean_square_test` on ``rms^2`` and ``mc_runs``); 1 for
+        the best row itself.
+    ``mc_heading_not_distinguishable_from_best``
+        True for the best row and every row whose p-value is at least
+        ``1 - confidence``.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows; rows without Monte Carlo numbers are left as they are.
+    confidence : float
+        Confidence level of the test [-].
+
+    Returns
+    -------
+    list of dict
+        ``rows``.
+    """
+    mc = [r for r in rows if _has_mc(r)]
+    if not mc:
+        return rows
+    best = min(mc, key=lambda r: r["mc_heading_rms_arcsec"])
+    for r in mc:
+        if r is best:
+            p = 1.0
+        else:
+            p = stats.mean_square_test(r["mc_heading_rms_arcsec"] ** 2, int(r["mc_runs"]),
+                                       best["mc_heading_rms_arcsec"] ** 2, int(best["mc_runs"]))
+        r["mc_heading_best_plan"] = best["name"]
+        r["mc_heading_f_test_p"] = float(p)
+        r["mc_heading_not_distinguishable_from_best"] = bool(r is best or not p < 1.0 - confidence)
+    return rows
 
 
 def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=False):
@@ -557,6 +646,7 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
     Returns
     -------
     Comparison
+        With a simulation, the rows carry the marks of :func:`mark_best`.
 
     Raises
     ------
@@ -577,6 +667,7 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
     plans = list(plans)
     _unique_names(plans)
     results = [evaluate_plan(p, simulate, runs, seed, workers, progress) for p in plans]
+    mark_best([r.row for r in results])
     out = Comparison(problem, results, skipped)
     if sort:
         out = out.sorted(sort, descending)
@@ -653,7 +744,32 @@ TABLE_COLUMNS = (
     ("sigma roll", "arcsec", "predicted_sigma_arcsec.roll", "{:.2f}"),
     ("MC heading RMS", "arcsec", "mc_heading_rms_arcsec", "{:.2f}"),
     ("MC heading 1-sigma", "arcsec", "mc_heading_one_sigma_arcsec", "{:.2f}"),
+    ("1-sigma 95% CI", "arcsec", "mc_heading_one_sigma_ci95_arcsec", "[{:.1f}, {:.1f}]"),
+    ("vs best", "", "mc_heading_not_distinguishable_from_best", None),
 )
+
+#: Cells of the ``vs best`` column.
+VS_BEST = {"best": "best", "tie": "~best", "worse": "worse"}
+
+
+def vs_best(row):
+    """``"best"``, ``"tie"`` (not distinguishable from the best) or ``"worse"``; None without the marks."""
+    flag = row.get("mc_heading_not_distinguishable_from_best")
+    if flag is None:
+        return None
+    if row.get("mc_heading_best_plan") == row["name"]:
+        return "best"
+    return "tie" if flag else "worse"
+
+
+def table_legend(rows):
+    """Explanation of the interval and ``vs best`` columns, or None when the table has neither."""
+    if not any("mc_heading_not_distinguishable_from_best" in r or "mc_heading_one_sigma_ci95_arcsec" in r
+               for r in rows):
+        return None
+    return ("CI: 95 % interval of the heading 1-sigma (chi-square, n runs about the truth).\n"
+            f"{VS_BEST['tie']}: Monte Carlo heading RMS not distinguishable from the best plan's "
+            f"(two-sided F test, 95 %); {VS_BEST['worse']}: larger at that level.")
 
 
 def format_angles(row):
@@ -687,8 +803,13 @@ def table_cells(rows):
                 line.append(format_angles(r))
             elif key == "observability_rank":
                 line.append(f"{r['observability_rank']}/{r['n_states']}")
+            elif key == "mc_heading_not_distinguishable_from_best":
+                mark = vs_best(r)
+                line.append("-" if mark is None else VS_BEST[mark])
             elif v is None:
                 line.append("-")
+            elif isinstance(v, (list, tuple)):
+                line.append(fmt.format(*v))
             else:
                 line.append(fmt.format(v))
         cells.append(line)
@@ -696,7 +817,7 @@ def table_cells(rows):
 
 
 def format_table(rows):
-    """The comparison as a fixed-width text table."""
+    """The comparison as a fixed-width text table (with the :func:`table_legend` line below it)."""
     header, cells = table_cells(rows)
     widths = [max(len(h), *(len(c[i]) for c in cells)) if cells else len(h) for i, h in enumerate(header)]
     left = {0, 1, 3}
@@ -706,4 +827,7 @@ def format_table(rows):
 
     out = [line(header), "  ".join("-" * w for w in widths)]
     out += [line(c) for c in cells]
+    legend = table_legend(rows)
+    if legend:
+        out.append(legend)
     return "\n".join(out)

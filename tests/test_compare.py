@@ -8,8 +8,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from conftest import PROBLEMS, make_problem
+from scipy import stats as sps
+
 from schedopt import compare as C
-from schedopt import units
+from schedopt import stats, units
 from schedopt.cli import main
 from schedopt.metrics import evaluate
 from schedopt.problem import ProblemError, load_problem, reference_schedule
@@ -252,6 +254,65 @@ def test_simulated_rows_quote_the_monte_carlo_statistics(level):
     assert_allclose(row["mc_heading_rms_arcsec"], np.sqrt(np.mean(e**2)), rtol=1e-9, atol=0)
     assert_allclose(row["mc_heading_mean_arcsec"], np.mean(e), rtol=1e-9, atol=1e-12)
     assert "mc_heading_one_sigma_arcsec" in C.numeric_columns(comp.rows)
+    # 95 % intervals of the same errors; the 1-sigma and RMS share the chi-square(n) interval.
+    assert_allclose(row["mc_heading_mean_ci95_arcsec"], stats.mean_interval(e), rtol=1e-9, atol=1e-9)
+    assert_allclose(row["mc_heading_rms_ci95_arcsec"], stats.rms_interval(e), rtol=1e-9, atol=0)
+    assert row["mc_heading_one_sigma_ci95_arcsec"] == row["mc_heading_rms_ci95_arcsec"]
+    lo, hi = row["mc_heading_one_sigma_ci95_arcsec"]
+    assert lo < row["mc_heading_rms_arcsec"] < row["mc_heading_one_sigma_arcsec"] < hi
+    # A single plan is its own best.
+    assert row["mc_heading_best_plan"] == row["name"] and row["mc_heading_f_test_p"] == 1.0
+    assert row["mc_heading_not_distinguishable_from_best"] is True
+    json.dumps(comp.to_dict(), allow_nan=False)
+    text = C.format_table(comp.rows)
+    assert "1-sigma 95% CI [arcsec]" in text.splitlines()[0] and "vs best" in text.splitlines()[0]
+    assert f"[{lo:.1f}, {hi:.1f}]" in text.splitlines()[2] and text.splitlines()[2].endswith("best")
+    assert "F test" in text.splitlines()[-1]
+
+
+def test_one_run_has_no_mean_or_one_sigma_interval():
+    row = {"name": "a", "axes": ["z"], "angles_deg": [0.0], "mc_runs": 1, "mc_heading_rms_arcsec": 3.0}
+    row.update(C.mc_intervals([3.0]))
+    assert row["mc_heading_mean_ci95_arcsec"] is None and row["mc_heading_one_sigma_ci95_arcsec"] is None
+    assert_allclose(row["mc_heading_rms_ci95_arcsec"], [3.0 / np.sqrt(sps.chi2.ppf(0.975, 1)),
+                                                         3.0 / np.sqrt(sps.chi2.ppf(0.025, 1))], rtol=1e-12, atol=0)
+
+
+def _mc_row(name, rms, runs=50):
+    return {"name": name, "mc_runs": runs, "mc_heading_rms_arcsec": rms}
+
+
+def test_marks_against_the_best_follow_the_f_test():
+    """Constructed rows on either side of the critical ratio of F(50, 50) and F(20, 50)."""
+    crit = sps.f.ppf(0.975, 50, 50)
+    crit_20 = sps.f.ppf(0.975, 20, 50)
+    best = 30.0
+    rows = [_mc_row("inside", best * np.sqrt(crit) * (1 - 1e-6)),
+            _mc_row("best", best),
+            {"name": "no simulation", "predicted_sigma_arcsec": {"heading": 1.0}},
+            _mc_row("outside", best * np.sqrt(crit) * (1 + 1e-6)),
+            _mc_row("second tie", best),
+            _mc_row("fewer runs, inside", best * np.sqrt(crit_20) * (1 - 1e-6), runs=20),
+            _mc_row("fewer runs, outside", best * np.sqrt(crit_20) * (1 + 1e-6), runs=20)]
+    C.mark_best(rows)
+    by = {r["name"]: r for r in rows}
+    assert all(r["mc_heading_best_plan"] == "best" for r in rows if "mc_runs" in r)
+    assert "mc_heading_best_plan" not in by["no simulation"]
+    flags = {r["name"]: r["mc_heading_not_distinguishable_from_best"] for r in rows if "mc_runs" in r}
+    assert flags == {"inside": True, "best": True, "outside": False, "second tie": True,
+                     "fewer runs, inside": True, "fewer runs, outside": False}
+    assert_allclose(by["inside"]["mc_heading_f_test_p"], 0.05, rtol=1e-4, atol=0)
+    assert_allclose(by["second tie"]["mc_heading_f_test_p"], 1.0, rtol=0, atol=1e-12)
+    assert [C.vs_best(r) for r in rows] == ["tie", "best", None, "worse", "tie", "tie", "worse"]
+    # The marks do not depend on the row order; ranking keeps them.
+    again = [dict(_mc_row(r["name"], r["mc_heading_rms_arcsec"], r["mc_runs"])) for r in reversed(rows)
+             if "mc_runs" in r]
+    C.mark_best(again)
+    assert {r["name"]: r["mc_heading_not_distinguishable_from_best"] for r in again} == flags
+    assert [r["name"] for r in C.sort_rows(rows, "mc_heading_rms_arcsec")][:2] == ["best", "second tie"]
+    # Without any Monte Carlo row nothing is added.
+    plain = [{"name": "x"}]
+    assert C.mark_best(plain) == [{"name": "x"}]
 
 
 @pytest.mark.skipif(not DESIGN, reason="schedopt.design.design is not available yet")
