@@ -21,12 +21,17 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from scipy import stats as sps
+
 from conftest import PROBLEMS, ROOT, make_problem
 from schedopt import compare as C
+from schedopt import figures as SF
 from schedopt import report as R
 from schedopt.cli import main
 from schedopt.equivalent import integrated_gyro_drift
-from schedopt.problem import ProblemError, describe
+from schedopt.covariance import predict
+from schedopt.observability import analyze
+from schedopt.problem import ProblemError, describe, load_problem
 from schedopt.report import figures as F
 from schedopt.schedule import Schedule
 
@@ -113,6 +118,38 @@ def test_results_json_reads_back(built):
         assert_allclose(row["mc_heading_rms_arcsec"], np.sqrt(np.mean(e[:, 2] ** 2)), rtol=1e-12, atol=0)
         assert row["mc_runs"] == RUNS and row["mc_seed"] == 7
         assert plan["design"] is None
+        # 95 % intervals from the stored errors, straight from the chi-square and t quantiles.
+        h = e[:, 2]
+        s2 = np.sum(h**2)
+        assert_allclose(row["mc_heading_rms_ci95_arcsec"],
+                        np.sqrt(s2 / sps.chi2.ppf([0.975, 0.025], RUNS)), rtol=1e-9, atol=0)
+        assert row["mc_heading_one_sigma_ci95_arcsec"] == row["mc_heading_rms_ci95_arcsec"]
+        half = sps.t.ppf(0.975, RUNS - 1) * np.std(h, ddof=1) / np.sqrt(RUNS)
+        assert_allclose(row["mc_heading_mean_ci95_arcsec"], [np.mean(h) - half, np.mean(h) + half],
+                        rtol=1e-9, atol=1e-9)
+        ratio = plan["predicted_to_prior_sigma"]
+        assert set(ratio) == {s["name"] for s in plan["observability"]["states"]}
+        for state in plan["observability"]["states"]:
+            assert_allclose(ratio[state["name"]] ** 2 + state["covariance_degree"], 1.0, rtol=0, atol=1e-12)
+    # The best Monte Carlo plan and the F-test marks against it.
+    best = min(comp["rows"], key=lambda r: r["mc_heading_rms_arcsec"])
+    st = data["statistics"]
+    assert st["confidence"] == 0.95 and st["best_plan"] == best["name"]
+    for row in comp["rows"]:
+        assert row["mc_heading_best_plan"] == best["name"]
+        p = 2 * min(sps.f.cdf((row["mc_heading_rms_arcsec"] / best["mc_heading_rms_arcsec"]) ** 2, RUNS, RUNS),
+                    sps.f.sf((row["mc_heading_rms_arcsec"] / best["mc_heading_rms_arcsec"]) ** 2, RUNS, RUNS))
+        assert_allclose(row["mc_heading_f_test_p"], min(p, 1.0), rtol=1e-9, atol=1e-12)
+        assert row["mc_heading_not_distinguishable_from_best"] == (row is best or p >= 0.05)
+        assert (row["name"] in st["not_distinguishable"]) == row["mc_heading_not_distinguishable_from_best"]
+    # The observability grid shows the best predicted heading; the table holds every plan.
+    grid = min(comp["rows"], key=lambda r: r["predicted_sigma_arcsec"]["heading"])["name"]
+    assert data["observability_grid"]["plan"] == grid
+    assert f"Observability: {grid}" in [f["title"] for f in data["figures"]]
+    tab = data["observability_table"]
+    assert tab["plans"] == [r["name"] for r in comp["rows"]]
+    for plan, degrees in zip(data["plans"], tab["degree"]):
+        assert degrees == [s["degree"] for s in plan["observability"]["states"]]
     single = next(r for r in comp["rows"] if r["name"] == "single")
     assert_allclose(single["horizontal_drift_residual"], 1.0, rtol=0, atol=1e-12)
     assert single["source"] == "schedule"
@@ -130,10 +167,9 @@ def test_results_json_reads_back(built):
 
 def test_figures_are_the_expected_pngs(built):
     ids = [f["id"] for f in built.data["figures"]]
-    n = len(built.comparison.rows)
-    assert ids[:2] == ["timeline", "drift"]
-    assert sum(i.startswith("observability") for i in ids) == n
-    assert ids[-2:] == ["heading_sigma", "monte_carlo"]
+    # One observability grid (not one per plan) and the plans x states map.
+    assert ids == ["timeline", "drift", "observability", "observability_map", "heading_sigma",
+                   "monte_carlo_intervals", "monte_carlo"]
     for path in built.figures:
         w, h = _png_size(path.read_bytes())
         # 6.5 in at 150 dpi: print size for a text width.
@@ -162,6 +198,9 @@ def test_html_is_self_contained(built):
                   "Observability", "Predicted heading accuracy", "Monte Carlo", "Solver details", "Software"):
         assert title in text, title
     assert "latitude_deg</td><td class=\"num\">34.2</td><td>deg</td>" in text
+    best = built.data["statistics"]["best_plan"]
+    assert f"Smallest Monte Carlo heading RMS: <strong>{best}</strong>" in text
+    assert "two-sided F test" in text
 
 
 def test_markdown_has_the_table_and_links_the_figures(built):
@@ -174,6 +213,8 @@ def test_markdown_has_the_table_and_links_the_figures(built):
     for line in cells:
         assert "| " + " | ".join(line) + " |" in text
     assert "| site | latitude_deg | 34.2 | deg |" in text
+    assert "| attitude | pitch_deg | 0 (0° 00′ 00.00″) | deg |" in text
+    assert f"Smallest Monte Carlo heading RMS: **{built.data['statistics']['best_plan']}**" in text
 
 
 # -- figures -----------------------------------------------------------------------------
@@ -221,6 +262,93 @@ def test_report_figures_have_units_and_print_sizes(built):
     assert "deg/h" in drift.axes[0].get_ylabel() and "arcsec" in drift.axes[1].get_ylabel()
     # No pyplot figure is left open by a report.
     assert plt.get_fignums() == []
+
+
+# -- legibility with 1 to 12 plans and 12 to 30 states -------------------------------------------
+LONG = "paper_single_position: single position, a schedule file with a long name"
+
+
+def _many_plans(problem, n):
+    """``n`` plans: the standard ones, then 0/a two-position plans, one with a long name."""
+    std = C.standard_plans(problem).plans
+    plans = std[:n]
+    k = 0
+    while len(plans) < n:
+        a = 15.0 + 20.0 * k
+        s = Schedule.from_angles([0.0, np.radians(a)], [25.0, 25.0], problem.mechanism)
+        plans.append(C.Plan(LONG if k == 0 else f"0/{a:g}", s, problem, "schedule"))
+        k += 1
+    return plans
+
+
+def _mc_stand_ins(plans, runs=50, seed=11):
+    """Monte Carlo results and rows built from seeded Gaussian heading errors (no simulation)."""
+    rng = np.random.default_rng(seed)
+    sims, rows = {}, []
+    for k, p in enumerate(plans):
+        sigma = (30.0 + 4.0 * k) * units_arcsec()
+        e = np.zeros((runs, 3))
+        e[:, 2] = rng.normal(0.0, sigma, runs)
+        sims[p.name] = SimpleNamespace(errors=e, predicted_sigma=np.array([1.0, 1.0, sigma * 1.05]))
+        h = e[:, 2] / units_arcsec()
+        row = {"name": p.name, "axes": list(p.schedule.axes), "angles_deg": [0.0] * p.schedule.n_positions,
+               "predicted_sigma_arcsec": {"heading": sigma * 1.05 / units_arcsec()}, "mc_runs": runs,
+               "mc_heading_mean_arcsec": float(np.mean(h)), "mc_heading_rms_arcsec": float(np.sqrt(np.mean(h**2))),
+               "mc_heading_one_sigma_arcsec": float(np.sqrt(np.sum(h**2) / (runs - 1)))}
+        row.update(C.mc_intervals(h))
+        rows.append(row)
+    return sims, C.mark_best(rows)
+
+
+def units_arcsec():
+    from schedopt import units
+    return units.ARCSEC
+
+
+@pytest.mark.parametrize("n_plans", [1, 3, 12])
+def test_report_figures_are_legible_for_1_3_and_12_plans(n_plans):
+    prob = _short()
+    plans = _many_plans(prob, n_plans)
+    assert len(plans) == n_plans
+    sims, rows = _mc_stand_ins(plans)
+    histories = {p.name: predict(p.problem, p.schedule) for p in plans}
+    obs = {p.name: analyze(p.problem, p.schedule, history=histories[p.name], fisher=False) for p in plans}
+    figs = {"timeline": F.plot_schedule_timeline(plans), "drift": F.plot_equivalent_drift(plans),
+            "heading": F.plot_heading_sigma(histories), "map": F.plot_observability_map(obs),
+            "grid": F.plot_observability(plans[-1].name, obs[plans[-1].name]),
+            "intervals": F.plot_mc_intervals(rows), "histograms": F.plot_mc_heading(sims)}
+    for name, fig in figs.items():
+        assert fig.get_figwidth() == F.WIDTH_IN, name
+        assert SF.text_overlaps(fig) == [], name
+        # Twelve plans still fit a printed page or two.
+        assert fig.get_figheight() < 14.0, name
+    _check_labels(figs["timeline"])
+    _check_labels(figs["histograms"])
+    # The interval figure: one line per plan, the best one green, the marks as in the rows.
+    ax = figs["intervals"].axes[0]
+    assert len(ax.get_yticklabels()) == n_plans
+    dots = [line for line in ax.get_lines() if line.get_marker() == "o"]
+    colours = [line.get_color() for line in dots]
+    assert colours == [F.VS_BEST_COLOURS[C.vs_best(r)] for r in rows]
+    assert colours.count(F.VS_BEST_COLOURS["best"]) == 1
+    assert "arcsec" in ax.get_xlabel() and "arcsec" in figs["intervals"].axes[1].get_xlabel()
+
+
+@pytest.mark.parametrize("states", ["scale_factor", "misalignment"])
+def test_report_observability_figures_are_legible_for_18_and_30_states(states):
+    prob = make_problem(fine=60.0, states=states, gyro_sf=20.0, accel_sf=20.0)
+    if states == "misalignment":
+        mis = np.full(6, 20.0 * units_arcsec())
+        prob = prob.replace(imu=prob.imu.replace(gyro=prob.imu.gyro.replace(misalignment=mis),
+                                                 accel=prob.imu.accel.replace(misalignment=mis)))
+    plans = _many_plans(prob, 12)
+    obs = {p.name: analyze(p.problem, p.schedule, fisher=False) for p in plans}
+    n = {"scale_factor": 18, "misalignment": 30}[states]
+    assert {r.n_states for r in obs.values()} == {n}
+    for fig in (F.plot_observability(LONG, obs[LONG]), F.plot_observability_map(obs)):
+        assert fig.get_figwidth() == F.WIDTH_IN
+        assert SF.text_overlaps(fig) == []
+        assert fig.get_figheight() < 14.0
 
 
 # -- atomic output ---------------------------------------------------------------------------

@@ -35,9 +35,11 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
-from .. import __version__, units
-from ..compare import (Comparison, PlanSet, collect_plans, compare, format_angles, table_cells)
+from .. import __version__, stats, units
+from ..compare import (Comparison, PlanSet, collect_plans, compare, format_angles, table_cells, table_legend,
+                       vs_best)
 from ..covariance import predict
+from ..figures import observability_table
 from ..observability import analyze
 from ..problem import ProblemError, describe
 from .._io import _umask, atomic_write_bytes, atomic_write_text, jsonable
@@ -105,11 +107,11 @@ def _describe_json(problem):
     return {sec: {k: {"value": v, "unit": u} for k, v, u in rows} for sec, rows in describe(problem).items()}
 
 
-def _fmt_value(v):
+def _fmt_value(v, digits=6):
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.{digits}g}"
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+        return "[" + ", ".join(_fmt_value(x, digits) for x in v) + "]"
     if isinstance(v, dict):
         return ", ".join(f"{k} = {_fmt_value(x)}" for k, x in v.items())
     if v is None:
@@ -117,9 +119,43 @@ def _fmt_value(v):
     return str(v)
 
 
+#: Significant digits of angles in degrees: 270.735867 deg keeps its 0.004 arcsec, not 270.736 (1.8 arcsec off).
+ANGLE_DIGITS = 10
+
+
+def dms(deg):
+    """An angle in degrees as degrees, minutes and seconds, e.g. ``270° 44′ 09.12″``.
+
+    Parameters
+    ----------
+    deg : float
+        Angle [deg].
+
+    Returns
+    -------
+    str
+        Seconds to 0.01 arcsec, the sign in front.
+    """
+    total = round(abs(float(deg)) * 3600.0, 2)
+    d, rest = divmod(total, 3600.0)
+    m, sec = divmod(rest, 60.0)
+    sign = "-" if deg < 0 and total > 0 else ""
+    return f"{sign}{int(d)}° {int(m):02d}′ {sec:05.2f}″"
+
+
+def _fmt_entry(section, key, value):
+    """Value text of a problem key: angles in degrees to all their digits, attitude also in d m s."""
+    if key.endswith("_deg"):
+        text = _fmt_value(value, ANGLE_DIGITS)
+        if section == "attitude" and isinstance(value, float):
+            text += f" ({dms(value)})"
+        return text
+    return _fmt_value(value)
+
+
 def _summary(problem):
     """Problem summary for the templates: sections of (key, value text, unit)."""
-    return [{"name": sec, "rows": [(k, _fmt_value(v), u) for k, v, u in rows]}
+    return [{"name": sec, "rows": [(k, _fmt_entry(sec, k, v), u) for k, v, u in rows]}
             for sec, rows in describe(problem).items()]
 
 
@@ -133,9 +169,9 @@ def _differences(other, main):
         ref = {k: v for k, v, _ in b.get(sec, [])}
         for k, v, u in rows:
             w = ref.get(k)
-            same = _fmt_value(v) == _fmt_value(w) if k in ref else False
+            same = _fmt_entry(sec, k, v) == _fmt_entry(sec, k, w) if k in ref else False
             if not same:
-                out.append((sec, k, _fmt_value(v), _fmt_value(w) if k in ref else "-", u))
+                out.append((sec, k, _fmt_entry(sec, k, v), _fmt_entry(sec, k, w) if k in ref else "-", u))
     return out
 
 
@@ -236,6 +272,21 @@ def _design_details(plan):
             "solver": {k: solver.get(k) for k in ("starts", "iterations", "wall_s")}, "result": data}
 
 
+def grid_plan(results):
+    """The plan whose observability grid a report shows: the best predicted heading 1-sigma.
+
+    Parameters
+    ----------
+    results : list of PlanResult
+
+    Returns
+    -------
+    PlanResult
+        The first of the smallest ``predicted_sigma_arcsec.heading``.
+    """
+    return min(results, key=lambda r: r.row["predicted_sigma_arcsec"]["heading"])
+
+
 def _draw_figures(fig_dir, results, histories, observability, runs, seed):
     """Draw every figure, write its PNG into ``fig_dir`` and return the figure records."""
     figs = []
@@ -259,21 +310,66 @@ def _draw_figures(fig_dir, results, histories, observability, runs, seed):
         "1-sigma gyro errors taken as constant errors; a plan that cancels the horizontal drift brings the "
         "integral back to zero at the end.",
         lambda: rfig.plot_equivalent_drift(plans))
-    for k, p in enumerate(plans):
-        add("Observability", f"observability_{k + 1}", f"Observability: {p.name}",
-            "Right-singular vectors of the scaled total observability matrix (one panel per singular value, "
-            "largest first, dominant state coloured), as in figure 1 of Guo et al. (2016).",
-            lambda name=p.name: rfig.plot_observability(name, observability[name]))
+    best = grid_plan(results).plan
+    n_states = observability[best.name].n_states
+    labels = ("every bar named by its state" if n_states <= 12
+              else "bars coloured by state group, one symbol per group")
+    add("Observability", "observability", f"Observability: {best.name}",
+        f"Right-singular vectors of the scaled total observability matrix of {best.name}, the plan with the "
+        f"smallest predicted heading 1-sigma: one panel per singular value, largest first, titled "
+        f"'index: dominant state  s_i/s_max'; {labels}, the dominant state's bar solid (figure 1 of "
+        f"Guo et al. 2016). Every plan's degrees are in the next figure and in results.json.",
+        lambda: rfig.plot_observability(best.name, observability[best.name]))
+    add("Observability", "observability_map", "Observability of every plan, state by state",
+        "Top: SVD observability degree of every state (Cheng et al.; log colour, 0 = unobservable to "
+        "round-off, cells give the nearest power of ten when they fit). Bottom: predicted 1-sigma at the "
+        "end of the fine alignment over the prior 1-sigma, sqrt(1 - Ham & Brown degree) (0 = learnt "
+        "exactly, 1 = nothing learnt). Grey: a state the plan's model does not estimate.",
+        lambda: rfig.plot_observability_map({r.plan.name: observability[r.plan.name] for r in results}))
     add("Predicted heading accuracy", "heading_sigma", "Predicted heading 1-sigma",
         "Heading 1-sigma of the Kalman filter over the fine alignment (Riccati prediction), every plan.",
         lambda: rfig.plot_heading_sigma(histories))
     sims = {r.plan.name: r.simulation for r in results if r.simulation is not None}
     if sims:
+        rows = [r.row for r in results]
+        add("Monte Carlo", "monte_carlo_intervals", "Monte Carlo heading accuracy with 95 % intervals",
+            f"{runs} Monte Carlo alignments per plan (seed {seed}, the same for every plan). Left: the heading "
+            "1-sigma sqrt(sum e^2/(n-1)) (dot) with its 95 % chi-square interval (bar; it is also the "
+            "interval of the RMS about the truth) and the filter's predicted 1-sigma (diamond); the best "
+            "plan's interval is shaded, plans the F test at 95 % cannot tell from the best are blue, larger "
+            "ones grey. Right: mean heading error with its 95 % t interval.",
+            lambda: rfig.plot_mc_intervals(rows))
         add("Monte Carlo", "monte_carlo", "Monte Carlo heading errors",
             f"Final heading errors of {runs} Monte Carlo alignments per plan (seed {seed}); shaded band and "
-            "dashed lines: the filter's predicted +-1 sigma; red line: sample mean.",
+            "dashed lines: the filter's predicted +-1 sigma; red line: sample mean. Brackets: 95 % intervals "
+            "(RMS: chi-square, mean: t).",
             lambda: rfig.plot_mc_heading(sims))
     return figs
+
+
+def _observability_json(results, observability, grid):
+    """``observability_grid`` and ``observability_table`` of results.json."""
+    names = [r.plan.name for r in results]
+    tab = observability_table({n: observability[n] for n in names})
+    table = {"plans": names, "states": tab["states"],
+             **{k: tab[k] for k in ("degree", "covariance_degree", "sigma_ratio")}}
+    return ({"plan": grid.plan.name, "chosen_by": "smallest predicted_sigma_arcsec.heading"}, table)
+
+
+def _statistics_json(rows, simulated):
+    """``statistics`` of results.json: the intervals and the not-distinguishable rule."""
+    if not simulated:
+        return None
+    best = next((r.get("mc_heading_best_plan") for r in rows if r.get("mc_heading_best_plan")), None)
+    return {"confidence": stats.CONFIDENCE, "best_plan": best,
+            "intervals": {"mc_heading_mean_ci95_arcsec": "Student t, n - 1 degrees of freedom",
+                          "mc_heading_rms_ci95_arcsec": "chi-square of sum e^2 with n degrees of freedom "
+                                                        "(errors about the truth)",
+                          "mc_heading_one_sigma_ci95_arcsec": "the same interval: the paper's 1-sigma and the "
+                                                              "RMS estimate the same heading 1-sigma"},
+            "rule": "not distinguishable from the best: the two-sided F test of equal heading RMS, "
+                    "(rms^2 / best rms^2) against F(n, n_best), does not reject at 5 %",
+            "not_distinguishable": [r["name"] for r in rows if r.get("mc_heading_not_distinguishable_from_best")]}
 
 
 def _plan_details(results, observability):
@@ -282,9 +378,12 @@ def _plan_details(results, observability):
     for r in results:
         p = r.plan
         det = _design_details(p)
+        obs = observability[p.name]
+        ratio = (None if obs.covariance_degrees is None
+                 else dict(zip(obs.states, np.sqrt(1.0 - np.asarray(obs.covariance_degrees)).tolist())))
         plans.append({"name": p.name, "source": p.source, "problem": p.problem.name, "origin": p.origin,
                       "schedule": p.schedule.to_dict(), "metrics": r.metrics,
-                      "observability": observability[p.name].to_dict(),
+                      "observability": obs.to_dict(), "predicted_to_prior_sigma": ratio,
                       "simulation": None if r.simulation is None else _simulation_dict(r.simulation),
                       "design": det})
         if det is not None:
@@ -305,7 +404,7 @@ def _sections(figs):
 def _schedules(results):
     return [{"name": r.plan.name, "problem": r.plan.problem.name, "source": r.plan.source,
              "origin": r.plan.origin, "ideal": r.plan.schedule.mechanism.ideal,
-             "sequence": " → ".join(f"{p.axis} {p.angle / units.DEG:.6g} deg, {p.dwell:.3f} s"
+             "sequence": " → ".join(f"{p.axis} {p.angle / units.DEG:.4f} deg, {p.dwell:.3f} s"
                                     for p in r.plan.schedule.positions)}
             for r in results]
 
@@ -359,7 +458,16 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     (:meth:`SimulationResult.to_dict` or None), ``design`` (status, message,
     objective, solver statistics and the full design result, or None)),
     ``figures`` (``id``, ``title``, ``file``), ``software``
-    (:func:`software_versions`) and ``wall_s``.
+    (:func:`software_versions`) and ``wall_s``. Since the intervals were added:
+    every plan's ``predicted_to_prior_sigma`` (``{state: predicted 1-sigma at the
+    end / prior 1-sigma}``, or None), ``observability_grid`` (``{"plan",
+    "chosen_by"}``: the plan of the bar-chart grid, :func:`grid_plan`),
+    ``observability_table`` (``plans``, ``states`` and per plan and state
+    ``degree``, ``covariance_degree``, ``sigma_ratio``, None where a plan does not
+    estimate a state, see :func:`schedopt.figures.observability_table`) and
+    ``statistics`` (None without a simulation; else ``confidence``,
+    ``best_plan``, ``intervals``, ``rule`` and ``not_distinguishable``, the plans
+    marked by :func:`schedopt.compare.mark_best`).
     """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -399,6 +507,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         versions = software_versions()
         created = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat()
         simulated = any(r.simulation is not None for r in results)
+        grid, obs_table = _observability_json(results, observability, grid_plan(results))
         data = jsonable({
             "version": RESULTS_VERSION, "created_utc": created, "title": title, "command": command,
             "problem": _describe_json(problem),
@@ -407,17 +516,23 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
             "monte_carlo": {"runs": int(runs), "seed": int(seed)} if simulated else None,
             "plans": plan_data,
             "figures": [{k: f[k] for k in ("id", "section", "title", "file")} for f in figs],
+            "observability_grid": grid,
+            "observability_table": obs_table,
+            "statistics": _statistics_json(comparison.rows, simulated),
             "software": versions,
             "wall_s": time.perf_counter() - t_start,
         })
         atomic_write_text(tmp / "results.json", json.dumps(data, indent=2, allow_nan=False) + "\n")
         header, cells = table_cells(comparison.rows)
+        marks = [vs_best(r) for r in comparison.rows]
         context = {
             "title": title, "created": created, "command": command, "problem": problem,
             "summary": _summary(problem),
             "others": [{"name": n, "source": q.source, "description": q.description,
                         "differences": _differences(q, problem)} for n, q in others.items()],
-            "header": header, "cells": cells, "skipped": comparison.skipped, "sort": comparison.sort,
+            "header": header, "cells": cells, "marks": marks, "legend": table_legend(comparison.rows),
+            "best_mc": _statistics_json(comparison.rows, simulated),
+            "skipped": comparison.skipped, "sort": comparison.sort,
             "sections": _sections(figs), "simulated": simulated, "runs": runs, "seed": seed,
             "designs": designs, "versions": versions, "schedules": _schedules(results),
         }

@@ -1,10 +1,13 @@
-"""Figures specific to reports: schedule time lines, equivalent drift, Monte Carlo errors.
+"""Figures specific to reports: schedule time lines, equivalent drift, observability, Monte Carlo errors.
 
 Every function draws on a new :class:`matplotlib.figure.Figure` (no pyplot state,
 nothing to close, safe without a display), sized for a 6.5 in text width with 9 pt
 type, units on every axis and attitude errors in arcsec. ``plans`` are
 :class:`schedopt.compare.Plan` objects, or anything with ``name``, ``schedule`` and
-``problem`` attributes.
+``problem`` attributes. Each figure stays legible from 1 to 12 plans and for the
+12-, 18- and 30-state error models: long plan names are shortened in the middle to
+the space they have, and no two labels overlap (the tests check the drawn label
+boxes with :func:`schedopt.figures.text_overlaps`).
 """
 
 import io
@@ -18,8 +21,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, MultipleLocator
 
-from .. import units
+from .. import stats, units
 from ..equivalent import equivalent_gyro_drift
+from ..figures import fit_text, line_style, plain_text, text_size_pt
 
 #: Text width the figures are drawn for [in].
 WIDTH_IN = 6.5
@@ -88,8 +92,27 @@ def _shade(ax, schedule):
             ax.axvline(t0, color=ROTATION_COLOUR, lw=2.0, zorder=0.5)
 
 
+def _per_row(n, per_row_in):
+    # Beyond four plans the rows get lower, so that twelve plans still fit a page.
+    return per_row_in if n <= 4 else 0.78 * per_row_in
+
+
 def _rows(n, per_row_in, extra_in=0.7):
-    return extra_in + per_row_in * n
+    return extra_in + _per_row(n, per_row_in) * n
+
+
+def _angle_step(span_deg, axes_in):
+    """Tick step [deg] of a gimbal-angle axis: a multiple of 45 deg with labels at least 1.6 lines apart."""
+    room = max(2, int(72.0 * axes_in // (1.6 * RC["ytick.labelsize"])))
+    for step in (45.0, 90.0, 180.0, 360.0, 720.0):
+        if span_deg / step + 1 <= room:
+            return step
+    return 1440.0
+
+
+def _name_width_pt(share=1.0, margin_in=0.75):
+    """Width a panel title may take: a share of the text width less the axis labels [pt]."""
+    return 72.0 * (share * WIDTH_IN - margin_in)
 
 
 def plot_schedule_timeline(plans):
@@ -123,10 +146,15 @@ def plot_schedule_timeline(plans):
                 used.add(axis)
             lo, hi = float(np.min(g[:, [_AXIS_INDEX[a] for a in set(s.axes)]])), \
                 float(np.max(g[:, [_AXIS_INDEX[a] for a in set(s.axes)]]))
-            ax.set_ylim(lo - 0.12 * max(hi - lo, 90.0), hi + 0.12 * max(hi - lo, 90.0))
-            ax.yaxis.set_major_locator(MultipleLocator(90.0 if hi - lo > 200 else 45.0))
+            pad = 0.12 * max(hi - lo, 90.0)
+            ax.set_ylim(lo - pad, hi + pad)
+            # The axes is the row less its title and the gap to the next row.
+            step = _angle_step(hi - lo + 2 * pad, _per_row(len(plans), 1.05) - 0.4)
+            ax.yaxis.set_major_locator(MultipleLocator(max(step, 90.0 if hi - lo > 200 else 45.0)))
             ax.set_ylabel("angle [deg]")
-            ax.set_title(f"{plan.name}  (rotations {s.rotation_time:.1f} s of {s.total:.0f} s)", loc="left")
+            tail = f"  (rotations {s.rotation_time:.1f} s of {s.total:.0f} s)"
+            room = _name_width_pt() - text_size_pt(tail, RC["axes.titlesize"])[0]
+            ax.set_title(fit_text(plan.name, room, RC["axes.titlesize"]) + tail, loc="left")
             ax.set_xlim(0.0, max(p.schedule.total for p in plans))
         axes[-1].set_xlabel("time in fine alignment [s]")
         handles = [Patch(color=DWELL_COLOUR, label="dwell"), Patch(color=ROTATION_COLOUR, label="rotation")]
@@ -203,61 +231,75 @@ def plot_equivalent_drift(plans):
             a_d.plot(t, d[:, 1] / units.DPH, color="tab:red", ls="--", label="north")
             a_i.plot(t, integ[:, 0] / units.ARCSEC, color="tab:blue", label="east")
             a_i.plot(t, integ[:, 1] / units.ARCSEC, color="tab:red", ls="--", label="north")
-            a_d.set_ylabel("drift [deg/h]")
-            a_i.set_ylabel("integral [arcsec]")
-            a_d.set_title(plan.name, loc="left")
+            # Low rows have no room for long axis labels: the units stay, the words go to the title.
+            a_d.set_ylabel("drift [deg/h]" if len(plans) <= 4 else "[deg/h]")
+            a_i.set_ylabel("integral [arcsec]" if len(plans) <= 4 else "[arcsec]")
+            a_d.set_title(fit_text(plan.name, _name_width_pt(0.5, 0.6), RC["axes.titlesize"]), loc="left")
             end = integ[-1] / units.ARCSEC
             a_i.set_title(f"end: E {end[0]:.2f}, N {end[1]:.2f} arcsec", loc="right")
         handles = [Line2D([], [], color="tab:blue", label="east"),
                    Line2D([], [], color="tab:red", ls="--", label="north"),
                    Patch(color=DWELL_COLOUR, label="dwell"), Patch(color=ROTATION_COLOUR, label="rotation")]
-        fig.legend(handles=handles, loc="outside upper center", ncols=len(handles), frameon=False)
+        heading = (None if len(plans) <= 4
+                   else "left: equivalent horizontal drift [deg/h]; right: its running integral [arcsec]")
+        fig.legend(handles=handles, loc="outside upper center", ncols=len(handles), frameon=False, title=heading,
+                   title_fontsize=RC["axes.titlesize"])
         axes[-1, 0].set_xlabel("time in fine alignment [s]")
         axes[-1, 1].set_xlabel("time in fine alignment [s]")
     return fig
 
 
-def plot_observability(plan_name, result, ncols=4):
+def plot_observability(plan_name, result, ncols=None):
     """The paper's figure 1 for one plan: right-singular vectors of the observability matrix.
 
-    Draws :func:`schedopt.figures.plot_observability_bars` on a report-sized grid.
+    Draws :func:`schedopt.figures.observability_bar_figure` at the report width: one
+    panel per singular value, every bar named when the states fit (12-state model),
+    one symbol per state group otherwise (18 and 30 states).
 
     Parameters
     ----------
     plan_name : str
     result : ObservabilityResult
-    ncols : int
-        Panels per row.
+    ncols : int, optional
+        Panels per row (default: the most that keep the labels apart).
 
     Returns
     -------
     Figure
     """
-    from ..figures import plot_observability_bars
-    n = result.n_states
-    nrows = int(np.ceil(n / ncols))
+    from ..figures import observability_bar_figure
     with style():
-        # A fixed grid: constrained layout would double the drawing time of the many
-        # mathtext tick labels.
-        height = 0.55 + 1.55 * nrows
-        fig = new_figure(height, layout=None)
-        axes = fig.subplots(nrows, ncols, squeeze=False, gridspec_kw={
-            "left": 0.08, "right": 0.99, "top": 1.0 - 0.5 / height, "bottom": 0.45 / height,
-            "hspace": 0.75, "wspace": 0.32}).ravel()
-        plot_observability_bars(result, ax=axes[:n])
-        for ax in axes[n:]:
-            ax.set_visible(False)
-        for ax in axes[:n]:
-            ax.grid(False)
-        fig.suptitle(f"{plan_name}: right-singular vectors of the scaled observability matrix, "
-                     f"rank {result.rank} of {n}")
+        tail = f": right-singular vectors of the scaled TOM, rank {result.rank} of {result.n_states}"
+        room = 72.0 * (WIDTH_IN - 0.2) - text_size_pt(tail, 10)[0]
+        fig = observability_bar_figure(result, width_in=WIDTH_IN, ncols=ncols,
+                                       title=fit_text(plan_name, room, 10) + tail)
     return fig
+
+
+def plot_observability_map(observability):
+    """Plans x states: SVD observability degree and predicted-to-prior 1-sigma.
+
+    Draws :func:`schedopt.figures.plot_observability_map` at the report width.
+
+    Parameters
+    ----------
+    observability : dict of str -> ObservabilityResult
+        Plan name -> result with covariance degrees.
+
+    Returns
+    -------
+    Figure
+    """
+    from ..figures import plot_observability_map as draw
+    with style():
+        return draw(observability, width_in=WIDTH_IN)
 
 
 def plot_heading_sigma(histories):
     """Predicted heading 1-sigma against time for every plan (log scale).
 
-    Draws :func:`schedopt.figures.plot_heading_sigma` on a report-sized figure.
+    Draws :func:`schedopt.figures.plot_heading_sigma` on a report-sized figure, the
+    legend below the axes in as many columns as the names allow.
 
     Parameters
     ----------
@@ -268,12 +310,109 @@ def plot_heading_sigma(histories):
     Figure
     """
     from ..figures import plot_heading_sigma as draw
+    n = len(histories)
     with style():
-        fig = new_figure(3.6)
+        size = RC["legend.fontsize"]
+        labels = [f"{name}: {h.attitude_sigma[-1, 2] / units.ARCSEC:.1f} arcsec" for name, h in histories.items()]
+        widest = max(text_size_pt(plain_text(t), size)[0] for t in labels) + 30.0   # plus the line sample
+        ncols = int(max(1, min(3, 72.0 * WIDTH_IN // widest)))
+        if widest * ncols > 72.0 * WIDTH_IN:
+            ncols = 1
+        room = 72.0 * WIDTH_IN / ncols - 30.0
+        rows = int(np.ceil(n / ncols))
+        fig = new_figure(3.2 + 0.17 * rows)
         ax = fig.add_subplot()
         draw(histories, ax=ax)
+        ax.get_legend().remove()
         ax.set_xlabel("time in fine alignment [s]")
         ax.set_ylabel("predicted heading 1-sigma [arcsec]")
+        handles = ax.get_lines()
+        for line, name, h in zip(handles, histories, histories.values()):
+            tail = f": {h.attitude_sigma[-1, 2] / units.ARCSEC:.1f} arcsec"
+            line.set_label(fit_text(name, room - text_size_pt(tail, size)[0], size) + tail)
+        fig.legend(handles=handles, loc="outside lower center", ncols=ncols, frameon=False)
+    return fig
+
+
+def _mc_rows(rows):
+    return [r for r in rows if r.get("mc_heading_one_sigma_ci95_arcsec") is not None
+            or r.get("mc_heading_rms_ci95_arcsec") is not None]
+
+
+#: Marker colours of the Monte Carlo interval figure, by :func:`schedopt.compare.vs_best`.
+VS_BEST_COLOURS = {"best": "tab:green", "tie": "tab:blue", "worse": "0.55"}
+
+
+def plot_mc_intervals(rows):
+    """Monte Carlo heading 1-sigma and mean of every plan with their 95 % intervals.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows (:func:`schedopt.compare.plan_row`, marked by
+        :func:`schedopt.compare.mark_best`); rows without Monte Carlo numbers are left out.
+
+    Returns
+    -------
+    Figure
+        Left: the paper's 1-sigma (dot) with its chi-square 95 % interval (bar) and the
+        filter's predicted 1-sigma (open diamond), [arcsec]; the best plan's interval
+        shaded across, plans not distinguishable from the best in blue, the ones that
+        are worse in grey. Right: the mean heading error with its t interval against
+        zero. One line per plan, in row order.
+    """
+    from ..compare import vs_best
+    mc = _mc_rows(rows)
+    if not mc:
+        raise ValueError("no Monte Carlo rows to plot")
+    n = len(mc)
+    with style():
+        size = RC["ytick.labelsize"]
+        names = [r["name"] for r in mc]
+        label_pt = min(max(text_size_pt(plain_text(nm), size)[0] for nm in names), 0.32 * 72.0 * WIDTH_IN)
+        height = 1.15 + 0.24 * n
+        fig = new_figure(height, layout=None)
+        left = (label_pt + 12.0) / 72.0 / WIDTH_IN
+        bottom, top = 0.62 / height, 1.0 - 0.5 / height
+        gs = fig.add_gridspec(1, 2, width_ratios=(3.0, 1.3), left=left, right=0.98, bottom=bottom, top=top,
+                              wspace=0.08)
+        a_s = fig.add_subplot(gs[0, 0])
+        a_m = fig.add_subplot(gs[0, 1], sharey=a_s)
+        y = np.arange(n)[::-1]
+        for k, r in zip(y, mc):
+            mark = vs_best(r) or "tie"
+            colour = VS_BEST_COLOURS[mark]
+            value = r.get("mc_heading_one_sigma_arcsec")
+            ci = r.get("mc_heading_one_sigma_ci95_arcsec")
+            if value is None:      # one run: the RMS and its interval
+                value, ci = r["mc_heading_rms_arcsec"], r["mc_heading_rms_ci95_arcsec"]
+            if mark == "best":
+                a_s.axvspan(ci[0], ci[1], color="#d8eed8", lw=0, zorder=0)
+            a_s.plot(ci, [k, k], color=colour, lw=2.2, solid_capstyle="butt", zorder=2)
+            a_s.plot([value], [k], "o", color=colour, mec="k", mew=0.5, ms=5, zorder=3)
+            a_s.plot([r["predicted_sigma_arcsec"]["heading"]], [k], "D", mfc="none", mec="k", ms=5, zorder=4)
+            mean_ci = r.get("mc_heading_mean_ci95_arcsec")
+            if mean_ci is not None:
+                a_m.plot(mean_ci, [k, k], color="0.3", lw=2.0, solid_capstyle="butt")
+            a_m.plot([r["mc_heading_mean_arcsec"]], [k], "o", color="0.3", ms=4)
+        a_m.axvline(0.0, color="k", lw=0.8)
+        a_s.set_yticks(y, [fit_text(nm, label_pt, size) for nm in names])
+        a_s.set_ylim(-0.7, n - 0.3)
+        a_m.tick_params(axis="y", labelleft=False)
+        a_s.set_xlabel("heading 1-sigma [arcsec]")
+        a_m.set_xlabel("mean [arcsec]")
+        a_s.set_ylabel("")
+        lo = min(min(r.get("mc_heading_one_sigma_ci95_arcsec") or r["mc_heading_rms_ci95_arcsec"]) for r in mc)
+        hi = max(max(r.get("mc_heading_one_sigma_ci95_arcsec") or r["mc_heading_rms_ci95_arcsec"]) for r in mc)
+        hi = max(hi, max(r["predicted_sigma_arcsec"]["heading"] for r in mc))
+        a_s.set_xlim(0.0, 1.05 * hi if lo < 0.5 * hi else None)
+        a_m.xaxis.set_major_locator(MaxNLocator(4, symmetric=True))
+        handles = [Line2D([], [], color=VS_BEST_COLOURS["best"], marker="o", mec="k", lw=2.2, label="best"),
+                   Line2D([], [], color=VS_BEST_COLOURS["tie"], marker="o", mec="k", lw=2.2,
+                          label="not distinguishable"),
+                   Line2D([], [], color=VS_BEST_COLOURS["worse"], marker="o", mec="k", lw=2.2, label="worse"),
+                   Line2D([], [], ls="none", marker="D", mfc="none", mec="k", label="predicted")]
+        fig.legend(handles=handles, loc="upper center", ncols=4, frameon=False, bbox_to_anchor=(0.5, 1.0))
     return fig
 
 
@@ -291,17 +430,21 @@ def plot_mc_heading(simulations, bins=None):
     Returns
     -------
     Figure
-        One panel per plan: the final heading errors [arcsec], the filter's
-        predicted +-1 sigma band (shaded, dashed edges) and the sample mean.
+        One panel per plan (up to three per row): the final heading errors [arcsec],
+        the filter's predicted +-1 sigma band (shaded, dashed edges) and the sample
+        mean; the title gives the RMS about the truth with its 95 % chi-square
+        interval, the legend the mean with its 95 % t interval; the number of runs
+        is in the figure title.
     """
     items = list(simulations.items())
     if not items:
         raise ValueError("no simulations to plot")
-    ncols = 2 if len(items) > 1 else 1
+    ncols = 1 if len(items) == 1 else (2 if len(items) <= 4 else 3)
     nrows = int(np.ceil(len(items) / ncols))
     with style():
-        fig = new_figure(0.5 + 2.1 * nrows)
+        fig = new_figure(0.5 + (2.2 if ncols < 3 else 1.95) * nrows)
         axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+        room = 72.0 * (WIDTH_IN / ncols - 0.55)
         for ax, (name, sim) in zip(axes, items):
             e = np.asarray(sim.errors)[:, 2] / units.ARCSEC
             sig = float(np.asarray(sim.predicted_sigma)[2]) / units.ARCSEC
@@ -310,17 +453,29 @@ def plot_mc_heading(simulations, bins=None):
             ax.axvspan(-sig, sig, color="#dde6f5", lw=0, zorder=0)
             counts, _, _ = ax.hist(e, bins=nb, range=(-half, half), color="tab:blue", edgecolor="k",
                                    linewidth=0.4, zorder=2)
-            ax.axvline(-sig, color="k", ls="--", lw=1.0, label=f"predicted $\\pm 1\\sigma$ = {sig:.1f}\"")
+            ax.axvline(-sig, color="k", ls="--", lw=1.0, label=f"predicted $\\pm 1\\sigma$ {sig:.1f}\"")
             ax.axvline(sig, color="k", ls="--", lw=1.0)
-            ax.axvline(float(np.mean(e)), color="tab:red", lw=1.2, label=f"mean {np.mean(e):.1f}\"")
+            mean = float(np.mean(e))
+            mean_label = f"mean {mean:.1f}\""
+            if len(e) >= 2:
+                m_lo, m_hi = stats.mean_interval(e)
+                mean_label += f" [{m_lo:.1f}, {m_hi:.1f}]"
+            ax.axvline(mean, color="tab:red", lw=1.2, label=mean_label)
             rms = float(np.sqrt(np.mean(e**2)))
-            ax.set_title(f"{name}\n{len(e)} runs, RMS {rms:.1f}\"", loc="left")
+            lo, hi = stats.rms_interval(e)
+            ax.set_title(f"{fit_text(name, room, RC['axes.titlesize'])}\nRMS {rms:.1f}\" [{lo:.1f}, {hi:.1f}]",
+                         loc="left")
             ax.set_xlabel("heading error [arcsec]")
             ax.set_ylabel("runs [-]")
             ax.set_xlim(-half, half)
-            ax.set_ylim(0.0, 1.5 * max(float(np.max(counts)), 1.0))   # headroom for the legend
-            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-            ax.legend(loc="upper right", fontsize=7)
+            ax.set_ylim(0.0, 1.7 * max(float(np.max(counts)), 1.0))   # headroom for the legend
+            ax.yaxis.set_major_locator(MaxNLocator(4, integer=True))
+            ax.xaxis.set_major_locator(MaxNLocator(4 if ncols == 3 else 6, symmetric=True))
+            ax.legend(loc="upper right", fontsize=7 if ncols < 3 else 6.5, handlelength=1.2, borderpad=0.3,
+                      labelspacing=0.25)
         for ax in axes[len(items):]:
             ax.set_visible(False)
+        runs = sorted({len(np.asarray(sim.errors)) for sim in simulations.values()})
+        fig.suptitle(f"{'/'.join(map(str, runs))} runs per plan; brackets: 95 % intervals", fontsize=8, x=0.02,
+                     ha="left")
     return fig
