@@ -4,12 +4,19 @@ Every function takes results that were already computed (it never runs an
 analysis), draws on a given axes or on a new :class:`matplotlib.figure.Figure`
 (no pyplot state, so figures work in threads and without a display) and returns
 the Figure. :func:`save_figure` writes it atomically.
+
+Legibility is part of every figure: layouts are computed from the measured sizes
+of their labels (:func:`text_size_pt`), long names are shortened in the middle
+(:func:`fit_text`), and :func:`text_overlaps` lists any drawn labels that overlap
+or leave the figure, which the tests require to be none for 12, 18 and 30 states
+and 1 to 12 plans.
 """
 
 import io
 
 import matplotlib
 import numpy as np
+from matplotlib import cbook
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
@@ -80,7 +87,7 @@ def text_size_pt(text, fontsize):
         [pt]; the height includes the descent.
     """
     w, h, _ = text_to_path.get_text_width_height_descent(text, FontProperties(size=fontsize),
-                                                         ismath="$" in text)
+                                                         ismath=cbook.is_math_text(text))
     return float(w), float(h)
 
 

@@ -27,6 +27,7 @@ from conftest import PROBLEMS, ROOT, make_problem
 from schedopt import compare as C
 from schedopt import figures as SF
 from schedopt import report as R
+from schedopt import units
 from schedopt.cli import main
 from schedopt.equivalent import integrated_gyro_drift
 from schedopt.covariance import predict
@@ -286,23 +287,18 @@ def _mc_stand_ins(plans, runs=50, seed=11):
     rng = np.random.default_rng(seed)
     sims, rows = {}, []
     for k, p in enumerate(plans):
-        sigma = (30.0 + 4.0 * k) * units_arcsec()
+        sigma = (30.0 + 4.0 * k) * units.ARCSEC
         e = np.zeros((runs, 3))
         e[:, 2] = rng.normal(0.0, sigma, runs)
         sims[p.name] = SimpleNamespace(errors=e, predicted_sigma=np.array([1.0, 1.0, sigma * 1.05]))
-        h = e[:, 2] / units_arcsec()
+        h = e[:, 2] / units.ARCSEC
         row = {"name": p.name, "axes": list(p.schedule.axes), "angles_deg": [0.0] * p.schedule.n_positions,
-               "predicted_sigma_arcsec": {"heading": sigma * 1.05 / units_arcsec()}, "mc_runs": runs,
+               "predicted_sigma_arcsec": {"heading": sigma * 1.05 / units.ARCSEC}, "mc_runs": runs,
                "mc_heading_mean_arcsec": float(np.mean(h)), "mc_heading_rms_arcsec": float(np.sqrt(np.mean(h**2))),
-               "mc_heading_one_sigma_arcsec": float(np.sqrt(np.sum(h**2) / (runs - 1)))}
+               "mc_heading_one_sigma_arcsec": float(np.sqrt(np.sum(h**2) / (runs - 1))) if runs > 1 else None}
         row.update(C.mc_intervals(h))
         rows.append(row)
     return sims, C.mark_best(rows)
-
-
-def units_arcsec():
-    from schedopt import units
-    return units.ARCSEC
 
 
 @pytest.mark.parametrize("n_plans", [1, 3, 12])
@@ -338,7 +334,7 @@ def test_report_figures_are_legible_for_1_3_and_12_plans(n_plans):
 def test_report_observability_figures_are_legible_for_18_and_30_states(states):
     prob = make_problem(fine=60.0, states=states, gyro_sf=20.0, accel_sf=20.0)
     if states == "misalignment":
-        mis = np.full(6, 20.0 * units_arcsec())
+        mis = np.full(6, 20.0 * units.ARCSEC)
         prob = prob.replace(imu=prob.imu.replace(gyro=prob.imu.gyro.replace(misalignment=mis),
                                                  accel=prob.imu.accel.replace(misalignment=mis)))
     plans = _many_plans(prob, 12)
@@ -560,3 +556,40 @@ def test_exchange_swaps_two_folders_or_leaves_both(tmp_path):
         assert os.listdir(a) == ["from_b"] and os.listdir(b) == ["from_a"]
     else:   # no renameat2 here: nothing moved, the caller falls back to two renames
         assert os.listdir(a) == ["from_a"] and os.listdir(b) == ["from_b"]
+
+
+# -- angles the reader can use ----------------------------------------------------------------------
+def test_attitude_angles_keep_their_arcsec():
+    assert R.dms(270.735867) == "270° 44′ 09.12″"
+    assert R.dms(-0.2093) == "-0° 12′ 33.48″"
+    assert R.dms(0.0) == "0° 00′ 00.00″"
+    # Rounding to 0.01 arcsec carries into the minutes and degrees.
+    assert R.dms(10.999999999) == "11° 00′ 00.00″"
+    assert R.dms(-1e-9) == "0° 00′ 00.00″"
+    paper = load_problem(PROBLEMS / "paper_two_position.toml")
+    attitude = {k: v for sec in R._summary(paper) if sec["name"] == "attitude" for k, v, _ in sec["rows"]}
+    # 270.736 deg (six digits) would be 1.8 arcsec off the 270.735867 deg of the file.
+    assert attitude["heading_deg"] == "270.735867 (270° 44′ 09.12″)"
+    assert attitude["pitch_deg"] == "-0.2093 (-0° 12′ 33.48″)"
+    single = load_problem(PROBLEMS / "paper_single_position.toml")
+    diff = {(sec, key): (a, b) for sec, key, a, b, _ in R._differences(single, paper)}
+    assert diff[("attitude", "heading_deg")] == ("270.905873 (270° 54′ 21.14″)", "270.735867 (270° 44′ 09.12″)")
+
+
+def test_monte_carlo_figures_with_a_single_run():
+    prob = _short()
+    plans = _many_plans(prob, 2)
+    sims, rows = _mc_stand_ins(plans, runs=1)
+    assert all(r["mc_heading_one_sigma_ci95_arcsec"] is None for r in rows)
+    for fig in (F.plot_mc_intervals(rows), F.plot_mc_heading(sims)):
+        assert SF.text_overlaps(fig) == []
+
+
+def test_report_of_an_18_state_problem(tmp_path):
+    prob = make_problem(fine=60.0, states="scale_factor", gyro_sf=20.0, accel_sf=20.0)
+    rep = R.build_report(prob, tmp_path / "sf", C.standard_plans(prob).plans[:2], simulate=False)
+    data = json.loads(rep.results.read_text())
+    assert len(data["observability_table"]["states"]) == 18
+    assert data["statistics"] is None and "mc_heading_best_plan" not in data["comparison"]["rows"][0]
+    assert [f["id"] for f in data["figures"]] == ["timeline", "drift", "observability", "observability_map",
+                                                  "heading_sigma"]

@@ -23,7 +23,7 @@ from matplotlib.ticker import MaxNLocator, MultipleLocator
 
 from .. import stats, units
 from ..equivalent import equivalent_gyro_drift
-from ..figures import fit_text, line_style, plain_text, text_size_pt
+from ..figures import fit_text, plain_text, text_size_pt
 
 #: Text width the figures are drawn for [in].
 WIDTH_IN = 6.5
@@ -384,7 +384,7 @@ def plot_mc_intervals(rows):
             colour = VS_BEST_COLOURS[mark]
             value = r.get("mc_heading_one_sigma_arcsec")
             ci = r.get("mc_heading_one_sigma_ci95_arcsec")
-            if value is None:      # one run: the RMS and its interval
+            if value is None or ci is None:      # one run: the RMS and its interval
                 value, ci = r["mc_heading_rms_arcsec"], r["mc_heading_rms_ci95_arcsec"]
             if mark == "best":
                 a_s.axvspan(ci[0], ci[1], color="#d8eed8", lw=0, zorder=0)
