@@ -78,6 +78,32 @@ class Phase:
         # the magnitude of the signed angle change.
         return abs(self.rate * d + 0.5 * self.accel * d * d)
 
+    def gimbal_at(self, t):
+        """Gimbal angles (z, x, y) [rad] at times ``t`` [s] of the phase, shape (..., 3).
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s], within ``[start, end]``.
+        """
+        tau = np.asarray(t, dtype=float) - self.start
+        out = np.broadcast_to(self.gimbal, tau.shape + (3,)).copy()
+        out[..., _AXIS_INDEX[self.axis]] += self.rate * tau + 0.5 * self.accel * tau * tau
+        return out
+
+    def gimbal_rate_at(self, t):
+        """Gimbal rates (z, x, y) [rad/s] at times ``t`` [s] of the phase, shape (..., 3).
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s], within ``[start, end]``.
+        """
+        tau = np.asarray(t, dtype=float) - self.start
+        out = np.zeros(tau.shape + (3,))
+        out[..., _AXIS_INDEX[self.axis]] = self.rate + self.accel * tau
+        return out
+
 
 @dataclass(frozen=True)
 class Transition:

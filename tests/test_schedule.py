@@ -133,3 +133,20 @@ def test_phases_walk_the_time_line_with_constant_acceleration():
     sweeps = sum(p.sweep for p in ph if p.rotation)
     assert abs(sweeps - np.radians(180.0 + 10.0)) < 1e-12
     assert len(s.phases(empty=True)) == 3 + 2 * 3  # 3 dwells, 3 phases per rotation
+
+
+def test_phase_kinematics_match_the_schedule():
+    """A phase's own constant-acceleration angles and rates equal the schedule's."""
+    mech = Mechanism(axes=("z", "x"), max_rate=30 * units.DPS, max_accel=30 * units.DPS2)
+    s = Schedule.from_angles(np.radians([0.0, -170.0, 25.0]), [5.0, 4.0, 3.0], mech, ["z", "z", "x"])
+    for ph in s.phases():
+        t = np.linspace(ph.start, ph.end, 9)[1:-1]
+        assert_allclose(ph.gimbal_at(t), s.gimbal(t), rtol=0, atol=1e-12)
+        assert_allclose(ph.gimbal_rate_at(t), s.gimbal_rate(t), rtol=0, atol=1e-12)
+        # The rate is the derivative of the angle (central difference of the quadratic: exact).
+        dt = 1e-3
+        i = "zxy".index(ph.axis)
+        mid = 0.5 * (ph.start + ph.end)
+        num = (ph.gimbal_at(mid + dt)[i] - ph.gimbal_at(mid - dt)[i]) / (2 * dt)
+        assert_allclose(ph.gimbal_rate_at(mid)[i], num, rtol=0, atol=1e-9)
+    assert ph.gimbal_at(np.zeros((2, 5))).shape == (2, 5, 3)
