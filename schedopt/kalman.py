@@ -1,0 +1,337 @@
+"""The Kalman covariance kernel: propagation, gain, measurement updates, Riccati runs.
+
+One set of pure array functions serves the covariance prediction
+(:mod:`schedopt.covariance`), the observability analysis, the simulator's filters
+(:mod:`schedopt.sim.kalman`) and the designer's CasADi recursion. NumPy inputs may carry
+leading batch dimensions (runs, time steps) that broadcast as in ``numpy.matmul``;
+:func:`propagate`, :func:`update` and :func:`attitude_variance` also take the CasADi
+namespace of :mod:`schedopt._xp` (``xp=casadi_namespace()``), so that the designer's
+symbolic recursion evaluates the same expressions.
+
+Forms
+    propagation ``P- = Phi P Phi^T + Qd``;
+    gain ``K = P H^T S^-1`` with ``S = H P H^T + R``;
+    standard (symmetric) update ``P+ = P - (H P)^T S^-1 (H P)``;
+    Joseph update ``P+ = (I - K H) P (I - K H)^T + K R K^T``, valid for any gain;
+    information-weighted update ``P+ = P - w P H^T (w H P H^T + R)^-1 H P``: the
+    information of ``w`` independent measurements with covariance ``R`` (``w = 1`` is
+    the standard update), equal to ``(P^-1 + w H^T R^-1 H)^-1``.
+    Every result is symmetrised, ``(X + X^T) / 2``, so rounding cannot make it drift
+    from symmetry over a long run.
+
+Known states
+    A state whose prior variance is zero (an error source declared absent) has zero
+    rows and columns in ``P``. None of the forms divides by a state variance, so such a
+    state keeps exactly zero variance and receives exactly zero gain wherever it is a
+    random constant (its row of ``Phi`` the unit row, its row of ``Qd`` zero, as the
+    analysis core builds them) and ``S`` is invertible (``R > 0``).
+
+Units: ``P`` and ``Qd`` in the squared SI units of the states, ``R`` in those of the
+measurement, ``Phi`` and ``H`` in the ratio of the units they map.
+"""
+
+import numpy as np
+
+from ._xp import NP
+from .errormodel import IDX_PHI
+
+
+def _sym(x, xp):
+    return 0.5 * (x + xp.transpose(x))
+
+
+def propagate(p, phi, qd, xp=NP):
+    """Covariance propagation ``Phi P Phi^T + Qd``.
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        Covariance at the start of the interval [SI^2].
+    phi : array (..., n, n)
+        Transition matrix over the interval [-].
+    qd : array (..., n, n)
+        Discrete process-noise covariance of the interval [SI^2].
+    xp : namespace
+        :data:`schedopt._xp.NP` (batched) or the CasADi namespace (symbols allowed).
+
+    Returns
+    -------
+    array (..., n, n)
+        Covariance at the end of the interval, before any update [SI^2].
+    """
+    return _sym(phi @ p @ xp.transpose(phi) + qd, xp)
+
+
+def gain(p, h, r, xp=NP):
+    """Kalman gain ``K = P H^T (H P H^T + R)^-1``.
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        Covariance before the update [SI^2].
+    h : array (m, n) or (..., m, n)
+        Measurement matrix.
+    r : array (m, m) or (..., m, m)
+        Measurement-noise covariance [SI^2 of the measurement].
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    array (..., n, m)
+        The gain.
+    """
+    hp = h @ p
+    return xp.transpose(xp.solve(hp @ xp.transpose(h) + r, hp))
+
+
+def update(p, h, r, weight=1.0, xp=NP):
+    """Measurement update in the standard (symmetric) form, optionally information-weighted.
+
+    ``P+ = P - w (H P)^T (w H P H^T + R)^-1 (H P)``: ``w = 1`` is one measurement, a
+    whole number ``w`` equals ``w`` updates with the same measurement model and no
+    propagation between them, and ``w = rate * h`` gives the information collected
+    over a step of ``h`` seconds at ``rate`` measurements per second (the designer's
+    recursion).
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        Covariance before the update [SI^2].
+    h : array (m, n) or (..., m, n)
+        Measurement matrix.
+    r : array (m, m) or (..., m, m)
+        Covariance of one measurement's noise.
+    weight : float, array (...) or symbol
+        Number of measurements ``w >= 0`` [-]; NumPy arrays broadcast against the
+        batch dimensions of ``p``.
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    array (..., n, n)
+        Covariance after the update [SI^2].
+    """
+    if xp is NP:
+        weight = np.asarray(weight, dtype=float)[..., None, None]
+    hp = h @ p
+    s = weight * (hp @ xp.transpose(h)) + r
+    return _sym(p - weight * (xp.transpose(hp) @ xp.solve(s, hp)), xp)
+
+
+def update_joseph(p, k, h, r, xp=NP):
+    """Measurement update in Joseph form, ``(I - K H) P (I - K H)^T + K R K^T``.
+
+    Equal to :func:`update` for the optimal gain (:func:`gain`), and a valid covariance
+    (symmetric, positive semi-definite) for any other gain.
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        Covariance before the update [SI^2].
+    k : array (..., n, m)
+        Gain applied.
+    h : array (m, n) or (..., m, n)
+        Measurement matrix.
+    r : array (m, m) or (..., m, m)
+        Measurement-noise covariance.
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    array (..., n, n)
+        Covariance after the update [SI^2].
+    """
+    n = p.shape[-1]
+    ikh = xp.eye(n) - k @ h
+    return _sym(ikh @ p @ xp.transpose(ikh) + k @ r @ xp.transpose(k), xp)
+
+
+def _riccati_loop(p0, phi, qd, h, r, measured, joseph, covs, gains):
+    """The Riccati recursion over ``K`` intervals for a batch of ``B`` runs, in place.
+
+    ``p0`` (B, n, n); ``phi``, ``qd`` (1 or B, K, n, n); ``covs`` (B, K + 1, n, n) and
+    ``gains`` (B, K, n, m) are filled. The operations are those of :func:`propagate`,
+    :func:`gain`, :func:`update` and :func:`update_joseph`, written into preallocated
+    buffers: the body runs as NumPy code and, compiled by numba, without the
+    interpreter's and the allocator's cost per interval.
+    """
+    n, m = p0.shape[1], h.shape[0]
+    ht = np.ascontiguousarray(h.T)
+    eye = np.eye(n)
+    p, t, x, ikh = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    hp, s, kk, kr = np.empty((m, n)), np.empty((m, m)), np.empty((n, m)), np.empty((n, m))
+    for b in range(p0.shape[0]):
+        bf = b if phi.shape[0] > 1 else 0
+        bq = b if qd.shape[0] > 1 else 0
+        p[:] = p0[b]
+        covs[b, 0] = p
+        for k in range(phi.shape[1]):
+            f = phi[bf, k]
+            np.dot(f, p, t)
+            np.dot(t, f.T, x)
+            x += qd[bq, k]
+            np.add(x, x.T, p)
+            p *= 0.5
+            if measured[k]:
+                np.dot(h, p, hp)
+                np.dot(hp, ht, s)
+                s += r
+                kt = np.linalg.solve(s, hp)                    # K^T (m, n)
+                kk[:] = kt.T
+                if joseph:
+                    np.dot(kk, h, ikh)
+                    np.subtract(eye, ikh, ikh)
+                    np.dot(ikh, p, t)
+                    np.dot(t, ikh.T, x)
+                    np.dot(kk, r, kr)
+                    np.dot(kr, kt, t)
+                    x += t
+                else:
+                    np.dot(hp.T, kt, t)
+                    np.subtract(p, t, x)
+                np.add(x, x.T, p)
+                p *= 0.5
+                gains[b, k] = kk
+            covs[b, k + 1] = p
+
+
+_COMPILED = None
+
+
+def _compiled_loop():
+    """The numba-compiled :func:`_riccati_loop` (cached on disk), or the plain one without numba."""
+    global _COMPILED
+    if _COMPILED is None:
+        try:
+            import numba
+        except ImportError:                       # the same loop, interpreted
+            _COMPILED = _riccati_loop
+        else:
+            _COMPILED = numba.njit(cache=True, nogil=True)(_riccati_loop)
+    return _COMPILED
+
+
+def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
+    """Covariance history of a Kalman filter over a sequence of intervals.
+
+    Interval ``k`` propagates with ``phi[k]``, ``qd[k]`` (:func:`propagate`) and, where
+    ``measured[k]``, ends with an update by ``h``, ``r``: the standard form of
+    :func:`update` or, with ``joseph``, :func:`update_joseph` with the optimal gain.
+
+    Parameters
+    ----------
+    p0 : array (..., n, n)
+        Initial covariance [SI^2].
+    phi : array (..., K, n, n)
+        Transition matrices of the intervals [-].
+    qd : array (..., K, n, n)
+        Discrete process-noise covariances [SI^2].
+    h : array (m, n)
+        Measurement matrix.
+    r : array (m, m)
+        Measurement-noise covariance.
+    measured : array (K,) of bool, optional
+        Whether interval ``k`` ends with a measurement (default all).
+    joseph : bool
+        Update in Joseph form instead of the standard form.
+
+    Returns
+    -------
+    covariances : ndarray (..., K + 1, n, n)
+        ``p0``, then the covariance at the end of every interval, after its update [SI^2].
+    gains : ndarray (..., K, n, m)
+        Gain of every interval, zero where there is no measurement.
+    """
+    p0 = np.asarray(p0, dtype=float)
+    phi = np.asarray(phi, dtype=float)
+    qd = np.asarray(qd, dtype=float)
+    n, n_k = p0.shape[-1], phi.shape[-3]
+    measured = np.ones(n_k, dtype=bool) if measured is None else np.asarray(measured, dtype=bool)
+    if measured.shape != (n_k,) or qd.shape[-3] != n_k:
+        raise ValueError(f"phi, qd and measured must describe the same {n_k} intervals")
+    batch = np.broadcast_shapes(p0.shape[:-2], phi.shape[:-3], qd.shape[:-3])
+    b = int(np.prod(batch))
+
+    def plain(a, dtype=float):
+        # One array type for the compiled loop (C order, writeable), so that it is compiled once.
+        return np.require(a, dtype, ("C", "W"))
+
+    def runs(a, tail):
+        # Shared matrices stay one copy; per-run ones are laid out run by run.
+        if int(np.prod(a.shape[:-len(tail)])) == 1:
+            return plain(a.reshape((1,) + tail))
+        return plain(np.broadcast_to(a, batch + tail).reshape((b,) + tail))
+
+    p0b = plain(np.broadcast_to(p0, batch + (n, n)).reshape(b, n, n))
+    h = plain(h)
+    covs = np.empty((b, n_k + 1, n, n))
+    gains = np.zeros((b, n_k, n, h.shape[0]))
+    _compiled_loop()(p0b, runs(phi, (n_k, n, n)), runs(qd, (n_k, n, n)), h, plain(r), plain(measured, bool),
+                     bool(joseph), covs, gains)
+    return covs.reshape(batch + covs.shape[1:]), gains.reshape(batch + gains.shape[1:])
+
+
+def transition_products(phi):
+    """Transitions from the start, ``Phi(t_k, 0) = phi[k] ... phi[0]``.
+
+    Parameters
+    ----------
+    phi : array (K, n, n)
+        Transition matrices of consecutive intervals [-].
+
+    Returns
+    -------
+    ndarray (K, n, n)
+        Product of the first ``k + 1`` transitions at index ``k``.
+    """
+    phi = np.asarray(phi, dtype=float)
+    out = np.empty_like(phi)
+    carry = np.eye(phi.shape[-1])
+    for k in range(len(phi)):
+        carry = phi[k] @ carry
+        out[k] = carry
+    return out
+
+
+def attitude_variance(p, jacobian, xp=NP):
+    """Variances of the (pitch, roll, heading) errors from the misalignment covariance.
+
+    ``diag(J P_phi J^T)`` with ``P_phi`` the ``phi`` block of ``p`` (package state
+    order) and ``J`` the Euler-error Jacobian
+    (:func:`schedopt.errormodel.euler_error_jacobian`).
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        State covariance [SI^2].
+    jacobian : array (3, 3)
+        ``d(pitch, roll, heading) / d phi`` [-].
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    ndarray (..., 3) or CasADi column (3, 1)
+        Variances [rad^2].
+    """
+    att = jacobian @ xp.sub(p, IDX_PHI, IDX_PHI) @ xp.transpose(jacobian)
+    if xp is NP:
+        return np.diagonal(att, axis1=-2, axis2=-1)
+    return xp.matrix([[xp.entry(att, i, i)] for i in range(3)])
+
+
+def attitude_sigma(p, jacobian):
+    """1-sigma of the (pitch, roll, heading) errors [rad], shape (..., 3).
+
+    Parameters
+    ----------
+    p : array (..., n, n)
+        State covariance [SI^2].
+    jacobian : array (3, 3)
+        Euler-error Jacobian (:func:`schedopt.errormodel.euler_error_jacobian`) [-].
+    """
+    # Rounding can leave a variance of an exactly known angle a hair below zero.
+    return np.sqrt(np.maximum(attitude_variance(np.asarray(p), np.asarray(jacobian)), 0.0))
