@@ -1,50 +1,175 @@
-"""Time the predicted heading sigma of a 3-position, 240 s schedule.
+"""Time the predicted attitude sigma of a 3-position, 240 s schedule against its budget.
 
-The designer evaluates it in its inner loop, so it must stay well under 50 ms.
-Run: ``python benchmarks/bench_covariance.py``; prints median and best of repeated
-runs for the Riccati prediction and, for reference, the full observability
-analysis and ``metrics.evaluate``.
+The designer evaluates the prediction in its inner loop. Budgets: 3 ms for the
+12-state model, 5 ms for the 18-state one. The figures are medians of CPU time
+(``time.process_time``) over repeated runs, printed beside the budget, with the
+speed-up over the previous implementation (per-piece Van Loan discretisation of the
+full model, sub-steps composed by pairwise reduction, and a Python Riccati loop),
+which is kept here, and only here, for that comparison, timed in the same run.
+
+Run: ``python benchmarks/bench_covariance.py`` (imports the installed package).
 """
 
+import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-from schedopt import covariance, metrics, observability, units  # noqa: E402
-from schedopt.problem import load_problem, reference_schedule  # noqa: E402
+from schedopt import covariance, kalman, metrics, observability, units
+from schedopt import errormodel as em
+from schedopt.problem import load_problem, reference_schedule
+from schedopt.sim import kalman as sim_kalman
+
+PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "three_position_single_axis.toml"
+BUDGET_MS = {"basic": 3.0, "scale_factor": 5.0}
 
 
-def _time(func, repeat):
-    func()  # warm caches and imports
+# -- the previous implementation, for the speed-up and the agreement ------------------
+def _old_compose(phi_a, qd_a, phi_b, qd_b):
+    return phi_b @ phi_a, phi_b @ qd_a @ np.swapaxes(phi_b, -1, -2) + qd_b
+
+
+def _old_reduce(phi, qd):
+    while phi.shape[1] > 1:
+        if phi.shape[1] % 2:
+            n = phi.shape[-1]
+            pad = np.broadcast_to(np.eye(n), phi.shape[:1] + (1, n, n))
+            phi = np.concatenate([phi, pad], 1)
+            qd = np.concatenate([qd, np.zeros_like(pad)], 1)
+        phi, qd = _old_compose(phi[:, 0::2], qd[:, 0::2], phi[:, 1::2], qd[:, 1::2])
+    return phi[:, 0], qd[:, 0]
+
+
+def _old_intervals(c, schedule, mat_nb, dt, rotation_step):
+    n = c.n_states
+    total = schedule.total
+    n_meas = int(np.floor(total / dt + 1e-9))
+    times = dt * np.arange(1, n_meas + 1)
+    if total - (times[-1] if n_meas else 0.0) > 1e-9:
+        times = np.append(times, total)
+    update = np.abs(times / dt - np.round(times / dt)) < 1e-9
+    segs = [s for s in schedule.segments() if s[3] > s[2]]
+    inner = [s[3] for s in segs[:-1] if s[3] < total - 1e-9]
+    cuts = np.unique(np.concatenate([[0.0], times, inner]))
+    cuts = cuts[np.concatenate([[True], np.diff(cuts) > 1e-9])]
+    cuts[-1] = total
+    starts, ends = cuts[:-1], cuts[1:]
+    seg_ends = np.array([s[3] for s in segs])
+    seg_of = np.minimum(np.searchsorted(seg_ends, 0.5 * (starts + ends)), len(segs) - 1)
+    phis = np.empty((len(starts), n, n))
+    qds = np.empty((len(starts), n, n))
+    cache, rot = {}, []
+    for i in range(len(starts)):
+        kind, k, s0, s1 = segs[seg_of[i]]
+        if kind == "rotation":
+            rot.append(i)
+            continue
+        h = ends[i] - starts[i]
+        key = (k, round(h, 9))
+        if key not in cache:
+            c_ns = mat_nb @ schedule.mat_bs(0.5 * (s0 + s1))
+            sq = max(0, int(np.ceil(np.log2(max(h, 1e-300) * 16.0))))
+            cache[key] = em.discretize(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), h, squarings=sq)
+        phis[i], qds[i] = cache[key]
+    if rot:
+        rot = np.array(rot)
+        h = ends[rot] - starts[rot]
+        m = np.maximum(1, np.ceil(h / rotation_step - 1e-9)).astype(int)
+        j = np.arange(int(m.max()))
+        valid = j[None, :] < m[:, None]
+        tv = (starts[rot, None] + (j[None, :] + 0.5) * (h / m)[:, None])[valid]
+        c_ns = mat_nb @ schedule.mat_bs(tv)
+        f = em.system_matrix(c, c_ns, schedule.rate_bs_s(tv).T)
+        hs = np.broadcast_to((h / m)[:, None], valid.shape)[valid]
+        p_v, q_v = em.discretize(f, em.noise_matrix(c, c_ns), hs[:, None, None], order=6, squarings=0)
+        sub_phi = np.broadcast_to(np.eye(n), valid.shape + (n, n)).copy()
+        sub_qd = np.zeros(valid.shape + (n, n))
+        sub_phi[valid], sub_qd[valid] = p_v, q_v
+        phis[rot], qds[rot] = _old_reduce(sub_phi, sub_qd)
+    owner = np.searchsorted(times, ends - 1e-9)
+    out_phi = np.empty((len(times), n, n))
+    out_qd = np.empty((len(times), n, n))
+    first = np.ones(len(times), dtype=bool)
+    for i in range(len(starts)):
+        o = owner[i]
+        if first[o]:
+            out_phi[o], out_qd[o] = phis[i], qds[i]
+            first[o] = False
+        else:
+            out_phi[o], out_qd[o] = _old_compose(out_phi[o], out_qd[o], phis[i], qds[i])
+    return out_phi, 0.5 * (out_qd + np.swapaxes(out_qd, -1, -2)), update
+
+
+def _old_predict(problem, schedule, states):
+    c = em.constants(problem, states)
+    mat_nb = problem.attitude.mat_nb
+    p = em.initial_covariance(problem, c)
+    r = em.measurement_noise(problem)
+    phi, qd, update = _old_intervals(c, schedule, mat_nb, 1.0 / problem.alignment.measurement_rate,
+                                     covariance.ROTATION_STEP)
+    covs = [p]
+    for i in range(len(phi)):
+        p = phi[i] @ p @ phi[i].T + qd[i]
+        if update[i]:
+            hp = p[:3]
+            p = p - hp.T @ np.linalg.solve(hp[:, :3] + r, hp)
+            p = 0.5 * (p + p.T)
+        covs.append(p)
+    covs = np.array(covs)
+    jac = em.euler_error_jacobian(mat_nb)
+    att = np.einsum("ij,kjl,ml->kim", jac, covs[:, 3:6, 3:6], jac)
+    return covs, np.sqrt(np.maximum(np.diagonal(att, axis1=1, axis2=2), 0.0))
+
+
+# -- timing ------------------------------------------------------------------------------
+def _cpu_ms(func, repeat):
+    """Median and best CPU time [ms] of ``repeat`` calls after one warm-up call."""
+    func()
     runs = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         func()
-        runs.append(time.perf_counter() - t0)
-    return statistics.median(runs), min(runs)
+        runs.append(time.process_time() - t0)
+    return 1e3 * statistics.median(runs), 1e3 * min(runs)
 
 
 def main():
-    problem = load_problem(ROOT / "problems" / "three_position_single_axis.toml")
+    problem = load_problem(PROBLEM)
     schedule = reference_schedule(problem)
     print(f"schedule: {schedule!r}, rotations {schedule.rotation_time:g} s, "
           f"{problem.alignment.measurement_rate:g} Hz updates, rotation sub-step {covariance.ROTATION_STEP} s")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; CPU-time medians")
+    t0 = time.perf_counter()
+    kalman.riccati(np.eye(2), np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.eye(1, 2), np.eye(1))
+    print(f"first Riccati run in this process (compiled loop loaded or compiled): "
+          f"{time.perf_counter() - t0:.2f} s")
     sigma = covariance.predicted_attitude_sigma(problem, schedule)
     print(f"predicted heading 1-sigma: {sigma[2] / units.ARCSEC:.3f} arcsec")
-    cases = [
-        ("covariance.predicted_attitude_sigma (12 states)", lambda: covariance.predicted_attitude_sigma(problem, schedule), 30),
-        ("covariance.predicted_attitude_sigma (18 states)",
-         lambda: covariance.predicted_attitude_sigma(problem, schedule, "scale_factor"), 20),
+    print(f"{'covariance.predict':34s} {'median':>9s} {'best':>9s} {'budget':>8s}  {'old median':>10s} "
+          f"{'speed-up':>8s}  agreement with the old path")
+    for states, n in (("basic", 12), ("scale_factor", 18)):
+        new = covariance.predict(problem, schedule, states)
+        old_covs, old_sigma = _old_predict(problem, schedule, states)
+        d = np.sqrt(np.einsum("kii->ki", old_covs))
+        d = np.where(d > 0, d, 1.0)
+        diff = np.max(np.abs(new.covariance - old_covs) / (d[:, :, None] * d[:, None, :]))
+        sig_diff = np.max(np.abs(new.attitude_sigma / old_sigma - 1.0))
+        med, best = _cpu_ms(lambda: covariance.predict(problem, schedule, states), 50)
+        old_med, _ = _cpu_ms(lambda: _old_predict(problem, schedule, states), 20)
+        budget = BUDGET_MS[states]
+        verdict = "within" if med <= budget else "OVER"
+        print(f"{f'{n} states ({states})':34s} {med:7.2f}ms {best:7.2f}ms {budget:6.1f}ms  {old_med:8.2f}ms "
+              f"{old_med / med:7.1f}x  P {diff:.1e}, sigma {sig_diff:.1e} relative  [{verdict} budget]")
+    plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
+    for name, func, repeat in [
+        ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),
         ("observability.analyze (TOM, Gramian, Riccati)", lambda: observability.analyze(problem, schedule), 10),
         ("metrics.evaluate", lambda: metrics.evaluate(problem, schedule), 10),
-    ]
-    for name, func, repeat in cases:
-        med, best = _time(func, repeat)
-        print(f"{name:50s} median {med * 1e3:7.2f} ms   best {best * 1e3:7.2f} ms   ({repeat} runs)")
+    ]:
+        med, best = _cpu_ms(func, repeat)
+        print(f"{name:50s} median {med:7.2f} ms   best {best:7.2f} ms   (no budget; {repeat} runs)")
 
 
 if __name__ == "__main__":

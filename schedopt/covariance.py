@@ -1,22 +1,33 @@
 """Kalman covariance (Riccati) prediction along a schedule.
 
-The filter measures the velocity at ``alignment.measurement_rate``. Between two
-measurements the covariance is propagated exactly over dwells and to second order
-in the sub-step over rotations:
+The filter measures the velocity at ``alignment.measurement_rate``. The schedule's
+time line (:meth:`schedopt.schedule.Schedule.phases`: dwells and the
+constant-acceleration phases of every rotation) is cut at every measurement time and
+phase boundary; a piece inside a rotation phase is cut further into equal sub-steps
+of at most ``rotation_step`` seconds, on each of which ``F`` is frozen at the
+sub-step's midpoint (local error third order in the sub-step); a dwell piece is one
+sub-step with the dwell's own, constant ``F``, exact.
 
-* over a dwell ``F`` is constant, and one Van Loan discretisation per dwell and
-  interval length is reused for every interval of that dwell (the scaled Taylor
-  form :func:`schedopt.errormodel.discretize`, equal to the ``expm`` form
-  :func:`schedopt.errormodel.discretize_exact` to rounding and some ten times faster);
-* during a rotation ``F(t)`` varies; the interval is cut into equal sub-steps of at
-  most ``rotation_step`` seconds, each discretised with ``F`` and ``G Q G^T`` at its
-  midpoint (local error third order in the sub-step), and the sub-steps are
-  composed by a batched pairwise reduction.
+Structure used (checked on every matrix built). In every model of
+:mod:`schedopt.errormodel` the sensor states are random constants and the white
+noise drives only the velocity and attitude ``y``::
 
-An interval that straddles a dwell/rotation boundary is the product of its pieces.
-The measurement update is the symmetric form ``P+ = P- - (H P-)^T S^-1 (H P-)``
-(:func:`riccati_step`), symmetric by construction. Ideal (instantaneous)
-rotations have no sub-steps: the IMU orientation jumps between two intervals.
+    F = [[A, B(t)], [0, 0]],   G Q G^T = [[Q_y, 0], [0, 0]],
+
+with ``A`` and ``Q_y`` constant (the Earth-rate, gravity and transport terms; ARW and
+VRW, since ``C_s^n C_s^n^T = I``) and only the coupling ``B`` into the sensor states
+varying with the IMU orientation and rate. The transition over an interval of length
+``L`` is then ``[[E(L), sum_s E(tau_s) Gamma(h_s) B_s], [0, I]]`` and its noise
+``[[Q_y,d(L), 0], [0, 0]]``, where ``E(t) = exp(A t)``, ``Gamma(t) = int_0^t E``,
+``h_s`` is the length of sub-step ``s`` and ``tau_s`` the time from its end to the
+end of the interval: identical intervals share everything but ``B``, and one Van Loan
+discretisation (:func:`schedopt.errormodel.discretize`, scaled Taylor form, equal to
+the ``expm`` form :func:`schedopt.errormodel.discretize_exact` to rounding) per
+distinct length serves the whole schedule.
+
+The Riccati run (:func:`schedopt.kalman.riccati`) updates in the symmetric form
+``P+ = P- - (H P-)^T S^-1 (H P-)``. Ideal (instantaneous) rotations have no
+sub-steps: the IMU orientation jumps between two intervals.
 """
 
 from dataclasses import dataclass
@@ -24,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import errormodel as em
-from ._xp import NP
+from . import kalman
+from .schedule import Phase, mat_bs_from_gimbal, rate_bs_s_from_gimbal
 from .spec import SpecError
 
 #: Largest sub-step inside rotations [s].
@@ -68,10 +80,17 @@ class CovarianceHistory:
     def normalized(self, p0=None):
         """Normalised covariance ``P0^-1/2 P P0^-1/2`` over time (K, n, n) [-] (Ham & Brown).
 
-        ``p0`` defaults to ``covariance[0]``; only its diagonal is used.
+        ``p0`` defaults to ``covariance[0]``; only its diagonal is used. A state of zero
+        prior variance is known exactly and keeps zero covariance; its entries are 0.
+
+        Parameters
+        ----------
+        p0 : ndarray (n, n), optional
+            Prior covariance (SI^2).
         """
         d = np.sqrt(np.diag(self.covariance[0] if p0 is None else p0))
-        return self.covariance / np.outer(d, d)
+        inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
+        return self.covariance * np.outer(inv, inv)
 
 
 @dataclass
@@ -97,24 +116,6 @@ class Intervals:
     update: np.ndarray
 
 
-def _compose(phi_a, qd_a, phi_b, qd_b):
-    """``a`` then ``b``; works batched."""
-    phi = phi_b @ phi_a
-    qd = phi_b @ qd_a @ np.swapaxes(phi_b, -1, -2) + qd_b
-    return phi, qd
-
-
-def _reduce(phi, qd):
-    """Compose (P, m, n, n) sub-steps in time order along axis 1 by pairwise halving."""
-    while phi.shape[1] > 1:
-        if phi.shape[1] % 2:
-            n = phi.shape[-1]
-            pad = np.broadcast_to(np.eye(n), phi.shape[:1] + (1, n, n))
-            phi = np.concatenate([phi, pad], 1)
-            qd = np.concatenate([qd, np.zeros_like(pad)], 1)
-        phi, qd = _compose(phi[:, 0::2], qd[:, 0::2], phi[:, 1::2], qd[:, 1::2])
-    return phi[:, 0], qd[:, 0]
-
 
 def _squarings(h):
     """Squarings that keep the Taylor step of :func:`errormodel.discretize` at most 1/16 s.
@@ -124,7 +125,221 @@ def _squarings(h):
     the 10th-order series is exact to rounding (checked against
     :func:`errormodel.discretize_exact` in the tests).
     """
-    return max(0, int(np.ceil(np.log2(max(h, 1e-300) * 16.0))))
+    return np.maximum(0, np.ceil(np.log2(np.maximum(h, 1e-300) * 16.0))).astype(int)
+
+
+_MEMO = {}
+
+
+def _memo(key, make):
+    """``make()`` once per key: model blocks and Jacobians depend only on the site and IMU,
+    which a designer or a study evaluates for many schedules."""
+    if key not in _MEMO:
+        if len(_MEMO) > 256:
+            _MEMO.clear()
+        _MEMO[key] = make()
+    return _MEMO[key]
+
+
+def _structure(c):
+    """Constant blocks ``A`` (ny, ny), ``Q_y`` (ny, ny) and ``ny`` of the model (module docstring)."""
+    def make():
+        ny = em.IDX_PHI.stop
+        f = em.system_matrix(c, np.eye(3))
+        q = em.noise_matrix(c, np.eye(3))
+        if np.any(f[ny:]) or np.any(q[ny:]) or np.any(q[:, ny:]):
+            raise ValueError("the discretisation needs constant sensor states driven by no noise")
+        return f[:ny, :ny], q[:ny, :ny], ny
+    key = ("structure", c.states, c.rate_ie_n.tobytes(), c.force_n.tobytes(), c.r_m, c.r_n, c.tan_lat,
+           c.arw, c.vrw)
+    return _memo(key, make)
+
+
+def _euler_jacobian(mat_nb):
+    mat_nb = np.asarray(mat_nb, dtype=float)
+    return _memo(("jacobian", mat_nb.tobytes()), lambda: em.euler_error_jacobian(mat_nb))
+
+
+def _unique_lengths(values, rtol=1e-14):
+    """Distinct values (ascending) and the index of each value's representative.
+
+    Lengths that differ only by rounding (``k dt - (k - 1) dt``) share one
+    discretisation; ``Gamma(h)`` is proportional to ``h``, so the representative must
+    agree to a relative ``rtol``, not to an absolute time.
+    """
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    new = np.concatenate([[True], np.diff(v) > rtol * v[1:]])
+    group = np.cumsum(new) - 1
+    inv = np.empty(len(values), dtype=int)
+    inv[order] = group
+    return v[new], inv
+
+
+class Grid:
+    """The time line cut into frozen-``F`` sub-steps for a set of interval end times.
+
+    Parameters
+    ----------
+    c : ModelConstants
+    schedule : Schedule
+    times : array_like (K,)
+        Strictly increasing interval end times [s] (the first interval starts at 0);
+        past the schedule's end the last position holds.
+    rotation_step : float
+        Largest sub-step inside rotations [s].
+
+    Attributes
+    ----------
+    times : ndarray (K,)
+        Interval end times [s].
+    sub_interval : ndarray (S,) of int
+        Interval of every sub-step (non-decreasing: sub-steps are in time order).
+    sub_start, sub_length : ndarray (S,)
+        Start [s] and length [s] of every sub-step.
+    sub_rotation : ndarray (S,) of bool
+        True for the sub-steps inside a rotation phase.
+    gimbal, gimbal_rate : ndarray (S, 3)
+        Gimbal angles [rad] and rates [rad/s] at which ``F`` is frozen on each sub-step
+        (the midpoint; a dwell's own angles).
+    """
+
+    def __init__(self, c, schedule, times, rotation_step=ROTATION_STEP):
+        times = np.asarray(times, dtype=float)
+        if times.ndim != 1 or not len(times) or times[0] <= 0 or np.any(np.diff(times) <= 1e-9):
+            raise ValueError("interval end times must be positive and strictly increasing")
+        phases = schedule.phases()
+        if not phases:
+            raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
+        last = schedule.positions[-1]
+        phases.append(Phase("dwell", schedule.n_positions - 1, schedule.total, np.inf, last.axis,
+                            schedule.gimbal_angles[-1].copy(), 0.0, 0.0))
+        ends = np.array([ph.end for ph in phases])
+        t_end = float(times[-1])
+        # Phase boundaries within rounding of a measurement time are that time.
+        inner = ends[:-1][ends[:-1] < t_end - 1e-9]
+        if len(inner):
+            inner = inner[np.min(np.abs(inner[:, None] - times[None, :]), axis=1) > 1e-9]
+        cuts = np.unique(np.concatenate([[0.0], times, inner]))
+        cuts = cuts[np.concatenate([[True], np.diff(cuts) > 1e-9])]
+        cuts[-1] = t_end
+        a, b = cuts[:-1], cuts[1:]
+        phase = np.searchsorted(ends, 0.5 * (a + b))
+        rot = np.array([ph.rotation for ph in phases], dtype=bool)[phase]
+        m = np.where(rot, np.maximum(1, np.ceil((b - a) / rotation_step - 1e-9)), 1).astype(int)
+        piece = np.repeat(np.arange(len(a)), m)
+        j = np.arange(piece.size) - np.repeat(np.cumsum(m) - m, m)
+        h = ((b - a) / m)[piece]
+        owner = np.searchsorted(times, b - 1e-9)
+        self.times = times
+        self.sub_interval = owner[piece]
+        self.sub_start = a[piece] + j * h
+        self.sub_length = h
+        self.sub_rotation = rot[piece]
+        # Sub-step s of piece p reaches the interval end after m_p - 1 - j_s further
+        # sub-steps and the remainder r_p from the piece's end.
+        self._piece = piece
+        self._power = m[piece] - 1 - j
+        self._piece_length = (b - a) / m
+        self._piece_rest = times[owner] - b
+        mid = self.sub_start + 0.5 * h
+        sub_phase = phase[piece]
+        self.gimbal = np.empty((piece.size, 3))
+        self.gimbal_rate = np.zeros((piece.size, 3))
+        for i in np.unique(sub_phase):
+            sel = sub_phase == i
+            ph = phases[i]
+            if ph.rotation:
+                self.gimbal[sel] = ph.gimbal_at(mid[sel])
+                self.gimbal_rate[sel] = ph.gimbal_rate_at(mid[sel])
+            else:
+                self.gimbal[sel] = ph.gimbal
+        # Sub-steps of one dwell share their coupling: one row of F per dwell.
+        key = np.where(self.sub_rotation, np.arange(piece.size) + len(phases), sub_phase)
+        _, first, self._row = np.unique(key, return_index=True, return_inverse=True)
+        self._row_sub = first
+        self._offsets = np.searchsorted(self.sub_interval, np.arange(len(times)))
+        self._tables(c)
+
+    def _tables(self, c):
+        """``E(r_p) E(h_p)^i Gamma(h_p)`` per sub-step and ``E(L)``, ``Q_y,d(L)`` per interval."""
+        self.c = c
+        self._a, q_y, ny = _structure(c)
+        self._ny = ny
+        lengths = np.diff(np.concatenate([[0.0], self.times]))
+        values = np.concatenate([self._piece_length, np.maximum(self._piece_rest, 0.0), lengths])
+        uniq, inv = _unique_lengths(values)
+        f_aug = np.zeros((2 * ny, 2 * ny))
+        f_aug[:ny, :ny] = self._a
+        f_aug[:ny, ny:] = np.eye(ny)
+        q_aug = np.zeros((2 * ny, 2 * ny))
+        q_aug[:ny, :ny] = q_y
+        e = np.empty((len(uniq), ny, ny))
+        gam = np.empty((len(uniq), ny, ny))
+        qyd = np.empty((len(uniq), ny, ny))
+        sq = _squarings(uniq)
+        for s in np.unique(sq):
+            sel = sq == s
+            # exp([[A, I], [0, 0]] t) = [[E(t), Gamma(t)], [0, I]]; its noise is Q_y,d(t).
+            p_aug, q_d = em.discretize(f_aug, q_aug, uniq[sel][:, None, None], squarings=int(s))
+            e[sel], gam[sel], qyd[sel] = p_aug[:, :ny, :ny], p_aug[:, :ny, ny:], q_d[:, :ny, :ny]
+        n_p = len(self._piece_length)
+        i_h, i_rest, i_len = inv[:n_p], inv[n_p:2 * n_p], inv[2 * n_p:]
+        # E(h)^i Gamma(h) for every sub-step length h and power i the pieces need.
+        hs, i_hp = np.unique(i_h, return_inverse=True)
+        powers = np.empty((len(hs), int(self._power.max()) + 1, ny, ny))
+        powers[:, 0] = gam[hs]
+        for i in range(1, powers.shape[1]):
+            powers[:, i] = e[hs] @ powers[:, i - 1]
+        self._m = e[i_rest][self._piece] @ powers[i_hp[self._piece], self._power]
+        self._e = e[i_len]
+        self._qd = 0.5 * (qyd[i_len] + np.swapaxes(qyd[i_len], -1, -2))
+
+    def transitions(self, mat_nb, interval=None):
+        """Transition and noise matrices of the intervals for a body attitude.
+
+        Parameters
+        ----------
+        mat_nb : array (..., 3, 3)
+            Attitude ``C_b^n``; batch dimensions (runs) give one transition each.
+        interval : int, optional
+            Only this interval (default: all).
+
+        Returns
+        -------
+        phi : ndarray (..., K, n, n)
+            Transition matrices (``K = 1`` for one interval).
+        qd : ndarray (K, n, n)
+            Discrete process-noise covariances [SI^2] (independent of the attitude).
+        """
+        c, ny, n = self.c, self._ny, self.c.n_states
+        if interval is None:
+            ks, subs = np.arange(len(self.times)), slice(None)
+        else:
+            ks = np.array([interval])
+            stop = self._offsets[interval + 1] if interval + 1 < len(self.times) else None
+            subs = slice(self._offsets[interval], stop)
+        rows, local = np.unique(self._row[subs], return_inverse=True)
+        g = self._row_sub[rows]
+        mat_ns = np.asarray(mat_nb, dtype=float)[..., None, :, :] @ mat_bs_from_gimbal(self.gimbal[g])
+        if c.extended:
+            w = rate_bs_s_from_gimbal(self.gimbal[g], self.gimbal_rate[g])
+            w = (w[:, 0], w[:, 1], w[:, 2])
+        else:
+            w = (0.0, 0.0, 0.0)       # the turn rate acts only through scale factor and misalignment
+        f = em.system_matrix(c, mat_ns, w)
+        if np.any(f[..., ny:, :]) or np.any(f[..., :ny, :ny] != self._a):
+            raise ValueError("the system matrix does not have the structure the discretisation relies on")
+        mb = self._m[subs] @ f[..., local, :ny, ny:]
+        starts = self._offsets[ks] - (self._offsets[ks[0]] if interval is not None else 0)
+        yb = np.add.reduceat(mb, starts, axis=mb.ndim - 3)
+        phi = np.zeros(yb.shape[:-2] + (n, n))
+        phi[..., :ny, :ny] = self._e[ks]
+        phi[..., :ny, ny:] = yb
+        phi[..., ny:, ny:] = np.eye(n - ny)
+        qd = np.zeros((len(ks), n, n))
+        qd[:, :ny, :ny] = self._qd[ks]
+        return phi, qd
 
 
 def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, update=None):
@@ -151,9 +366,10 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     -------
     Intervals
     """
-    n = c.n_states
     if times is None:
         total = schedule.total
+        if total <= 0:
+            raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
         n_meas = int(np.floor(total / dt + 1e-9))
         times = dt * np.arange(1, n_meas + 1)
         if total - (times[-1] if n_meas else 0.0) > 1e-9:
@@ -162,117 +378,8 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     else:
         times = np.asarray(times, dtype=float)
         update = np.ones(len(times), dtype=bool) if update is None else np.asarray(update, dtype=bool)
-        total = float(times[-1])
-    segs = [s for s in schedule.segments() if s[3] > s[2]]
-    if not segs:
-        raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
-    # Pieces: the time line cut at every measurement time and segment boundary.
-    inner = [s[3] for s in segs[:-1] if s[3] < total - 1e-9]
-    cuts = np.unique(np.concatenate([[0.0], times, inner]))
-    keep = np.concatenate([[True], np.diff(cuts) > 1e-9])
-    cuts = cuts[keep]
-    cuts[-1] = total
-    starts, ends = cuts[:-1], cuts[1:]
-    seg_ends = np.array([s[3] for s in segs])
-    seg_of = np.minimum(np.searchsorted(seg_ends, 0.5 * (starts + ends)), len(segs) - 1)
-    n_p = len(starts)
-    phis = np.empty((n_p, n, n))
-    qds = np.empty((n_p, n, n))
-    cache = {}
-    rot = []
-    for i in range(n_p):
-        kind, k, s0, s1 = segs[seg_of[i]]
-        if kind == "rotation":
-            rot.append(i)
-            continue
-        h = ends[i] - starts[i]
-        key = (k, round(h, 9))
-        if key not in cache:
-            c_ns = mat_nb @ schedule.mat_bs(0.5 * (s0 + s1))
-            cache[key] = em.discretize(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), h,
-                                       squarings=_squarings(h))
-        phis[i], qds[i] = cache[key]
-    if rot:
-        rot = np.array(rot)
-        h = ends[rot] - starts[rot]
-        m = np.maximum(1, np.ceil(h / rotation_step - 1e-9)).astype(int)
-        m_max = int(m.max())
-        j = np.arange(m_max)
-        valid = j[None, :] < m[:, None]
-        mids = starts[rot, None] + (j[None, :] + 0.5) * (h / m)[:, None]
-        tv = mids[valid]
-        c_ns = mat_nb @ schedule.mat_bs(tv)
-        f = em.system_matrix(c, c_ns, schedule.rate_bs_s(tv).T)
-        q = em.noise_matrix(c, c_ns)
-        hs = np.broadcast_to((h / m)[:, None], valid.shape)[valid]
-        # Sub-steps are short (<= rotation_step): a 6th-order Taylor series without
-        # squaring is exact to rounding there and runs batched over all sub-steps.
-        p_v, q_v = em.discretize(f, q, hs[:, None, None], order=6, squarings=0)
-        sub_phi = np.broadcast_to(np.eye(n), valid.shape + (n, n)).copy()
-        sub_qd = np.zeros(valid.shape + (n, n))
-        sub_phi[valid], sub_qd[valid] = p_v, q_v
-        phis[rot], qds[rot] = _reduce(sub_phi, sub_qd)
-    # Compose pieces into measurement intervals (most intervals are one piece).
-    owner = np.searchsorted(times, ends - 1e-9)
-    out_phi = np.empty((len(times), n, n))
-    out_qd = np.empty((len(times), n, n))
-    first = np.ones(len(times), dtype=bool)
-    for i in range(n_p):
-        o = owner[i]
-        if first[o]:
-            out_phi[o], out_qd[o] = phis[i], qds[i]
-            first[o] = False
-        else:
-            out_phi[o], out_qd[o] = _compose(out_phi[o], out_qd[o], phis[i], qds[i])
-    out_qd = 0.5 * (out_qd + np.swapaxes(out_qd, -1, -2))
-    return Intervals(times, out_phi, out_qd, update)
-
-
-def riccati_step(P, Phi, Qd, H, R, xp=NP):
-    """One Kalman covariance step: propagate, then update with one measurement.
-
-    Parameters
-    ----------
-    P : (n, n)
-        Covariance after the previous update (SI^2).
-    Phi : (n, n)
-        Transition matrix over the interval.
-    Qd : (n, n)
-        Discrete process-noise covariance (SI^2).
-    H : (m, n)
-        Measurement matrix; ``None`` skips the update.
-    R : (m, m)
-        Measurement-noise covariance (SI^2).
-    xp : namespace
-        :data:`schedopt._xp.NP` or the CasADi namespace (symbols allowed).
-
-    Returns
-    -------
-    (n, n)
-        ``P+ = P- - (H P-)^T (H P- H^T + R)^-1 (H P-)`` with ``P- = Phi P Phi^T + Qd``;
-        symmetric by construction for symmetric ``P``, ``Qd`` and ``R``.
-    """
-    p = Phi @ P @ xp.transpose(Phi) + Qd
-    if H is None:
-        return p
-    hp = H @ p
-    s = hp @ xp.transpose(H) + R
-    return p - xp.transpose(hp) @ xp.solve(s, hp)
-
-
-def _riccati(p, steps, r):
-    """Numpy Riccati loop specialised to ``H = [I3 0]``; returns (K + 1, n, n)."""
-    out = np.empty((len(steps.times) + 1,) + p.shape)
-    out[0] = p
-    for i in range(len(steps.times)):
-        phi = steps.phi[i]
-        p = phi @ p @ phi.T + steps.qd[i]
-        if steps.update[i]:
-            hp = p[:3]
-            p = p - hp.T @ np.linalg.solve(hp[:, :3] + r, hp)
-            p = 0.5 * (p + p.T)
-        out[i + 1] = p
-    return out
+    phi, qd = Grid(c, schedule, times, rotation_step).transitions(mat_nb)
+    return Intervals(times, phi, qd, update)
 
 
 def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None):
@@ -299,10 +406,8 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     r = em.measurement_noise(problem)
     dt = 1.0 / problem.alignment.measurement_rate
     steps = intervals(c, schedule, mat_nb, dt, rotation_step)
-    covs = _riccati(p, steps, r)
-    jac = em.euler_error_jacobian(mat_nb)
-    att = np.einsum("ij,kjl,ml->kim", jac, covs[:, 3:6, 3:6], jac)
-    sig = np.sqrt(np.maximum(np.diagonal(att, axis1=1, axis2=2), 0.0))
+    covs, _ = kalman.riccati(p, steps.phi, steps.qd, em.measurement_matrix(c), r, steps.update)
+    sig = kalman.attitude_sigma(covs, _euler_jacobian(mat_nb))
     return CovarianceHistory(np.concatenate([[0.0], steps.times]), covs, c.states, sig)
 
 

@@ -1,17 +1,17 @@
 """Riccati prediction: bias- and noise-limited closed forms, the exact
 unobservable-subspace limit, a fine-step integration of the continuous Riccati
-equation, and the namespace-generic Riccati step."""
+equation, the structured discretisation against the full Van Loan form, and
+exactly known (zero-prior) states."""
 
-import casadi as ca
 import numpy as np
 import pytest
 from conftest import make_problem
 from numpy.testing import assert_allclose
 
 from schedopt import covariance as cov
-from schedopt import earth, units
+from schedopt import earth, kalman, units
 from schedopt import errormodel as em
-from schedopt._xp import NP, casadi_namespace, skew
+from schedopt._xp import skew
 from schedopt.problem import schedule_from_args
 from schedopt.schedule import Schedule
 
@@ -70,13 +70,14 @@ def test_arw_limited_heading():
 
 def _continuous_reference(problem, schedule, h_max):
     """Continuous Riccati dP/dt = F P + P F' + Q by RK4 (F(t) exact at every stage)
-    between the discrete velocity updates."""
+    between the discrete velocity updates, with steps cut at every phase boundary
+    (the rate profile's kinks)."""
     c = em.constants(problem)
     mat_nb = problem.attitude.mat_nb
     p = em.initial_covariance(problem, c)
     r = em.measurement_noise(problem)
     dt = 1.0 / problem.alignment.measurement_rate
-    bounds = np.array([s[3] for s in schedule.segments()])
+    bounds = np.array([ph.end for ph in schedule.phases()])
     out = [p]
     t0 = 0.0
     for k in range(1, int(np.floor(schedule.total / dt + 1e-9)) + 1):
@@ -127,50 +128,7 @@ def test_discrete_riccati_matches_continuous_integration(states):
     assert np.max(np.abs(h.sigma[:21] - s_ref[:21]) / s_ref[:21]) < 1e-9
 
 
-def _joseph(p, phi, qd, h, r):
-    p = phi @ p @ phi.T + qd
-    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
-    ikh = np.eye(len(p)) - k @ h
-    return ikh @ p @ ikh.T + k @ r @ k.T
-
-
-def _random_case(rng, states="basic"):
-    p = make_problem(states=states, heading=40.0, pitch=2.0, arw=0.001, vrw=20.0, gyro_sf=20.0, accel_sf=50.0)
-    c = em.constants(p)
-    c_ns = p.attitude.mat_nb
-    phi, qd = em.discretize_exact(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), 1.0)
-    d = np.sqrt(np.diag(em.initial_covariance(p, c)))
-    a = rng.normal(size=(c.n_states, c.n_states))
-    pm = np.outer(d, d) * (a @ a.T / c.n_states + np.eye(c.n_states))
-    return pm, phi, qd, em.measurement_matrix(c), em.measurement_noise(p)
-
-
-def test_riccati_step_matches_joseph_form():
-    rng = np.random.default_rng(11)
-    for states in ("basic", "scale_factor"):
-        pm, phi, qd, h, r = _random_case(rng, states)
-        out = cov.riccati_step(pm, phi, qd, h, r)
-        ref = _joseph(pm, phi, qd, h, r)
-        d = np.sqrt(np.diag(ref))
-        assert_allclose(out / np.outer(d, d), ref / np.outer(d, d), rtol=0, atol=1e-10)
-        assert_allclose(out, out.T, rtol=0, atol=1e-14 * np.max(np.abs(out)))
-        assert_allclose(cov.riccati_step(pm, phi, qd, None, r), phi @ pm @ phi.T + qd, rtol=1e-14, atol=0)
-
-
-def test_riccati_step_numpy_and_casadi_agree():
-    rng = np.random.default_rng(5)
-    pm, phi, qd, h, r = _random_case(rng)
-    n = len(pm)
-    sym_p = ca.SX.sym("P", n, n)
-    sym_phi = ca.SX.sym("Phi", n, n)
-    fun = ca.Function("step", [sym_p, sym_phi], [cov.riccati_step(sym_p, sym_phi, qd, h, r, casadi_namespace())])
-    out = np.array(fun(pm, phi))
-    ref = cov.riccati_step(pm, phi, qd, h, r, NP)
-    d = np.sqrt(np.diag(ref))
-    assert_allclose(out / np.outer(d, d), ref / np.outer(d, d), rtol=0, atol=1e-9)
-
-
-def test_predict_equals_riccati_step_loop_and_partial_interval():
+def test_predict_equals_the_kernel_step_loop_and_partial_interval():
     p = make_problem(pitch=1.0, heading=20.0)
     sched = Schedule.from_angles([0.0, np.pi], [10.25, 10.0], p.mechanism)  # total 27.25 s
     h = cov.predict(p, sched)
@@ -182,7 +140,9 @@ def test_predict_equals_riccati_step_loop_and_partial_interval():
     pp = em.initial_covariance(p, c)
     hm, r = em.measurement_matrix(c), em.measurement_noise(p)
     for k in range(len(steps.times)):
-        pp = cov.riccati_step(pp, steps.phi[k], steps.qd[k], hm if steps.update[k] else None, r)
+        pp = kalman.propagate(pp, steps.phi[k], steps.qd[k])
+        if steps.update[k]:
+            pp = kalman.update(pp, hm, r)
         d = np.sqrt(np.diag(pp))
         assert_allclose(h.covariance[k + 1] / np.outer(d, d), pp / np.outer(d, d), rtol=0, atol=1e-9)
     # Attitude sigma through the Euler Jacobian; heading = phi_U at level attitude.
@@ -239,3 +199,99 @@ def test_dwell_intervals_match_expm(dt):
     for k in range(3):
         assert_allclose(steps.phi[k], phi, rtol=0, atol=1e-13 * np.max(np.abs(phi)))
         assert_allclose(steps.qd[k], qd, rtol=0, atol=1e-12 * np.max(np.abs(qd)))
+
+
+def _full_van_loan(c, mat_nb, grid):
+    """Interval transitions by composing the full-F ``expm`` Van Loan form of every sub-step."""
+    n = c.n_states
+    from schedopt.schedule import mat_bs_from_gimbal, rate_bs_s_from_gimbal
+    phis, qds = [], []
+    for k in range(len(grid.times)):
+        phi, qd = np.eye(n), np.zeros((n, n))
+        for s in np.flatnonzero(grid.sub_interval == k):
+            c_ns = mat_nb @ mat_bs_from_gimbal(grid.gimbal[s])
+            f = em.system_matrix(c, c_ns, rate_bs_s_from_gimbal(grid.gimbal[s], grid.gimbal_rate[s]))
+            p_s, q_s = em.discretize_exact(f, em.noise_matrix(c, c_ns), grid.sub_length[s])
+            phi, qd = p_s @ phi, p_s @ qd @ p_s.T + q_s
+        phis.append(phi)
+        qds.append(qd)
+    return np.array(phis), np.array(qds)
+
+
+@pytest.mark.parametrize("states", ["scale_factor", "misalignment"])
+def test_structured_discretisation_equals_the_full_van_loan_form(states):
+    """The block form [[E(L), sum E(tau) Gamma(h) B], [0, I]] against expm of the whole
+    (2n, 2n) Van Loan matrix on every sub-step, composed; phase boundaries fall inside
+    measurement intervals and both gimbals turn."""
+    from schedopt.spec import Mechanism
+    p = make_problem(states=states, gyro_sf=20.0, accel_sf=30.0, arw=0.001, vrw=20.0, pitch=3.0, roll=-2.0,
+                     heading=70.0, fine=40.0)
+    mech = Mechanism(axes=("z", "x"), max_rate=0.4, max_accel=0.3)
+    sched = Schedule.from_angles([0.0, 2.0, 0.5], [5.3, 4.6, 6.15], mech, axes=["z", "z", "x"])
+    c = em.constants(p)
+    times = np.append(np.arange(1.0, np.floor(sched.total) + 1), sched.total)
+    grid = cov.Grid(c, sched, times, rotation_step=0.1)
+    phi, qd = grid.transitions(p.attitude.mat_nb)
+    ref_phi, ref_qd = _full_van_loan(c, p.attitude.mat_nb, grid)
+    assert_allclose(phi, ref_phi, rtol=0, atol=1e-12 * np.max(np.abs(ref_phi)))
+    d = np.sqrt(np.einsum("kii->ki", ref_qd))
+    norm = np.where(d > 0, d, 1.0)
+    norm = norm[:, :, None] * norm[:, None, :]
+    assert_allclose(qd / norm, ref_qd / norm, rtol=0, atol=1e-12)
+    assert np.all(qd[:, 6:, :] == 0.0) and np.all(qd[:, :, 6:] == 0.0)
+    # Runs with their own attitudes get their own transitions; the noise does not change.
+    tilt = np.stack([p.attitude.mat_nb, np.eye(3)])
+    phi_r, qd_r = grid.transitions(tilt, 7)
+    assert_allclose(phi_r[0, 0], phi[7], rtol=0, atol=1e-15 * np.max(np.abs(phi[7])))
+    assert_allclose(phi_r[1, 0], _full_van_loan(c, np.eye(3), grid)[0][7], rtol=0, atol=1e-12 * np.max(np.abs(phi[7])))
+    assert_allclose(qd_r[0], qd[7], rtol=0, atol=0)
+
+
+def test_grid_cuts_at_measurements_and_phases():
+    p = make_problem()
+    sched = Schedule.from_angles([0.0, np.pi, 0.2], [10.25, 10.6, 3.0], p.mechanism)
+    times = np.arange(1.0, 41.0)
+    grid = cov.Grid(em.constants(p), sched, times, rotation_step=0.05)
+    start, end = grid.sub_start, grid.sub_start + grid.sub_length
+    # Sub-steps tile [0, 40] in time order, the last position holding past the schedule's end.
+    assert_allclose(start[1:], end[:-1], rtol=0, atol=1e-12)
+    assert start[0] == 0.0 and end[-1] == pytest.approx(40.0, abs=1e-12)
+    assert sched.total < 40.0
+    assert_allclose(grid.gimbal[-1], sched.gimbal_angles[-1], rtol=0, atol=0)
+    # None straddles a measurement time or a phase boundary.
+    for b in list(times) + [ph.end for ph in sched.phases()]:
+        assert not np.any((start < b - 1e-9) & (end > b + 1e-9))
+    ends = np.concatenate([[0.0], times])
+    assert np.all(start >= ends[grid.sub_interval] - 1e-12) and np.all(end <= times[grid.sub_interval] + 1e-12)
+    # One sub-step per dwell piece; rotation sub-steps of at most 0.05 s with F at their midpoints.
+    assert np.all(grid.sub_length[grid.sub_rotation] <= 0.05 + 1e-12)
+    rot = grid.sub_rotation
+    assert_allclose(grid.gimbal[rot], sched.gimbal(start[rot] + 0.5 * grid.sub_length[rot]), rtol=0, atol=1e-12)
+    assert_allclose(grid.gimbal_rate[rot], sched.gimbal_rate(start[rot] + 0.5 * grid.sub_length[rot]),
+                    rtol=0, atol=1e-12)
+    # Dwells 0-10.25, 17.25-27.85, 34.47-37.47 s, then the hold: 11 + 11 + 4 + 3 pieces, one
+    # sub-step each; the hold starts inside the interval ending at 38 s.
+    assert (~rot).sum() == 29
+    assert np.sum(grid.sub_interval[~rot] == 37) == 2
+    with pytest.raises(ValueError, match="strictly increasing"):
+        cov.Grid(em.constants(p), sched, [1.0, 1.0, 2.0])
+
+
+def test_zero_prior_states_keep_zero_variance():
+    """Scale factors declared absent (0 ppm) are known: their rows and columns stay exactly
+    zero, and the normalised covariance reports them as 0 rather than 0/0."""
+    p = make_problem(states="scale_factor", gyro_sf=0.0, accel_sf=40.0, pitch=1.0, heading=30.0, fine=60.0)
+    sched = Schedule.from_angles([0.0, np.pi], [25.0, 28.0], p.mechanism)
+    c = em.constants(p)
+    known = ~em.estimated(em.initial_covariance(p, c))
+    assert [s for s, k in zip(c.states, known) if k] == ["kg_x", "kg_y", "kg_z"]
+    with np.errstate(all="raise"):
+        h = cov.predict(p, sched)
+        pn = h.normalized()
+    assert np.all(h.covariance[:, known] == 0.0) and np.all(h.covariance[:, :, known] == 0.0)
+    assert np.all(h.sigma[:, known] == 0.0) and np.all(h.sigma[-1, ~known] > 0.0)
+    assert np.all(np.isfinite(pn)) and np.all(pn[:, known] == 0.0)
+    assert_allclose(np.diagonal(pn[0])[~known], 1.0, rtol=1e-14, atol=0)
+    # The estimated states are those of the model without the absent ones.
+    ref = cov.predict(make_problem(states="basic", accel_sf=40.0, pitch=1.0, heading=30.0, fine=60.0), sched)
+    assert_allclose(h.attitude_sigma[-1], ref.attitude_sigma[-1], rtol=0.2, atol=0)
