@@ -73,6 +73,8 @@ import numpy as np
 
 from . import covariance as cov
 from . import errormodel as em
+from . import kalman
+from .schedule import mat_bs_from_gimbal, rate_bs_s_from_gimbal
 from .spec import SpecError
 
 #: Relative rank tolerance of the scaled observability matrices (see module docstring).
@@ -235,19 +237,17 @@ class ObservabilityResult:
 
 
 # -- segments -----------------------------------------------------------------------
-def _rotation_transition(c, schedule, mat_nb, t0, t1, step):
-    """Transition matrix over a rotation, midpoint sub-steps of at most ``step`` [s]."""
-    h = t1 - t0
-    m = max(1, int(np.ceil(h / step - 1e-9)))
-    mids = t0 + (np.arange(m) + 0.5) * h / m
-    c_ns = mat_nb @ schedule.mat_bs(mids)
-    f = em.system_matrix(c, c_ns, schedule.rate_bs_s(mids).T)
-    # The covariance module's batched sub-step discretisation; only exp(F h) is needed.
-    phis, _ = em.discretize(f, em.noise_matrix(c, c_ns), h / m, order=6, squarings=0)
-    out = np.eye(c.n_states)
-    for p in phis:
-        out = p @ out
-    return out
+def _spans(schedule):
+    """Dwells and whole rotations as ``[kind, start [s], end [s], phases]`` from the phases."""
+    spans = []
+    for ph in schedule.phases():
+        prev = spans[-1] if spans else None
+        if ph.rotation and prev is not None and prev[0] == "rotation" and prev[3][-1].index == ph.index:
+            prev[2] = ph.end
+            prev[3].append(ph)
+        else:
+            spans.append(["rotation" if ph.rotation else "dwell", ph.start, ph.end, [ph]])
+    return spans
 
 
 def segments(problem, schedule, states=None, rotations="segment", rotation_step=cov.ROTATION_STEP):
@@ -269,25 +269,28 @@ def segments(problem, schedule, states=None, rotations="segment", rotation_step=
     -------
     list of (F (n, n) [1/s], tau [s], Phi (n, n), observed: bool)
         ``Phi`` carries the state from the start of the segment to the start of
-        the next; ``observed`` marks segments that contribute rows.
+        the next (the analysis core's discretisation, :func:`schedopt.covariance.intervals`,
+        with the segment ends as interval ends); ``observed`` marks segments that
+        contribute rows.
     """
     if rotations not in ROTATION_MODES:
         raise ValueError(f"rotations must be one of {ROTATION_MODES}, got {rotations!r}")
-    from scipy.linalg import expm
+    spans = _spans(schedule)
+    if not spans:
+        return []
     c = em.constants(problem, states)
     mat_nb = problem.attitude.mat_nb
+    steps = cov.intervals(c, schedule, mat_nb, None, rotation_step, times=[s[2] for s in spans])
     out = []
-    for kind, k, t0, t1 in schedule.segments():
-        if t1 <= t0:
-            continue
-        mid = 0.5 * (t0 + t1)
+    for (kind, t0, t1, phases), phi in zip(spans, steps.phi):
         if kind == "dwell":
-            f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mid))
-            out.append((f, t1 - t0, expm(f * (t1 - t0)), True))
+            f = em.system_matrix(c, mat_nb @ mat_bs_from_gimbal(phases[0].gimbal))
         else:
-            f = em.system_matrix(c, mat_nb @ schedule.mat_bs(mid), schedule.rate_bs_s(mid))
-            phi = _rotation_transition(c, schedule, mat_nb, t0, t1, rotation_step)
-            out.append((f, t1 - t0, phi, rotations == "segment"))
+            mid = 0.5 * (t0 + t1)
+            ph = next(p for p in phases if p.end >= mid)
+            g, w = ph.gimbal_at(mid), ph.gimbal_rate_at(mid)
+            f = em.system_matrix(c, mat_nb @ mat_bs_from_gimbal(g), rate_bs_s_from_gimbal(g, w))
+        out.append((f, t1 - t0, phi, kind == "dwell" or rotations == "segment"))
     return out
 
 
@@ -384,21 +387,17 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     dt = 1.0 / problem.alignment.measurement_rate
     w = 1.0 / problem.alignment.velocity_noise ** 2
     steps = cov.intervals(c, schedule, problem.attitude.mat_nb, dt, rotation_step)
-    rows = []
-    carry = np.eye(c.n_states)
-    for phi, update in zip(steps.phi, steps.update):
-        carry = phi @ carry
-        if update:
-            rows.append(carry[:3][:, keep])
-    root = np.concatenate(rows) * (scale * np.sqrt(w)) if rows else np.zeros((0, m))
+    carry = kalman.transition_products(steps.phi)
+    rows = (em.measurement_matrix(c) @ carry[steps.update])[..., keep].reshape(-1, m)
+    root = rows * (scale * np.sqrt(w))
     info = np.eye(m) + root.T @ root
     info = 0.5 * (info + info.T)
     ev, evec = np.linalg.eigh(info)
     # The Gramian's own spectrum from the SVD of its square root: forming root' root
     # squares the condition number and drowns directions weaker than ~1e-8 s_max.
-    s = np.linalg.svd(root, compute_uv=False) if rows else np.zeros(m)
+    s = np.linalg.svd(root, compute_uv=False) if len(root) else np.zeros(m)
     s = np.concatenate([s, np.zeros(m - s.size)])
-    transition = carry if rows else np.eye(c.n_states)
+    transition = carry[-1]
     names = tuple(n for n, k in zip(c.states, keep) if k)
     return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), names, s, transition)
 

@@ -210,3 +210,28 @@ def test_zero_duration_schedule_is_rejected():
         ob.analyze(p, sched)
     with pytest.raises(SpecError):
         cov.predict(p, sched)
+
+
+def test_segment_transitions_match_expm_and_the_measurement_intervals():
+    """Dwell transitions equal expm(F tau) (the series form against scipy's Pade form), and
+    the segments compose to the same Phi(T, 0) as the 1 s measurement intervals: two
+    cuttings of one time line."""
+    from scipy.linalg import expm
+    p = make_problem(states="scale_factor", gyro_sf=10.0, accel_sf=10.0, pitch=2.0, heading=50.0)
+    sched = _sched(p, [0.0, 180.0, 30.0], [50.25, 60.5, 40.0])
+    segs = ob.segments(p, sched)
+    assert len(segs) == 5 and [s[3] for s in segs] == [True] * 5
+    assert_allclose(sum(s[1] for s in segs), sched.total, rtol=1e-14, atol=0)
+    for f, tau, phi, _ in segs[::2]:
+        ref = expm(f * tau)
+        assert_allclose(phi, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    total = np.eye(18)
+    for _, _, phi, _ in segs:
+        total = phi @ total
+    fisher = ob.fisher_information(p, sched)
+    assert_allclose(total, fisher.transition, rtol=0, atol=1e-11 * np.max(np.abs(total)))
+    # The rotation segment's F is frozen at mid-rotation, orientation and rate.
+    t_mid = sched.dwell_starts[0] + 50.25 + 0.5 * sched.transitions[0].duration
+    c = em.constants(p)
+    f_mid = em.system_matrix(c, p.attitude.mat_nb @ sched.mat_bs(t_mid), sched.rate_bs_s(t_mid))
+    assert_allclose(segs[1][0], f_mid, rtol=0, atol=1e-12 * np.max(np.abs(f_mid)))
