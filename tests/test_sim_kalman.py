@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 from conftest import make_problem
 from schedopt import covariance
 from schedopt.problem import reference_schedule
+from schedopt.rotation import rot_z
 from schedopt.schedule import Schedule
 from schedopt.sim import kalman
 
@@ -25,17 +26,20 @@ def test_measurement_plan_on_whole_samples():
     assert p.update.tolist() == [True, True, True]
 
 
-def test_pieces_cover_the_alignment_and_split_rotations_per_sample(paper_problem):
+def test_filter_sub_steps_cover_the_alignment_and_split_rotations_per_sample(paper_problem):
     sched = reference_schedule(paper_problem)
     plan = kalman.measurement_plan(24000, 100.0, 1.0)
-    pc = kalman._pieces(sched, plan)
-    assert pc.length.sum() == pytest.approx(240.0, abs=1e-9)
-    rot = pc.dwell < 0
-    assert rot.sum() == 700 and np.all(pc.length[rot] <= 0.01 + 1e-12)
-    assert set(pc.dwell[~rot]) == {0, 1}
-    # No piece straddles a measurement time.
-    ends = pc.start + pc.length
-    assert np.all(ends <= plan.times[pc.interval + 1] + 1e-9)
+    filt = kalman.PerRunFilter(paper_problem, sched, plan, 1)
+    g = filt.grid
+    assert g.sub_length.sum() == pytest.approx(240.0, abs=1e-9)
+    rot = g.sub_rotation
+    # The 7 s flip in sub-steps of at most one IMU sample.
+    assert g.sub_length[rot].sum() == pytest.approx(sched.rotation_time, abs=1e-9)
+    assert rot.sum() == 700 and np.all(g.sub_length[rot] <= 0.01 + 1e-12)
+    # No sub-step straddles a measurement time.
+    ends = g.sub_start + g.sub_length
+    assert np.all(ends <= plan.times[g.sub_interval + 1] + 1e-9)
+    assert np.all(g.sub_start >= plan.times[g.sub_interval] - 1e-9)
 
 
 @pytest.mark.parametrize("name", ["two", "single", "ideal"])
@@ -74,13 +78,42 @@ def test_per_run_model_at_the_true_attitude_is_the_nominal_one(paper_problem):
     runs = 2
     per_run = kalman.PerRunFilter(p, sched, plan, runs)
     mat_nb = np.broadcast_to(p.attitude.mat_nb, (runs, 3, 3))
+    # A second filter whose first run's attitude is off by 1 mrad about the vertical.
+    tilted = kalman.PerRunFilter(p, sched, plan, runs)
+    off = mat_nb.copy()
+    off[0] = rot_z(1e-3) @ off[0]
     for j in range(plan.n_intervals):
         k = per_run.gain(j, mat_nb)
-        assert_allclose(k, np.broadcast_to(nominal.gain(j)[..., None], k.shape), rtol=1e-7, atol=1e-14)
-    assert_allclose(per_run.covariance(plan.n_intervals - 1)[1], nominal.covariance(plan.n_intervals - 1),
-                    rtol=1e-7, atol=1e-22)
+        assert_allclose(k, np.broadcast_to(nominal.gain(j)[..., None], k.shape), rtol=1e-12, atol=1e-14)
+        k_off = tilted.gain(j, off)
+        assert_allclose(k_off[..., 1], k[..., 1], rtol=0, atol=0)
+    last = plan.n_intervals - 1
+    assert_allclose(per_run.covariance(last)[1], nominal.covariance(last), rtol=1e-12, atol=1e-22)
+    # The covariance follows the attitude: the drift states move by about the misalignment.
+    d = np.sqrt(np.diag(nominal.covariance(last)))
+    change = np.abs(tilted.covariance(last)[0] - nominal.covariance(last)) / np.outer(d, d)
+    assert 1e-6 < change.max() < 1e-2
     with pytest.raises(ValueError, match="consecutive"):
         per_run.gain(0, mat_nb)
+
+
+def test_filters_keep_zero_prior_states_exactly_known():
+    """Scale factors the problem declares absent stay at zero variance and zero gain in both
+    filters (no division by their zero prior anywhere)."""
+    p = make_problem(states="scale_factor", gyro_sf=0.0, accel_sf=30.0, heading=20.0, fine=30.0)
+    sched = Schedule.from_angles(np.radians([0.0, 180.0]), [10.0, 10.0], p.mechanism)
+    plan = kalman.measurement_plan(int(round(sched.total * 100)), 100.0, 1.0)
+    known = np.array([12, 13, 14])
+    with np.errstate(all="raise"):
+        nominal = kalman.NominalFilter(p, sched, plan)
+        per_run = kalman.PerRunFilter(p, sched, plan, 2)
+        gains = [per_run.gain(j, np.broadcast_to(p.attitude.mat_nb, (2, 3, 3))) for j in range(plan.n_intervals)]
+    assert np.all(nominal.covariances[:, known] == 0.0) and np.all(nominal.covariances[:, :, known] == 0.0)
+    assert np.all(nominal.gains[:, known] == 0.0)
+    assert np.all(np.diagonal(nominal.covariances[-1])[15:] > 0.0)
+    last = per_run.covariance(plan.n_intervals - 1)
+    assert np.all(last[:, known] == 0.0) and np.all(last[:, :, known] == 0.0)
+    assert all(np.all(g[known] == 0.0) for g in gains)
 
 
 def test_nees_of_a_whitened_error_is_its_squared_norm():

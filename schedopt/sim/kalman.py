@@ -6,8 +6,9 @@ Model
     IMU-frame drift and bias states mapped into n through ``C_s^n(t)``. The nominal
     filter's transition matrices are those of the analysis core
     (:func:`schedopt.covariance.intervals`) on the simulator's measurement grid, with
-    rotation sub-steps of one IMU sample; the per-run filter discretises each run's own
-    model piece by piece in the same way (dwell pieces, then IMU samples inside rotations).
+    rotation sub-steps of one IMU sample; the per-run filter uses the same sub-steps
+    (:class:`schedopt.covariance.Grid`) with each run's own ``C_s^n``. Both run the
+    Kalman kernel :mod:`schedopt.kalman` (Joseph-form updates).
 
 Nominal model (default)
     ``C_s^n(t) = C_b^n C_s^b(t)`` with the problem's attitude and the schedule's gimbal
@@ -33,8 +34,8 @@ import numpy as np
 
 from .. import covariance
 from .. import errormodel as em
+from .. import kalman
 
-_SNAP = 1e-9
 
 
 @dataclass(frozen=True)
@@ -88,69 +89,6 @@ def measurement_plan(n_fine, sample_rate, measurement_rate):
     return MeasurementPlan(np.concatenate([[0], idx]).astype(int), np.array(update), float(sample_rate))
 
 
-@dataclass(frozen=True)
-class _Pieces:
-    """Elementary pieces of every interval: constant-F dwell pieces and rotation samples."""
-
-    start: np.ndarray      # (P,) [s]
-    length: np.ndarray     # (P,) [s]
-    interval: np.ndarray   # (P,) interval index
-    dwell: np.ndarray      # (P,) dwell index or -1 inside a rotation
-    mid: np.ndarray        # (P,) midpoint [s]
-
-
-def _pieces(schedule, plan):
-    fs = plan.sample_rate
-    t_end = plan.bounds[-1] / fs
-    segs = [(kind, k, a, b) for kind, k, a, b in schedule.segments() if b > a]
-    if not segs:
-        segs = [("dwell", 0, 0.0, t_end)]
-    starts = np.array([s[2] for s in segs])
-    edges = np.arange(plan.bounds[-1] + 1) / fs
-    pts = [plan.times]
-    for kind, k, a, b in segs:
-        if kind == "rotation":
-            inside = edges[(edges > a) & (edges < b)]
-            pts.append(inside)
-        pts.append(np.array([a, b]))
-    pts = np.concatenate(pts)
-    pts = pts[(pts >= 0.0) & (pts <= t_end)]
-    near = np.abs(edges[np.clip(np.rint(pts * fs).astype(int), 0, len(edges) - 1)] - pts) < _SNAP
-    pts = np.where(near, edges[np.clip(np.rint(pts * fs).astype(int), 0, len(edges) - 1)], pts)
-    pts = np.unique(np.concatenate([pts, [0.0, t_end]]))
-    a, b = pts[:-1], pts[1:]
-    mid = 0.5 * (a + b)
-    seg = np.clip(np.searchsorted(starts, mid, side="right") - 1, 0, len(segs) - 1)
-    dwell = np.array([segs[s][1] if segs[s][0] == "dwell" else -1 for s in seg])
-    # A piece past the schedule's end (rounding to whole samples) holds the last position.
-    dwell = np.where(mid > segs[-1][3], schedule.n_positions - 1, dwell)
-    interval = np.searchsorted(plan.times, mid, side="right") - 1
-    return _Pieces(a, b - a, interval, dwell, mid)
-
-
-def _compose(parts):
-    phi, qd = None, None
-    for p, q in parts:
-        if phi is None:
-            phi, qd = p, q
-        else:
-            phi = p @ phi
-            qd = p @ qd @ np.swapaxes(p, -1, -2) + q
-    return phi, qd
-
-
-def _joseph(p, k, h, r):
-    ikh = np.eye(p.shape[-1]) - k @ h
-    out = ikh @ p @ np.swapaxes(ikh, -1, -2) + k @ r @ np.swapaxes(k, -1, -2)
-    return 0.5 * (out + np.swapaxes(out, -1, -2))
-
-
-def _gain(p, h, r):
-    ph = p @ h.T
-    s = h @ ph + r
-    return np.swapaxes(np.linalg.solve(s, np.swapaxes(ph, -1, -2)), -1, -2)
-
-
 class NominalFilter:
     """Covariance and gains of the nominal model, computed once for all runs.
 
@@ -175,35 +113,35 @@ class NominalFilter:
     def __init__(self, problem, schedule, plan, states=None):
         self.c = c = em.constants(problem, states)
         self.plan = plan
-        n = c.n_states
-        r = em.measurement_noise(problem)
-        h = em.measurement_matrix(c)
         # The analysis core's discretisation on the simulator's measurement grid, with
         # rotation sub-steps of one IMU sample (the mechanisation's own step).
         steps = covariance.intervals(c, schedule, problem.attitude.mat_nb, None,
                                      rotation_step=1.0 / plan.sample_rate,
                                      times=plan.times[1:], update=plan.update)
-        p = em.initial_covariance(problem, c)
-        covs = [p]
-        gains = np.zeros((plan.n_intervals, n, 3))
-        for j in range(plan.n_intervals):
-            phi = steps.phi[j]
-            p = phi @ p @ phi.T + steps.qd[j]
-            if plan.update[j]:
-                k = _gain(p, h, r)
-                p = _joseph(p, k, h, r)
-                gains[j] = k
-            p = 0.5 * (p + p.T)
-            covs.append(p)
-        self.gains = gains
-        self.covariances = np.array(covs)
+        self.covariances, self.gains = kalman.riccati(
+            em.initial_covariance(problem, c), steps.phi, steps.qd, em.measurement_matrix(c),
+            em.measurement_noise(problem), plan.update, joseph=True)
 
     def gain(self, j, mat_nb_hat=None):
-        """Gain ``(n, 3)`` of interval ``j`` (the same for every run)."""
+        """Gain ``(n, 3)`` of interval ``j`` (the same for every run).
+
+        Parameters
+        ----------
+        j : int
+            Interval index.
+        mat_nb_hat : ignored
+            Accepted for the interface of :class:`PerRunFilter`.
+        """
         return self.gains[j]
 
     def covariance(self, j):
-        """Covariance ``(n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``)."""
+        """Covariance ``(n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``).
+
+        Parameters
+        ----------
+        j : int
+            Interval index.
+        """
         return self.covariances[j + 1]
 
 
@@ -211,7 +149,20 @@ class PerRunFilter:
     """Covariance and gain of every run from its own navigated attitude.
 
     Call :meth:`gain` once per interval, in order, with the runs' body attitude
-    estimates at the interval start.
+    estimates at the interval start. The sub-steps are those of the nominal filter
+    (:class:`schedopt.covariance.Grid` with rotation sub-steps of one IMU sample);
+    only the coupling of the sensor states, which depends on ``C_s^n``, is evaluated
+    per run.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    plan : MeasurementPlan
+    runs : int
+        Number of runs ``R``.
+    states : str, optional
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
     """
 
     per_run = True
@@ -219,18 +170,13 @@ class PerRunFilter:
     def __init__(self, problem, schedule, plan, runs, states=None):
         self.c = em.constants(problem, states)
         self.plan = plan
-        self.schedule = schedule
-        self.pieces = _pieces(schedule, plan)
+        self.grid = covariance.Grid(self.c, schedule, plan.times[1:], rotation_step=1.0 / plan.sample_rate)
         self.r = em.measurement_noise(problem)
         self.h = em.measurement_matrix(self.c)
         p0 = em.initial_covariance(problem, self.c)
         self.p = np.broadcast_to(p0, (runs,) + p0.shape).copy()
         self.history = [self.p.copy()]
         self._j = 0
-        pc = self.pieces
-        self._by_interval = [np.flatnonzero(pc.interval == j) for j in range(plan.n_intervals)]
-        self._mat_bs = schedule.mat_bs(pc.mid)
-        self._rate = schedule.rate_bs_s(pc.mid)
 
     def gain(self, j, mat_nb_hat):
         """Propagate every run's covariance over interval ``j`` and update it.
@@ -250,29 +196,24 @@ class PerRunFilter:
         if j != self._j:
             raise ValueError("PerRunFilter.gain must be called for consecutive intervals")
         self._j += 1
-        c = self.c
-        parts = []
-        for i in self._by_interval[j]:
-            c_ns = mat_nb_hat @ self._mat_bs[i]
-            f = em.system_matrix(c, c_ns, self._rate[i])
-            q = em.noise_matrix(c, c_ns)
-            h = self.pieces.length[i]
-            # Batched Taylor-series Van Loan (exact to rounding for these step lengths).
-            parts.append(em.discretize(f, q, h) if self.pieces.dwell[i] >= 0
-                         else em.discretize(f, q, h, order=8, squarings=0))
-        phi, qd = _compose(parts)
-        p = phi @ self.p @ np.swapaxes(phi, -1, -2) + qd
-        n = c.n_states
-        k = np.zeros(p.shape[:1] + (n, 3))
+        phi, qd = self.grid.transitions(mat_nb_hat, j)
+        p = kalman.propagate(self.p, phi[:, 0], qd[0])
+        k = np.zeros(p.shape[:1] + (self.c.n_states, self.h.shape[0]))
         if self.plan.update[j]:
-            k = _gain(p, self.h, self.r)
-            p = _joseph(p, k, self.h, self.r)
-        self.p = 0.5 * (p + np.swapaxes(p, -1, -2))
-        self.history.append(self.p.copy())
+            k = kalman.gain(p, self.h, self.r)
+            p = kalman.update_joseph(p, k, self.h, self.r)
+        self.p = p
+        self.history.append(p.copy())
         return np.moveaxis(k, 0, -1)
 
     def covariance(self, j):
-        """Covariances ``(R, n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``)."""
+        """Covariances ``(R, n, n)`` at the end of interval ``j`` (``j = -1``: ``P0``).
+
+        Parameters
+        ----------
+        j : int
+            Interval index.
+        """
         return self.history[j + 1]
 
 
