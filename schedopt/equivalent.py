@@ -26,33 +26,34 @@ _MAX_PIECE_ANGLE = np.pi / 2
 def time_nodes(schedule):
     """Quadrature nodes and weights covering the schedule exactly.
 
+    One node per dwell (the integrand is constant there); every rotation phase of
+    :meth:`schedopt.schedule.Schedule.phases` is cut into pieces of at most a quarter
+    turn with 24 Gauss-Legendre nodes each.
+
+    Parameters
+    ----------
+    schedule : Schedule
+
     Returns
     -------
     t : ndarray, shape (K,)
-        Node times [s] (strictly inside segments).
+        Node times [s] (strictly inside phases).
     w : ndarray, shape (K,)
         Weights [s]; ``sum(w) == schedule.total``.
     """
     ts, ws = [], []
-    for kind, k, t0, t1 in schedule.segments():
-        if t1 <= t0:
+    for ph in schedule.phases():
+        if not ph.rotation:
+            ts.append(np.array([0.5 * (ph.start + ph.end)]))
+            ws.append(np.array([ph.duration]))
             continue
-        if kind == "dwell":
-            ts.append(np.array([0.5 * (t0 + t1)]))
-            ws.append(np.array([t1 - t0]))
-            continue
-        tr = schedule.transitions[k]
-        start = t0
-        for dur, rate0, acc in tr.phases():
-            if dur <= 0:
-                continue
-            swept = abs(rate0) * dur + 0.5 * abs(acc) * dur**2
-            pieces = max(1, int(np.ceil(swept / _MAX_PIECE_ANGLE)))
-            edges = start + dur * np.arange(pieces + 1) / pieces
-            a, b = edges[:-1, None], edges[1:, None]
-            ts.append((0.5 * (b - a) * _GL_X + 0.5 * (a + b)).ravel())
-            ws.append((0.5 * (b - a) * _GL_W).ravel())
-            start += dur
+        pieces = max(1, int(np.ceil(ph.sweep / _MAX_PIECE_ANGLE)))
+        edges = ph.start + ph.duration * np.arange(pieces + 1) / pieces
+        a, b = edges[:-1, None], edges[1:, None]
+        ts.append((0.5 * (b - a) * _GL_X + 0.5 * (a + b)).ravel())
+        ws.append((0.5 * (b - a) * _GL_W).ravel())
+    if not ts:
+        return np.zeros(0), np.zeros(0)
     return np.concatenate(ts), np.concatenate(ws)
 
 
