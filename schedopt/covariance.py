@@ -41,6 +41,8 @@ from .spec import SpecError
 
 #: Largest sub-step inside rotations [s].
 ROTATION_STEP = 0.05
+#: Entries of the system matrices built at once for a batch of attitudes.
+_F_BUDGET = 1 << 22
 
 
 @dataclass
@@ -116,7 +118,6 @@ class Intervals:
     update: np.ndarray
 
 
-
 def _squarings(h):
     """Squarings that keep the Taylor step of :func:`errormodel.discretize` at most 1/16 s.
 
@@ -137,7 +138,11 @@ def _memo(key, make):
     if key not in _MEMO:
         if len(_MEMO) > 256:
             _MEMO.clear()
-        _MEMO[key] = make()
+        value = make()
+        for a in value if isinstance(value, tuple) else (value,):
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)       # shared by every caller
+        _MEMO[key] = value
     return _MEMO[key]
 
 
@@ -321,18 +326,26 @@ class Grid:
             subs = slice(self._offsets[interval], stop)
         rows, local = np.unique(self._row[subs], return_inverse=True)
         g = self._row_sub[rows]
-        mat_ns = np.asarray(mat_nb, dtype=float)[..., None, :, :] @ mat_bs_from_gimbal(self.gimbal[g])
+        mat_bs = mat_bs_from_gimbal(self.gimbal[g])
         if c.extended:
             w = rate_bs_s_from_gimbal(self.gimbal[g], self.gimbal_rate[g])
             w = (w[:, 0], w[:, 1], w[:, 2])
         else:
             w = (0.0, 0.0, 0.0)       # the turn rate acts only through scale factor and misalignment
-        f = em.system_matrix(c, mat_ns, w)
-        if np.any(f[..., ny:, :]) or np.any(f[..., :ny, :ny] != self._a):
-            raise ValueError("the system matrix does not have the structure the discretisation relies on")
-        mb = self._m[subs] @ f[..., local, :ny, ny:]
+        m_sub = self._m[subs]
         starts = self._offsets[ks] - (self._offsets[ks[0]] if interval is not None else 0)
-        yb = np.add.reduceat(mb, starts, axis=mb.ndim - 3)
+        mat_nb = np.asarray(mat_nb, dtype=float)
+        batch = mat_nb.shape[:-2]
+        runs = mat_nb.reshape((-1, 3, 3))
+        # Runs in groups, so that F of every run and sub-step row stays within ~32 MB.
+        group = max(1, _F_BUDGET // (len(rows) * n * n))
+        yb = np.empty((len(runs), len(ks), ny, n - ny))
+        for r0 in range(0, len(runs), group):
+            f = em.system_matrix(c, runs[r0:r0 + group, None] @ mat_bs, w)
+            if np.any(f[..., ny:, :]) or np.any(f[..., :ny, :ny] != self._a):
+                raise ValueError("the system matrix does not have the structure the discretisation relies on")
+            yb[r0:r0 + group] = np.add.reduceat(m_sub @ f[:, local, :ny, ny:], starts, axis=1)
+        yb = yb.reshape(batch + yb.shape[1:])
         phi = np.zeros(yb.shape[:-2] + (n, n))
         phi[..., :ny, :ny] = self._e[ks]
         phi[..., :ny, ny:] = yb

@@ -1,12 +1,14 @@
 """The Kalman covariance kernel: propagation, gain, measurement updates, Riccati runs.
 
-One set of pure array functions serves the covariance prediction
+One set of pure array functions for the covariance prediction
 (:mod:`schedopt.covariance`), the observability analysis, the simulator's filters
 (:mod:`schedopt.sim.kalman`) and the designer's CasADi recursion. NumPy inputs may carry
 leading batch dimensions (runs, time steps) that broadcast as in ``numpy.matmul``;
 :func:`propagate`, :func:`update` and :func:`attitude_variance` also take the CasADi
-namespace of :mod:`schedopt._xp` (``xp=casadi_namespace()``), so that the designer's
-symbolic recursion evaluates the same expressions.
+namespace of :mod:`schedopt._xp` (``xp=casadi_namespace()``), so that a symbolic
+recursion evaluates the same expressions. :func:`riccati` runs its loop compiled by
+numba: compiled once per environment and cached on disk (the first call after an
+installation takes some seconds), then about 2 us per 12-state interval.
 
 Forms
     propagation ``P- = Phi P Phi^T + Qd``;

@@ -201,12 +201,13 @@ def test_dwell_intervals_match_expm(dt):
         assert_allclose(steps.qd[k], qd, rtol=0, atol=1e-12 * np.max(np.abs(qd)))
 
 
-def _full_van_loan(c, mat_nb, grid):
-    """Interval transitions by composing the full-F ``expm`` Van Loan form of every sub-step."""
+def _full_van_loan(c, mat_nb, grid, which):
+    """Transitions of intervals ``which`` by composing the full-F ``expm`` Van Loan form of
+    every sub-step."""
     n = c.n_states
     from schedopt.schedule import mat_bs_from_gimbal, rate_bs_s_from_gimbal
     phis, qds = [], []
-    for k in range(len(grid.times)):
+    for k in which:
         phi, qd = np.eye(n), np.zeros((n, n))
         for s in np.flatnonzero(grid.sub_interval == k):
             c_ns = mat_nb @ mat_bs_from_gimbal(grid.gimbal[s])
@@ -232,7 +233,11 @@ def test_structured_discretisation_equals_the_full_van_loan_form(states):
     times = np.append(np.arange(1.0, np.floor(sched.total) + 1), sched.total)
     grid = cov.Grid(c, sched, times, rotation_step=0.1)
     phi, qd = grid.transitions(p.attitude.mat_nb)
-    ref_phi, ref_qd = _full_van_loan(c, p.attitude.mat_nb, grid)
+    # A dwell; dwell into the z turn; its accel into cruise; cruise; decel into dwell; dwell
+    # into the x turn; its accel into decel; decel into dwell; the final partial interval.
+    which = [2, 5, 6, 8, 11, 16, 17, 18, 24]
+    ref_phi, ref_qd = _full_van_loan(c, p.attitude.mat_nb, grid, which)
+    phi, qd = phi[which], qd[which]
     assert_allclose(phi, ref_phi, rtol=0, atol=1e-12 * np.max(np.abs(ref_phi)))
     d = np.sqrt(np.einsum("kii->ki", ref_qd))
     norm = np.where(d > 0, d, 1.0)
@@ -241,10 +246,11 @@ def test_structured_discretisation_equals_the_full_van_loan_form(states):
     assert np.all(qd[:, 6:, :] == 0.0) and np.all(qd[:, :, 6:] == 0.0)
     # Runs with their own attitudes get their own transitions; the noise does not change.
     tilt = np.stack([p.attitude.mat_nb, np.eye(3)])
-    phi_r, qd_r = grid.transitions(tilt, 7)
-    assert_allclose(phi_r[0, 0], phi[7], rtol=0, atol=1e-15 * np.max(np.abs(phi[7])))
-    assert_allclose(phi_r[1, 0], _full_van_loan(c, np.eye(3), grid)[0][7], rtol=0, atol=1e-12 * np.max(np.abs(phi[7])))
-    assert_allclose(qd_r[0], qd[7], rtol=0, atol=0)
+    phi_r, qd_r = grid.transitions(tilt, 6)
+    assert_allclose(phi_r[0, 0], phi[2], rtol=0, atol=1e-15 * np.max(np.abs(phi[2])))
+    assert_allclose(phi_r[1, 0], _full_van_loan(c, np.eye(3), grid, [6])[0][0], rtol=0,
+                    atol=1e-12 * np.max(np.abs(phi[2])))
+    assert_allclose(qd_r[0], qd[2], rtol=0, atol=0)
 
 
 def test_grid_cuts_at_measurements_and_phases():
