@@ -211,8 +211,8 @@ class Grid:
 
     def __init__(self, c, schedule, times, rotation_step=ROTATION_STEP):
         times = np.asarray(times, dtype=float)
-        if times.ndim != 1 or not len(times) or times[0] <= 0 or np.any(np.diff(times) <= 1e-9):
-            raise ValueError("interval end times must be positive and strictly increasing")
+        if times.ndim != 1 or not len(times) or times[0] <= 1e-9 or np.any(np.diff(times) <= 1e-9):
+            raise ValueError("interval end times must be positive and strictly increasing (by more than 1 ns)")
         phases = schedule.phases()
         if not phases:
             raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
@@ -227,7 +227,6 @@ class Grid:
             inner = inner[np.min(np.abs(inner[:, None] - times[None, :]), axis=1) > 1e-9]
         cuts = np.unique(np.concatenate([[0.0], times, inner]))
         cuts = cuts[np.concatenate([[True], np.diff(cuts) > 1e-9])]
-        cuts[-1] = t_end
         a, b = cuts[:-1], cuts[1:]
         phase = np.searchsorted(ends, 0.5 * (a + b))
         rot = np.array([ph.rotation for ph in phases], dtype=bool)[phase]
