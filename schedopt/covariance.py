@@ -147,13 +147,14 @@ def _memo(key, make):
 
 
 def _structure(c):
-    """Constant blocks ``A`` (ny, ny), ``Q_y`` (ny, ny) and ``ny`` of the model (module docstring)."""
+    """Constant blocks ``A`` (ny, ny), ``Q_y`` (ny, ny) and ``ny`` of the model (module docstring);
+    ``None`` for a model whose sensor states have dynamics or noise (Gauss-Markov states)."""
     def make():
         ny = em.IDX_PHI.stop
         f = em.system_matrix(c, np.eye(3))
         q = em.noise_matrix(c, np.eye(3))
         if np.any(f[ny:]) or np.any(q[ny:]) or np.any(q[:, ny:]):
-            raise ValueError("the discretisation needs constant sensor states driven by no noise")
+            return None
         return f[:ny, :ny], q[:ny, :ny], ny
     key = ("structure", c.states, c.rate_ie_n.tobytes(), c.force_n.tobytes(), c.r_m, c.r_n, c.tan_lat,
            c.arw, c.vrw)
@@ -268,7 +269,11 @@ class Grid:
     def _tables(self, c):
         """``E(r_p) E(h_p)^i Gamma(h_p)`` per sub-step and ``E(L)``, ``Q_y,d(L)`` per interval."""
         self.c = c
-        self._a, q_y, ny = _structure(c)
+        structure = _structure(c)
+        self._general = structure is None
+        if self._general:
+            return
+        self._a, q_y, ny = structure
         self._ny = ny
         lengths = np.diff(np.concatenate([[0.0], self.times]))
         values = np.concatenate([self._piece_length, np.maximum(self._piece_rest, 0.0), lengths])
@@ -316,6 +321,8 @@ class Grid:
         qd : ndarray (K, n, n)
             Discrete process-noise covariances [SI^2] (independent of the attitude).
         """
+        if self._general:
+            return self._general_transitions(mat_nb, interval)
         c, ny, n = self.c, self._ny, self.c.n_states
         if interval is None:
             ks, subs = np.arange(len(self.times)), slice(None)
@@ -352,6 +359,49 @@ class Grid:
         qd = np.zeros((len(ks), n, n))
         qd[:, :ny, :ny] = self._qd[ks]
         return phi, qd
+
+
+    def _general_transitions(self, mat_nb, interval=None):
+        """Transitions of a model without the block structure (sensor states with dynamics and
+        noise, e.g. Gauss-Markov biases): a full Van Loan discretisation of every sub-step,
+        composed in time order within each interval."""
+        c, n = self.c, self.c.n_states
+        if interval is None:
+            ks, subs = np.arange(len(self.times)), np.arange(len(self.sub_length))
+        else:
+            ks = np.array([interval])
+            stop = self._offsets[interval + 1] if interval + 1 < len(self.times) else len(self.sub_length)
+            subs = np.arange(self._offsets[interval], stop)
+        mat_nb = np.asarray(mat_nb, dtype=float)
+        batch = mat_nb.shape[:-2]
+        c_ns = mat_nb.reshape((-1, 1, 3, 3)) @ mat_bs_from_gimbal(self.gimbal[subs])
+        w = rate_bs_s_from_gimbal(self.gimbal[subs], self.gimbal_rate[subs])
+        f = em.system_matrix(c, c_ns, (w[:, 0], w[:, 1], w[:, 2]))
+        q = em.noise_matrix(c, c_ns[0])
+        h = self.sub_length[subs][:, None, None]
+        sq = _squarings(self.sub_length[subs])
+        p_s = np.empty(f.shape)
+        q_s = np.empty(f.shape[1:])
+        for k in np.unique(sq):
+            sel = sq == k
+            p_s[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], squarings=int(k))
+            q_s[sel] = qd[0] if qd.ndim == 4 else qd
+        owner = self.sub_interval[subs]
+        phi = np.empty((len(c_ns), len(ks), n, n))
+        qd = np.zeros((len(ks), n, n))
+        for i, k in enumerate(ks):
+            sel = np.flatnonzero(owner == k)
+            acc = np.broadcast_to(np.eye(n), (len(c_ns), n, n)).copy()
+            noise = np.zeros((n, n))
+            for j in sel:
+                acc = p_s[:, j] @ acc
+                # The noise is that of the first attitude of the batch: through the coupling of
+                # noisy sensor states it depends on the attitude, here by the small differences
+                # between the runs' navigated attitudes only.
+                noise = p_s[0, j] @ noise @ p_s[0, j].T + q_s[j]
+            phi[:, i] = acc
+            qd[i] = 0.5 * (noise + noise.T)
+        return phi.reshape(batch + phi.shape[1:]), qd
 
 
 def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, update=None):

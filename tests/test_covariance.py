@@ -301,3 +301,23 @@ def test_zero_prior_states_keep_zero_variance():
     # The estimated states are those of the model without the absent ones.
     ref = cov.predict(make_problem(states="basic", accel_sf=40.0, pitch=1.0, heading=30.0, fine=60.0), sched)
     assert_allclose(h.attitude_sigma[-1], ref.attitude_sigma[-1], rtol=0.2, atol=0)
+
+
+def test_general_discretisation_equals_the_structured_one(monkeypatch):
+    # The full Van Loan path (used by models with Gauss-Markov states) on a model that also has
+    # the block structure: both must give the same transitions and the same prediction.
+    from schedopt.problem import schedule_from_args
+    p = make_problem(states="scale_factor", gyro_sf=30.0, accel_sf=50.0, heading=40.0, pitch=2.0)
+    s = schedule_from_args(p, None, [0.0, 170.0, 20.0], [60.0, 70.0, 80.0])
+    c = em.constants(p)
+    times = np.arange(1.0, np.floor(s.total) + 1.0)
+    g = cov.Grid(c, s, times)
+    phi_a, qd_a = g.transitions(p.attitude.mat_nb)
+    g._general = True
+    phi_b, qd_b = g.transitions(p.attitude.mat_nb)
+    assert_allclose(phi_b, phi_a, rtol=0, atol=1e-12 * np.abs(phi_a).max())
+    assert_allclose(qd_b, qd_a, rtol=0, atol=1e-12 * np.abs(qd_a).max())
+    one_a = g.transitions(p.attitude.mat_nb[None], interval=100)
+    g._general = False
+    one_b = g.transitions(p.attitude.mat_nb[None], interval=100)
+    assert_allclose(one_a[0], one_b[0], rtol=0, atol=1e-12 * np.abs(one_b[0]).max())
