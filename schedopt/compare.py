@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import stats, units
+from . import stats, units, validity
 from .metrics import evaluate
 from .problem import ProblemError, load_problem, load_schedule_file, reference_schedule
 from .schedule import Schedule
@@ -441,9 +441,24 @@ class Comparison:
     def rows(self):
         return [r.row for r in self.results]
 
+    @property
+    def warnings(self):
+        """Validity warnings of every plan (:mod:`schedopt.validity`), each once with the plans it
+        concerns: ``[{"code", "message", "plans"}]``, Monte Carlo refutations included."""
+        out = {}
+        for r in self.results:
+            items = list(r.metrics.get("warnings", []))
+            if r.simulation is not None:
+                items += validity.consistency(r.simulation)
+            for w in items:
+                entry = out.setdefault(w["message"], {"code": w["code"], "message": w["message"], "plans": []})
+                entry["plans"].append(r.plan.name)
+        return list(out.values())
+
     def to_dict(self):
-        """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...]}`` (JSON-ready)."""
-        return {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped)}
+        """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...], "warnings": [...]}`` (JSON-ready)."""
+        return {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped),
+                "warnings": self.warnings}
 
     def sorted(self, column, descending=False):
         """A copy ranked by ``column`` (see :func:`sort_rows`)."""

@@ -593,3 +593,34 @@ def test_report_of_an_18_state_problem(tmp_path):
     assert data["statistics"] is None and "mc_heading_best_plan" not in data["comparison"]["rows"][0]
     assert [f["id"] for f in data["figures"]] == ["timeline", "drift", "observability", "observability_map",
                                                   "heading_sigma"]
+
+
+def test_validity_warnings_get_a_banner(tmp_path):
+    # A 30 deg heading prior and 44 deg of coarse-alignment heading error: outside the linear model.
+    from schedopt.problem import load_problem
+    mems = load_problem(PROBLEMS / "mems.toml").replace(name="mems_short")
+    mems = mems.replace(alignment=mems.alignment.replace(fine_time=60.0))
+    plans = C.PlanSet([C.Plan("single", Schedule.from_angles([0.0], [60.0], mems.mechanism), mems, "schedule")])
+    rep = R.build_report(mems, tmp_path / "r", plans, simulate=False)
+    html = rep.html.read_text()
+    assert "Where these numbers cannot be trusted" in html and "small_angle_prior" in html
+    codes = {w["code"] for w in rep.data["comparison"]["warnings"]}
+    assert {"small_angle_prior", "coarse_heading", "unmodelled_truth"} <= codes
+    assert "cannot be trusted" in rep.markdown.read_text()
+    # The paper-like short problem is inside the model: no banner.
+    quiet = R.build_report(_short(), tmp_path / "q", C.PlanSet(C.standard_plans(_short()).plans[:1]), simulate=False)
+    assert "cannot be trusted" not in quiet.html.read_text()
+
+
+def test_stale_temporary_folders_of_killed_runs_are_removed(tmp_path):
+    import subprocess
+    import sys
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".r.report-tmp-{dead.pid}-0123456789abcdef"
+    alive = tmp_path / f".r.report-tmp-{os.getppid()}-fedcba9876543210"
+    other = tmp_path / f".other.report-tmp-{dead.pid}-0123456789abcdef"
+    for d in (stale, alive, other):
+        (d / "figures").mkdir(parents=True)
+    R.build_report(_short(), tmp_path / "r", C.PlanSet(C.standard_plans(_short()).plans[:1]), simulate=False)
+    assert not stale.exists() and alive.exists() and other.exists()

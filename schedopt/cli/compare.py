@@ -150,4 +150,6 @@ def run(args):
     print(format_table(result.rows))
     for s in result.skipped:
         print(f"skipped {s['name']} ({s['source']}): {s['reason']}")
+    for w in result.warnings:
+        print(f"warning ({', '.join(w['plans'])}): {w['message']} [{w['code']}]")
     return 0

@@ -42,7 +42,7 @@ from ..covariance import predict
 from ..figures import observability_table
 from ..observability import analyze
 from ..problem import ProblemError, describe
-from .._io import _umask, atomic_write_bytes, atomic_write_text, jsonable
+from .._io import _umask, atomic_write_bytes, atomic_write_text, jsonable, process_alive
 from . import figures as rfig
 
 #: Files and folders a report folder holds; a target folder holding anything else is refused.
@@ -200,6 +200,23 @@ def _check_target(out_dir):
             raise ProblemError(str(out_dir), "--out",
                                f"holds files that are not part of a report ({', '.join(extra[:5])})",
                                "a new or empty folder, or one holding a previous report")
+
+
+def _remove_stale(out_dir):
+    """Remove temporary folders of earlier runs for ``out_dir`` whose process is gone (a run
+    killed with SIGKILL cannot clean up after itself)."""
+    prefix = f".{out_dir.name}{_TMP_TAG}"
+    try:
+        entries = list(out_dir.parent.iterdir())
+    except OSError:
+        return
+    for entry in entries:
+        name = entry.name
+        if not name.startswith(prefix) or not entry.is_dir() or entry.is_symlink():
+            continue
+        pid = name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not process_alive(int(pid)):
+            shutil.rmtree(entry, ignore_errors=True)
 
 
 def _exchange(a, b):
@@ -405,6 +422,12 @@ def _plan_details(results, observability):
     return plans, designs
 
 
+def _practically_unobservable(results):
+    """``[(plan, [states])]`` of the plans with practically unobservable states."""
+    return [(r.plan.name, r.metrics.get("practically_unobservable", [])) for r in results
+            if r.metrics.get("practically_unobservable")]
+
+
 def _sections(figs):
     """Figures grouped into consecutive sections, in order."""
     out = []
@@ -508,7 +531,9 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     # The name is chosen before the folder exists, so that an interruption at any
     # point after its creation is inside the clean-up below.
-    tmp = out_dir.parent / f".{out_dir.name}{_TMP_TAG}{secrets.token_hex(8)}"
+    _remove_stale(out_dir)
+    # The process id in the name tells a later run whether the folder's owner is still alive.
+    tmp = out_dir.parent / f".{out_dir.name}{_TMP_TAG}{os.getpid()}-{secrets.token_hex(8)}"
     try:
         try:
             os.mkdir(tmp, 0o700)
@@ -540,6 +565,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         header, cells = table_cells(comparison.rows)
         marks = [vs_best(r) for r in comparison.rows]
         context = {
+            "warnings": comparison.warnings, "practically_unobservable": _practically_unobservable(results),
             "title": title, "created": created, "command": command, "problem": problem,
             "summary": _summary(problem),
             "others": [{"name": n, "source": q.source, "description": q.description,

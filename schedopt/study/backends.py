@@ -20,6 +20,8 @@ import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 
+from .._io import process_alive
+
 
 class SerialBackend:
     """Run tasks one after another in this process."""
@@ -40,27 +42,13 @@ class SerialBackend:
         pass
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # a killed parent stays a zombie until its own parent reaps it
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
-    except (OSError, IndexError):
-        return True
-
-
 def _watch_main(pid):
     # A worker whose study process was killed (SIGKILL leaves no chance to shut the
     # pool down) would otherwise finish its task and wait forever on the call queue.
     # The workers are children of the forkserver, which lives as long as they do, so
     # the study process itself is watched.
     while True:
-        if not _alive(pid):
+        if not process_alive(pid):
             os._exit(1)
         time.sleep(0.5)
 
