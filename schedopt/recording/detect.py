@@ -1,0 +1,364 @@
+"""Schedule detection: the dwells and turns a turntable actually ran, from the gyros.
+
+Method
+    1. Rates ``w_k = dtheta_k / dt_k`` are smoothed by a centred moving average of
+       ``smooth_s``. The per-sample gyro noise ``sigma`` is estimated per axis from the
+       first differences (``1.4826 MAD / sqrt 2``, insensitive to the turns).
+    2. A sample *moves* when the smoothed rate magnitude exceeds
+       ``max(min_rate, W_ie + gyro_bias_tolerance + 7 sigma_smoothed)``: a static
+       IMU senses only the Earth rate, its bias and noise. Moving runs separated by
+       less than ``min_dwell_s`` are one turn.
+    3. Each turn's rotation vector is the sum of its increments minus the static rate
+       (Earth rate plus bias, the mean of the neighbouring dwells) times its duration;
+       its direction is the turn axis in the IMU frame. For a turn about an axis fixed
+       in the IMU frame the sum is the exact rotation vector, and the component of the
+       Earth rate along that axis stays constant while it turns, so removing the static
+       rate's projection leaves the gimbal angle alone.
+    4. A turn spans the samples where the rate about its axis exceeds ``edge_fraction``
+       (5 %) of its peak (or four noise sigmas). A trapezoidal turn's edges are then off
+       by 5 % of its acceleration time; a smoothed ramp (PSINS's ``attrottt``) loses its
+       soft tails below 5 % of the peak rate to the dwells. The angle is summed over the
+       turn plus ``settle_s`` of the dwells on each side, so those tails still count.
+    5. Turns of less than ``min_angle`` are not position changes (the PSINS
+       generator ends a plan with a 0.01 s turn of 0 deg; a table may jog and return):
+       they are listed as ignored and their dwells joined.
+    6. The gimbal of each turn is the one whose axis, at the gimbal angles reached so
+       far (``C_s^b = Rz Rx Ry``, all zero at position 1), lies along the turn axis;
+       the turn changes that gimbal's angle by the rotation vector's component along it.
+       Index angles are relative to position 1.
+
+The static time before the first turn holds the lead-in (the coarse alignment) and the
+dwell of position 1; ``lead_in_s`` (the problem's ``alignment.coarse_s``) splits them.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+from .. import earth, units
+from ..schedule import Schedule, rate_bs_s_from_gimbal
+from ..spec import GIMBAL_AXES, Mechanism
+from .recording import RecordingError
+
+_MAD = 1.4826
+
+
+@dataclass(frozen=True)
+class DetectedTransition:
+    """One detected turn.
+
+    Attributes
+    ----------
+    axis : str
+        Gimbal that turned (``"z"``, ``"x"``, ``"y"``).
+    imu_axis : str
+        Nearest IMU-frame axis of the rotation, with sign (``"+z"``, ``"-x"``, ...).
+    axis_vector : ndarray, shape (3,)
+        Unit rotation axis in the IMU frame at the start of the turn.
+    start, end : float
+        Time span [s] in the recording's time.
+    angle : float
+        Signed change of the gimbal angle [rad].
+    peak_rate : float
+        Largest smoothed rate about the axis [rad/s].
+    first, stop : int
+        Sample index range ``first:stop`` of the turn.
+    """
+
+    axis: str
+    imu_axis: str
+    axis_vector: np.ndarray
+    start: float
+    end: float
+    angle: float
+    peak_rate: float
+    first: int
+    stop: int
+
+    @property
+    def duration(self):
+        """``end - start`` [s]."""
+        return self.end - self.start
+
+    def to_dict(self):
+        """Engineering units."""
+        return {"axis": self.axis, "imu_axis": self.imu_axis, "start_s": self.start, "end_s": self.end,
+                "duration_s": self.duration, "angle_deg": self.angle / units.DEG,
+                "peak_rate_dps": self.peak_rate / units.DPS}
+
+
+@dataclass(frozen=True)
+class DetectedPosition:
+    """One detected position (a static stretch between turns).
+
+    Attributes
+    ----------
+    axis : str
+        Gimbal of the position (that of the turn leading to it; position 1 takes the
+        first turn's gimbal, or ``"z"``).
+    angle : float
+        Gimbal angle relative to position 1 [rad].
+    dwell : float
+        Dwell [s]; for position 1 without the lead-in.
+    start, end : float
+        Static time span [s] (position 1 from the start of the recording).
+    first, stop : int
+        Sample index range of the static span.
+    """
+
+    axis: str
+    angle: float
+    dwell: float
+    start: float
+    end: float
+    first: int
+    stop: int
+
+
+@dataclass(frozen=True)
+class DetectedSchedule:
+    """Schedule found in a recording (see :func:`detect_schedule`).
+
+    Attributes
+    ----------
+    positions : tuple of DetectedPosition
+    transitions : tuple of DetectedTransition
+    ignored : tuple of DetectedTransition
+        Motions of less than ``min_angle`` (not position changes).
+    first_static : float
+        Static time before the first turn [s] (the whole recording without turns).
+    lead_in : float or None
+        Time reserved at position 1 for the coarse alignment [s], as given.
+    gyro_noise : ndarray, shape (3,)
+        Estimated white gyro noise of one sample [rad/s], per IMU axis.
+    threshold : float
+        Rate above which a sample counted as moving [rad/s].
+    source : str
+    """
+
+    positions: tuple
+    transitions: tuple
+    ignored: tuple
+    first_static: float
+    lead_in: float
+    gyro_noise: np.ndarray
+    threshold: float
+    source: str
+
+    @property
+    def angles(self):
+        """Index angles [rad], shape (P,)."""
+        return np.array([p.angle for p in self.positions])
+
+    @property
+    def dwells(self):
+        """Dwells [s], shape (P,)."""
+        return np.array([p.dwell for p in self.positions])
+
+    @property
+    def axes(self):
+        """Gimbal of each position."""
+        return tuple(p.axis for p in self.positions)
+
+    def mechanism(self):
+        """A :class:`schedopt.spec.Mechanism` reproducing the detected turn durations.
+
+        The rate limit is the largest peak rate; the acceleration solves the
+        trapezoid's duration ``T = d / w + w / a`` for each turn (median over turns).
+        Without turns: 10 deg/s and 10 deg/s^2.
+        """
+        axes = tuple(a for a in GIMBAL_AXES if a in set(self.axes)) or ("z",)
+        if not self.transitions:
+            return Mechanism(axes=axes, max_rate=10 * units.DPS, max_accel=10 * units.DPS2)
+        w = max(t.peak_rate for t in self.transitions)
+        acc = []
+        for t in self.transitions:
+            d = abs(t.angle)
+            extra = t.duration - d / w
+            acc.append(w / extra if extra > 1e-6 else np.inf)
+        a = float(np.median(acc))
+        if not np.isfinite(a):
+            a = w / max(t.duration for t in self.transitions)
+        return Mechanism(axes=axes, max_rate=float(w), max_accel=float(a))
+
+    def to_schedule(self, mechanism=None):
+        """A :class:`schedopt.schedule.Schedule` of the detected positions.
+
+        Parameters
+        ----------
+        mechanism : Mechanism, optional
+            Rotation limits (default :meth:`mechanism`, estimated from the turns).
+        """
+        mechanism = self.mechanism() if mechanism is None else mechanism
+        return Schedule.from_angles(self.angles, self.dwells, mechanism, self.axes)
+
+    def to_dict(self):
+        """Engineering units; ``positions`` and ``mechanism`` as
+        :meth:`schedopt.schedule.Schedule.from_dict` reads them."""
+        m = self.mechanism()
+        return {
+            "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell}
+                          for p in self.positions],
+            "transitions": [t.to_dict() for t in self.transitions],
+            "dwell_spans": [{"start_s": p.start, "end_s": p.end} for p in self.positions],
+            "ignored": [t.to_dict() for t in self.ignored],
+            "lead_in_s": self.lead_in,
+            "first_static_s": self.first_static,
+            "mechanism": {"axes": list(m.axes), "ideal": False, "max_rate_dps": m.max_rate / units.DPS,
+                          "max_accel_dps2": m.max_accel / units.DPS2},
+            "gyro_noise_dps": (self.gyro_noise / units.DPS).tolist(),
+            "threshold_dps": self.threshold / units.DPS,
+        }
+
+
+def _runs(mask):
+    """``(first, stop)`` index pairs of the True runs of a boolean array."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _label(u):
+    i = int(np.argmax(np.abs(u)))
+    return ("+" if u[i] >= 0 else "-") + "xyz"[i]
+
+
+def _static_mean(rate, first, stop, settle):
+    """Mean rate over a static span without ``settle`` samples at each end (when long enough)."""
+    n = stop - first
+    cut = min(settle, max(0, (n - 1) // 4))
+    return rate[first + cut:stop - cut].mean(axis=0) if n > 0 else np.zeros(3)
+
+
+def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * units.DPS,
+                    gyro_bias_tolerance=5.0 * units.DPH, edge_fraction=0.05, min_dwell_s=1.0,
+                    min_angle=1.0 * units.DEG, axis_tolerance=10.0 * units.DEG, settle_s=2.0):
+    """Find the static dwells and the turns of a recording (see the module docstring).
+
+    Parameters
+    ----------
+    recording : Recording
+    lead_in_s : float, optional
+        Static time at position 1 reserved for the coarse alignment [s] (the problem's
+        ``alignment.coarse_s``); subtracted from position 1's dwell. Default: none.
+    smooth_s : float
+        Moving-average window of the rates [s].
+    min_rate : float
+        Smallest rate that counts as motion [rad/s] (default 0.1 deg/s).
+    gyro_bias_tolerance : float
+        Gyro bias allowed on top of the Earth rate on a static base [rad/s] (default 5 deg/h).
+    edge_fraction : float
+        Turn edges lie where the rate about the axis drops below this fraction of the peak [-].
+    min_dwell_s : float
+        Shorter static stretches between motions belong to one turn [s].
+    min_angle : float
+        Smaller net turns are ignored (not position changes) [rad] (default 1 deg).
+    axis_tolerance : float
+        Largest angle between a turn axis and the gimbal axis it is attributed to [rad]
+        (default 10 deg).
+    settle_s : float
+        Samples this close to a turn are left out of the static rate estimates [s].
+
+    Returns
+    -------
+    DetectedSchedule
+
+    Raises
+    ------
+    RecordingError
+        A turn about no gimbal axis, or a first turn before the lead-in ends.
+    """
+    rec = recording
+    src = rec.source
+    n = len(rec)
+    dt = rec.sample_interval
+    step = rec.intervals()
+    rate = rec.dtheta / step[:, None]
+    win = max(1, int(round(smooth_s / dt)))
+    smooth = uniform_filter1d(rate, size=win, axis=0, mode="nearest") if win > 1 else rate
+    if n >= 3:
+        sigma = _MAD * np.median(np.abs(np.diff(rate, axis=0)), axis=0) / np.sqrt(2.0)
+    else:
+        sigma = np.zeros(3)
+    sigma_s = sigma / np.sqrt(win)
+    threshold = max(min_rate, earth.RATE + gyro_bias_tolerance + 7.0 * float(np.linalg.norm(sigma_s)))
+    moving = np.linalg.norm(smooth, axis=1) > threshold
+    firsts, stops = _runs(moving)
+    gap = max(1, int(round(min_dwell_s / dt)))
+    if firsts.size > 1:
+        keep = np.concatenate([[True], firsts[1:] - stops[:-1] >= gap])
+        firsts = firsts[keep]
+        stops = np.concatenate([stops[:-1][keep[1:]], stops[-1:]])
+    settle = max(1, int(round(settle_s / dt)))
+    low_noise = 4.0 * float(np.linalg.norm(sigma_s))
+
+    turns, ignored = [], []
+    bounds = list(zip(firsts.tolist(), stops.tolist()))
+    for k, (i0, i1) in enumerate(bounds):
+        prev_stop = max([0] + [t.stop for t in turns + ignored])
+        next_first = bounds[k + 1][0] if k + 1 < len(bounds) else n
+        means = [_static_mean(rate, a, b, settle) for a, b in ((prev_stop, i0), (i1, next_first)) if b > a]
+        w_static = np.mean(means, axis=0) if means else np.zeros(3)
+        s = rec.dtheta[i0:i1].sum(axis=0) - w_static * step[i0:i1].sum()
+        norm = float(np.linalg.norm(s))
+        u = s / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
+        q = (smooth - w_static) @ u
+        peak = float(q[i0:i1].max())
+        low = max(edge_fraction * peak, low_noise)
+        above = prev_stop + np.flatnonzero(q[prev_stop:next_first] > low)
+        if above.size:
+            i0, i1 = int(above[0]), int(above[-1]) + 1
+        # The angle sums over the turn plus settle margins of the dwells around it, so
+        # the soft start and stop below the edge threshold count too; the static rate
+        # removed over the margins is all they hold.
+        a0, a1 = max(prev_stop, i0 - settle), min(next_first, i1 + settle)
+        s = rec.dtheta[a0:a1].sum(axis=0) - w_static * step[a0:a1].sum()
+        norm = float(np.linalg.norm(s))
+        u = s / norm if norm > 0 else u
+        t0 = float(rec.times[i0] - step[i0])
+        t1 = float(rec.times[i1 - 1])
+        tr = DetectedTransition("", _label(u), u, t0, t1, norm, peak, i0, i1)
+        (ignored if norm < min_angle else turns).append(tr)
+
+    # Gimbal bookkeeping: which gimbal's axis lies along each turn axis.
+    gimbal = np.zeros(3)
+    unit = np.eye(3)
+    attributed = []
+    for k, tr in enumerate(turns):
+        axes_s = np.array([rate_bs_s_from_gimbal(gimbal, unit[i]) for i in range(3)])   # (3 gimbals, 3)
+        cos = axes_s @ tr.axis_vector
+        i = int(np.argmax(np.abs(cos)))
+        off = float(np.arccos(min(1.0, abs(float(cos[i])))))
+        if off > axis_tolerance:
+            raise RecordingError(src, f"turn {k + 1}", f"the turn from t = {tr.start:.6g} s to {tr.end:.6g} s is "
+                                 f"about IMU axis {np.round(tr.axis_vector, 3).tolist()}, {off / units.DEG:.3g} deg from "
+                                 f"the nearest gimbal axis", f"one gimbal turning at a time (within "
+                                 f"{axis_tolerance / units.DEG:g} deg)")
+        delta = float(tr.angle * tr.axis_vector @ axes_s[i])
+        gimbal[i] += delta
+        attributed.append((GIMBAL_AXES[i], gimbal[i], DetectedTransition(
+            GIMBAL_AXES[i], tr.imu_axis, tr.axis_vector, tr.start, tr.end, delta, tr.peak_rate, tr.first, tr.stop)))
+
+    start_time = rec.start_time
+    first_axis = attributed[0][0] if attributed else "z"
+    edges = [(0, start_time)] + [(t.stop, t.end) for _, _, t in attributed]
+    ends = [(t.first, t.start) for _, _, t in attributed] + [(n, float(rec.times[-1]))]
+    positions = []
+    for k, ((a0, ta), (a1, tb)) in enumerate(zip(edges, ends)):
+        axis, angle = (first_axis, 0.0) if k == 0 else attributed[k - 1][:2]
+        positions.append([axis, float(angle), tb - ta, ta, tb, a0, a1])
+    first_static = positions[0][2]
+    if lead_in_s is not None:
+        if lead_in_s > first_static + 0.5 * dt:
+            raise RecordingError(src, "lead-in", f"the IMU is static for {first_static:.6g} s before its first turn, "
+                                 f"shorter than the lead-in of {lead_in_s:.6g} s", f"a lead-in <= {first_static:.6g} s")
+        positions[0][2] = max(0.0, first_static - lead_in_s)
+    return DetectedSchedule(
+        positions=tuple(DetectedPosition(*p) for p in positions),
+        transitions=tuple(t for _, _, t in attributed),
+        ignored=tuple(ignored),
+        first_static=float(first_static),
+        lead_in=None if lead_in_s is None else float(lead_in_s),
+        gyro_noise=sigma,
+        threshold=float(threshold),
+        source=src)
