@@ -7,6 +7,7 @@ files carry their metadata as JSON in a first comment line ``# schedopt-metadata
 
 import itertools
 import json
+import warnings
 
 import numpy as np
 
@@ -105,8 +106,11 @@ class CsvSource:
                 return
             self._line = line0 + len(lines) - 1
             try:
-                data = np.loadtxt(lines, delimiter=d.delimiter, comments=d.comment, usecols=self._cols,
-                                  ndmin=2, dtype=float, encoding=None)
+                with warnings.catch_warnings():
+                    # A block of blank or comment lines only is not worth a warning.
+                    warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+                    data = np.loadtxt(lines, delimiter=d.delimiter, comments=d.comment, usecols=self._cols,
+                                      ndmin=2, dtype=float, encoding=None)
             except ValueError:
                 self._locate(lines, line0)
                 raise
@@ -162,9 +166,8 @@ def write_csv(path, columns, description, metadata):
     """
     d = description
     n = columns["gyro"].shape[0]
-    placed = list(zip(d.gyro_columns, columns["gyro"].T)) + list(zip(d.accel_columns, columns["accel"].T))
-    if d.time_column is not None:
-        placed.append((d.time_column, columns["time"]))
+    placed = [(d.time_column, columns["time"])] if d.time_column is not None else []
+    placed += list(zip(d.gyro_columns, columns["gyro"].T)) + list(zip(d.accel_columns, columns["accel"].T))
     if d.gimbal_column is not None:
         placed.append((d.gimbal_column, columns["gimbal"]))
     if all(isinstance(c, str) for c, _ in placed):

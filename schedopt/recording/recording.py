@@ -236,7 +236,7 @@ def check_finite(values, source, names, start=0, times=None):
     if bad.any():
         i, j = np.argwhere(bad)[0]
         when = f" (t = {times[i]:.6g} s)" if times is not None and np.isfinite(times[i]) else ""
-        raise RecordingError(source, f"sample {start + i}", f"column {names[j]!r} is {values[i, j]!r}"
+        raise RecordingError(source, f"sample {start + i}", f"column {names[j]!r} is {float(values[i, j])!r}"
                              f"{when}", "a finite number", sample=start + int(i))
 
 
