@@ -5,7 +5,8 @@ On a static base an IMU senses only gravity and the Earth rate, so the static dw
 right:
 
 gravity
-    The mean specific force magnitude over each dwell must be the local normal gravity
+    First over the whole recording (the median of 1 s means, before any dwell is
+    detected), then over each dwell: the mean specific force magnitude must be the local normal gravity
     (WGS-84 at the site, or 9.780-9.833 m/s^2 without one) within ``gravity_tolerance``
     plus four standard deviations of the mean. A factor ``1/dt`` means rates read as
     increments, ``dt`` increments read as rates, 9.81 a unit of g taken for m/s^2, ...;
@@ -113,7 +114,7 @@ class CheckReport:
         """Raise :class:`RecordingError` for the first failed check."""
         for r in self.results:
             if not r.passed:
-                where = f"position {r.position}" if r.position else r.name
+                where = f"position {r.position}" if r.position else "whole recording"
                 raise RecordingError(self.source, f"check {r.name} ({where})", r.message)
 
     def to_dict(self):
@@ -143,7 +144,7 @@ def _diagnose(ratio, dt, sensor):
         f = {"1/dt": 1 / dt, "dt": dt}.get(name, f)
         if hints[name] and abs(ratio / f - 1) < 0.05:
             return hints[name]
-    return f"a sample interval of {dt * ratio:.6g} s instead of {dt:.6g} s would explain it (sample_interval_s?)"
+    return f"a sample interval of {dt * ratio:.4g} s instead of {dt:.6g} s would explain it (sample_interval_s?)"
 
 
 def _allan(x, m):
@@ -166,7 +167,7 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
     site : Site, optional
         Latitude and height of the test (default: the recording's own ``site``, if any).
     detected : DetectedSchedule, optional
-        Dwells to check (default: :func:`detect_schedule` with ``lead_in_s``).
+        Dwells to check (default: :func:`detect_schedule` of the recording).
     lead_in_s : float, optional
         Static time the coarse alignment needs at position 1 [s].
     gravity_tolerance : float
@@ -197,13 +198,48 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
     """
     rec = recording
     site = rec.site if site is None else site
-    det = detect_schedule(rec, lead_in_s=lead_in_s) if detected is None else detected
     dt = rec.sample_interval
     n = len(rec)
     settle = int(round(settle_s / dt))
-    results = []
     step = rec.intervals()
+    if site is not None:
+        g, g_tol = site.gravity, gravity_tolerance
+    else:
+        g, g_tol = 0.5 * sum(GRAVITY_RANGE), 0.5 * (GRAVITY_RANGE[1] - GRAVITY_RANGE[0]) + gravity_tolerance
 
+    # Whole-recording magnitudes first: gravity dominates the specific force even while
+    # the table turns, and an alignment recording is static most of the time, so the
+    # medians of 1 s means tell a unit or interval mistake before any dwell is found
+    # (detection on such data would be meaningless).
+    results = []
+    m = max(1, min(n, int(round(1.0 / dt))))
+    k = n // m
+    T_blk = step[:k * m].reshape(k, m).sum(axis=1)
+    f_blk = np.linalg.norm(rec.dvel[:k * m].reshape(k, m, 3).sum(axis=1), axis=1) / T_blk
+    w_blk = np.linalg.norm(rec.dtheta[:k * m].reshape(k, m, 3).sum(axis=1), axis=1) / T_blk
+    f_med, w_med = float(np.median(f_blk)), float(np.median(w_blk))
+    span = (rec.start_time, float(rec.times[-1]))
+    ok = abs(f_med - g) <= g_tol
+    msg = f"median specific force {f_med:.6g} m/s^2 over 1 s means, local gravity {g:.6g} m/s^2 (+- {g_tol:.3g})"
+    if not ok:
+        msg += f"; {f_med / g:.4g} times gravity: {_diagnose(f_med / g, dt, 'accel')}"
+    results.append(CheckResult("gravity", None, bool(ok), f_med, g, g_tol, msg, span))
+    if gyro_bias_tolerance is not None:
+        noise = float(np.median(np.abs(w_blk - w_med))) * 1.4826 * 4.0
+        tol = gyro_bias_tolerance + noise
+        ok = abs(w_med - earth.RATE) <= tol
+        msg = (f"median rate {w_med / units.DPH:.6g} deg/h over 1 s means, Earth rate {earth.RATE / units.DPH:.6g} "
+               f"deg/h (+- {tol / units.DPH:.3g})")
+        if not ok:
+            msg += f"; {w_med / earth.RATE:.4g} times the Earth rate: {_diagnose(w_med / earth.RATE, dt, 'gyro')}"
+        results.append(CheckResult("earth_rate", None, bool(ok), w_med, earth.RATE, tol, msg, span))
+    if not all(r.passed for r in results):
+        report = CheckReport(tuple(results), None, rec.source)
+        if raise_on_failure:
+            report.raise_if_failed()
+        return report
+
+    det = detect_schedule(rec) if detected is None else detected
     need = max(min_lead_in_s, lead_in_s or 0.0)
     ok = det.first_static >= need - 0.5 * dt
     results.append(CheckResult("lead_in", 1, bool(ok), det.first_static, need, 0.0,
@@ -227,10 +263,6 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
         sd_w = float(np.linalg.norm(w_samples.std(axis=0))) / np.sqrt(b - a)
 
         f = float(np.linalg.norm(f_mean))
-        if site is not None:
-            g, g_tol = site.gravity, gravity_tolerance
-        else:
-            g, g_tol = 0.5 * sum(GRAVITY_RANGE), 0.5 * (GRAVITY_RANGE[1] - GRAVITY_RANGE[0]) + gravity_tolerance
         tol = g_tol + 4.0 * sd_f
         ok = abs(f - g) <= tol
         msg = f"mean specific force {f:.6g} m/s^2, local gravity {g:.6g} m/s^2 (+- {tol:.3g})"

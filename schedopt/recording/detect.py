@@ -232,7 +232,7 @@ def _static_mean(rate, first, stop, settle):
 
 def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * units.DPS,
                     gyro_bias_tolerance=5.0 * units.DPH, edge_fraction=0.05, min_dwell_s=1.0,
-                    min_angle=1.0 * units.DEG, axis_tolerance=10.0 * units.DEG, settle_s=2.0):
+                    min_angle=1.0 * units.DEG, axis_tolerance=10.0 * units.DEG, settle_s=2.0, gimbals=GIMBAL_AXES):
     """Find the static dwells and the turns of a recording (see the module docstring).
 
     Parameters
@@ -258,6 +258,10 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
         (default 10 deg).
     settle_s : float
         Samples this close to a turn are left out of the static rate estimates [s].
+    gimbals : sequence of str
+        Gimbals a turn may be attributed to (default all, ``("z", "x", "y")``; give the
+        mechanism's ``axes``). When two gimbal axes coincide (gimbal lock) the outer one
+        in this order wins.
 
     Returns
     -------
@@ -326,8 +330,10 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
     attributed = []
     for k, tr in enumerate(turns):
         axes_s = np.array([rate_bs_s_from_gimbal(gimbal, unit[i]) for i in range(3)])   # (3 gimbals, 3)
-        cos = axes_s @ tr.axis_vector
-        i = int(np.argmax(np.abs(cos)))
+        cos = np.abs(axes_s @ tr.axis_vector)
+        allowed = [GIMBAL_AXES.index(a) for a in gimbals]
+        best = max(cos[allowed])
+        i = next(j for j in allowed if cos[j] >= best - 1e-9)
         off = float(np.arccos(min(1.0, abs(float(cos[i])))))
         if off > axis_tolerance:
             raise RecordingError(src, f"turn {k + 1}", f"the turn from t = {tr.start:.6g} s to {tr.end:.6g} s is "

@@ -247,6 +247,9 @@ def write(recording, path, description=None, compress=False):
     if d.time_column is None and np.any(np.abs(recording.intervals() / recording.sample_interval - 1) > 1e-9):
         raise ProblemError(str(path), "data.time_column", "the recording's samples are not regular; a file "
                            "without a time column cannot hold them", "a time column")
+    if d.time_column is None and abs(d.sample_interval / recording.sample_interval - 1) > 1e-9:
+        raise ProblemError(str(path), "data.sample_interval_s", f"{d.sample_interval:g} s but the recording's "
+                           f"samples are {recording.sample_interval:g} s", f"{recording.sample_interval:g}")
     columns = to_file_columns(recording, d)
     meta = dict(recording.metadata)
     if recording.gimbal is not None and d.gimbal_column is None:
