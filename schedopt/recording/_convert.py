@@ -52,7 +52,11 @@ class Converter:
             # The mean of the regular steps: a time column accumulated in floating point
             # has steps that scatter by rounding about the true interval.
             regular = steps[np.abs(steps / median - 1.0) <= self.d.time_tolerance]
-            return float(regular.mean())
+            dt = float(regular.mean()) if regular.size else np.nan
+            if not (np.isfinite(dt) and dt > 0):
+                raise RecordingError(self.source, "data.time_column", f"cannot tell the sample interval from "
+                                     f"time steps like {median!r} s", "finite, increasing times")
+            return dt
         if abs(median / self.dt - 1.0) > self.d.time_tolerance:
             raise RecordingError(self.source, "data.sample_interval_s",
                                  f"given as {self.dt:.6g} s but the time column advances by {median:.6g} s "

@@ -288,7 +288,7 @@ def check_steps(times, sample_interval, tolerance, source, start=0, previous=Non
     t = times if previous is None else np.concatenate([[previous], times])
     off = start if previous is None else start - 1
     rel = np.diff(t) / sample_interval - 1.0
-    bad = np.flatnonzero(np.abs(rel) > tolerance)
+    bad = np.flatnonzero(~(np.abs(rel) <= tolerance))
     if bad.size:
         i = int(bad[0]) + 1
         step = t[i] - t[i - 1]
