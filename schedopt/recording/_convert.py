@@ -33,7 +33,10 @@ class Converter:
         self.prev_raw_time = None   # last raw time [s] (before the stamp shift)
         self.prev_end = None        # end time of the last emitted or dropped sample [s]
         self.prev_rate = None       # last rate samples (trapezoid), file axes, SI
-        self.axes_t = np.ascontiguousarray(description.axes_matrix.T)
+        m = description.axes_matrix                   # v_s = m @ v_file, a signed permutation
+        self.perm = np.argmax(np.abs(m), axis=1)      # file axis feeding each schedopt axis
+        self.sign = m[np.arange(3), self.perm]
+        self.identity_axes = description.axes == "rfu"
 
     def _interval(self, t, n):
         """Sample interval: given, or the median step of the first block."""
@@ -108,8 +111,10 @@ class Converter:
         prev_end = self.prev_end
         self.prev_end = float(t[-1])
 
-        g = gyro * d.gyro_factor
-        a = accel * d.accel_factor
+        # Unit factors of 1 and schedopt's own axes are the common case of large files:
+        # skip those passes over the data rather than multiply by one.
+        g = gyro * d.gyro_factor if d.gyro_factor != 1.0 else gyro.copy() if d.kind == "rates" else gyro
+        a = accel * d.accel_factor if d.accel_factor != 1.0 else accel.copy() if d.kind == "rates" else accel
         if d.kind == "rates" and d.integration == "rectangle":
             step = np.diff(t, prepend=t[0] - dt if prev_end is None else prev_end)
             g *= step[:, None]
@@ -131,8 +136,12 @@ class Converter:
             a = 0.5 * (a[:-1] + a[1:]) * step
             if t.shape[0] == 0:
                 return None
-        dtheta = g @ self.axes_t
-        dvel = a @ self.axes_t
+        if self.identity_axes:
+            dtheta, dvel = g, a
+        else:
+            # The axes matrix is a signed permutation: a column gather and a sign are
+            # exact and much faster than a (n, 3) @ (3, 3) product.
+            dtheta, dvel = g[:, self.perm] * self.sign, a[:, self.perm] * self.sign
         if gimbal is not None:
             gimbal = gimbal * d.gimbal_factor
         chunk = Chunk(self.count, t, dtheta, dvel, gimbal, dt)

@@ -58,7 +58,7 @@ class _Member:
             return out.astype(float)
         buf = self._read(k * self.row_bytes)
         self._pos += k
-        return np.frombuffer(buf, self.dtype).reshape((k,) + self.shape[1:]).astype(float)
+        return np.frombuffer(buf, self.dtype).reshape((k,) + self.shape[1:]).astype(float, copy=False)
 
     def _read(self, nbytes):
         buf = self._f.read(nbytes)
@@ -208,8 +208,17 @@ def assemble(plan, got):
         cols = [got[name] if c is None else got[name][:, c] for name, c in entries]
         return cols
 
-    gyro = np.column_stack(pick(plan["gyro"]))
-    accel = np.column_stack(pick(plan["accel"]))
+    def triad(entries):
+        names = {name for name, _ in entries}
+        if len(names) == 1:
+            a = got[entries[0][0]]
+            cols = [c for _, c in entries]
+            # A whole (N, 3) array in x, y, z order needs no copy.
+            return a if cols == [0, 1, 2] and a.shape[1] == 3 else a[:, cols]
+        return np.column_stack(pick(entries))
+
+    gyro = triad(plan["gyro"])
+    accel = triad(plan["accel"])
     t = None if plan["time"] is None else pick(plan["time"])[0]
     g = None if plan["gimbal"] is None else pick(plan["gimbal"])[0]
     return t, gyro, accel, g
