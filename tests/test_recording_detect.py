@@ -116,3 +116,17 @@ def test_lead_in_longer_than_first_static():
     det = detect_schedule(rec)
     assert det.lead_in is None
     assert_allclose(det.dwells[0], det.first_static, rtol=0, atol=0)
+
+
+def test_turntable_log_confirms_the_gyro_angles():
+    rec, sched, problem = synthetic(angles_deg=(0.0, 135.0, -90.0), dwells=(20.0, 20.0, 20.0), seed=9)
+    coarse = problem.alignment.coarse_time
+    logged = sched.gimbal(rec.times - coarse)[:, 0]
+    logged = logged + np.radians(17.0)          # a table whose zero is elsewhere: angles are relative
+    rec = Recording(rec.times, rec.dtheta, rec.dvel, rec.sample_interval, rec.source, rec.format, logged,
+                    dict(rec.metadata, gimbal_axis="z"))
+    det = detect_schedule(rec, lead_in_s=coarse)
+    assert_allclose([p.logged_angle for p in det.positions], sched.angles, rtol=0, atol=1e-9)
+    assert_allclose(det.angles, [p.logged_angle for p in det.positions], rtol=0, atol=0.01 * units.DEG)
+    spans = det.to_dict()["dwell_spans"]
+    assert_allclose([s["logged_angle_deg"] for s in spans], [0.0, 135.0, -90.0], rtol=0, atol=1e-7)

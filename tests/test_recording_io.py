@@ -351,3 +351,12 @@ def test_metadata_json_lossless(turned):
     from schedopt.recording.io import metadata_json
     m = json.loads(metadata_json(turned))
     assert_allclose(m["truth"]["gyro_bias"], turned.metadata["truth"]["gyro_bias"], rtol=0, atol=0)
+
+
+def test_read_reports_progress_when_asked(turned, tmp_path, capsys):
+    path = tmp_path / "p.h5"
+    write(turned, path)
+    read(path, progress=True)
+    assert "read p.h5:" in capsys.readouterr().err
+    read(path)
+    assert capsys.readouterr().err == ""

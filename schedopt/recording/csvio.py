@@ -147,6 +147,7 @@ class CsvSource:
         raise RecordingError(self.source, f"lines {line0}-{line0 + len(lines) - 1}", "cannot parse these lines")
 
     def close(self):
+        """Release the file."""
         self._f.close()
 
 

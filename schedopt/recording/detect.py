@@ -105,6 +105,9 @@ class DetectedPosition:
         Static time span [s] (position 1 from the start of the recording).
     first, stop : int
         Sample index range of the static span.
+    logged_angle : float or None
+        The turntable log's angle over the dwell (median) relative to position 1 [rad],
+        when the recording has a log: an independent check of ``angle``.
     """
 
     axis: str
@@ -114,6 +117,7 @@ class DetectedPosition:
     end: float
     first: int
     stop: int
+    logged_angle: float = None
 
 
 @dataclass(frozen=True)
@@ -201,7 +205,9 @@ class DetectedSchedule:
             "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell}
                           for p in self.positions],
             "transitions": [t.to_dict() for t in self.transitions],
-            "dwell_spans": [{"start_s": p.start, "end_s": p.end} for p in self.positions],
+            "dwell_spans": [dict({"start_s": p.start, "end_s": p.end},
+                                 **({} if p.logged_angle is None else {"logged_angle_deg": p.logged_angle / units.DEG}))
+                            for p in self.positions],
             "ignored": [t.to_dict() for t in self.ignored],
             "lead_in_s": self.lead_in,
             "first_static_s": self.first_static,
@@ -353,6 +359,10 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
     for k, ((a0, ta), (a1, tb)) in enumerate(zip(edges, ends)):
         axis, angle = (first_axis, 0.0) if k == 0 else attributed[k - 1][:2]
         positions.append([axis, float(angle), tb - ta, ta, tb, a0, a1])
+    if rec.gimbal is not None:
+        logged = [float(np.median(rec.gimbal[a0:a1])) if a1 > a0 else np.nan for *_, a0, a1 in positions]
+        for p, g in zip(positions, logged):
+            p.append(g - logged[0])
     first_static = positions[0][2]
     if lead_in_s is not None:
         if lead_in_s > first_static + 0.5 * dt:

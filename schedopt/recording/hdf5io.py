@@ -83,6 +83,7 @@ class Hdf5Source:
             yield assemble(self._plan, got)
 
     def close(self):
+        """Release the file."""
         self._h.close()
 
 

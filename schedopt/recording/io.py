@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _interrupt
 from .._io import _umask, jsonable
+from .._progress import Progress
 from ..problem import ProblemError
 from ._convert import Converter, to_file_columns
 from .csvio import CsvSource, write_csv
@@ -124,6 +126,7 @@ def iter_chunks(path, description=None, chunk_samples=CHUNK, source=None):
         with _guard(source, d.format):
             blocks = src.blocks(int(chunk_samples))
             for raw in blocks:
+                _interrupt.check()
                 chunk = conv.convert(*raw)
                 if chunk is not None:
                     yield chunk
@@ -134,7 +137,7 @@ def iter_chunks(path, description=None, chunk_samples=CHUNK, source=None):
             src.close()
 
 
-def read(path, description=None, source=None):
+def read(path, description=None, source=None, progress=False):
     """Read a recorded IMU file into one :class:`Recording` (SI, schedopt IMU frame).
 
     Parameters
@@ -145,6 +148,9 @@ def read(path, description=None, source=None):
         Its layout (default: from the extension; ``.mat`` files use the PSINS preset).
     source : str, optional
         Name in errors (default ``str(path)``).
+    progress : bool or None
+        Progress on stderr (:class:`schedopt._progress.Progress`: None automatic,
+        True always, False never).
 
     Returns
     -------
@@ -167,11 +173,13 @@ def read(path, description=None, source=None):
         if n is not None:
             times, dth, dv = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
             gim = np.empty(n) if d.gimbal_column is not None else None
-        with _guard(source, d.format):
+        with _guard(source, d.format), Progress(n, f"read {Path(source).name}", progress, "sample") as bar:
             for raw in src.blocks(CHUNK):
+                _interrupt.check()
                 c = conv.convert(*raw)
                 if c is None:
                     continue
+                bar.update(len(c))
                 if n is None:
                     parts.append(c)
                     continue

@@ -127,6 +127,7 @@ class NpzSource:
             yield assemble(plan, got)
 
     def close(self):
+        """Release the file."""
         for m in self._members.values():
             m.close()
         self._zf.close()

@@ -237,6 +237,7 @@ class MatSource:
             yield t, blk[:, list(d.gyro_columns)], blk[:, list(d.accel_columns)], g
 
     def close(self):
+        """Release the file."""
         if self._h5 is not None:
             self._h5.close()
         self._table = None

@@ -55,6 +55,8 @@ class Chunk:
         Turntable angle at ``times`` [rad], when the file logs it.
     sample_interval : float
         Nominal sample interval [s].
+
+    The arrays may be read-only views of the block just read; copy them to change them.
     """
 
     start: int
