@@ -6,7 +6,8 @@ resident memory of the read is measured alone (``ru_maxrss`` of the child less i
 size after the imports, from ``VmHWM``). Two readings per format: :func:`schedopt.recording.read`
 (the whole recording in memory) and :func:`schedopt.recording.iter_chunks` (chunks
 summed and dropped, as a filter consuming the data would). Budgets: 3 s and 1 GB per
-read. The machine's load average is printed beside, since the machine may be shared.
+read. Then the schedule detection and the physical checks of the same recording are
+timed. The machine's load average is printed beside, since the machine may be shared.
 
 Run: ``python benchmarks/bench_recording.py [--minutes 60] [--rate 1000] [--formats csv,npz,hdf5,psins-mat]``.
 """
@@ -109,6 +110,17 @@ def main(argv=None):
                 print(f"    {mode:11s}: {r['wall']:6.2f} s wall ({r['cpu']:6.2f} s CPU), peak +{r['peak_mb']:6.0f} MB  "
                       f"[budget {BUDGET_S:g} s, {BUDGET_MB:.0f} MB: {ok}]  load {os.getloadavg()[0]:.2f}")
             path.unlink()
+    from schedopt import units
+    from schedopt.recording import check_recording, detect_schedule
+    c0, t0 = time.process_time(), time.perf_counter()
+    det = detect_schedule(rec)
+    t_det, c_det = time.perf_counter() - t0, time.process_time() - c0
+    c0, t0 = time.process_time(), time.perf_counter()
+    report = check_recording(rec, detected=det, raise_on_failure=False)
+    t_chk, c_chk = time.perf_counter() - t0, time.process_time() - c0
+    print(f"detect_schedule: {t_det:6.2f} s wall ({c_det:6.2f} s CPU), {len(det.transitions)} turn(s) of "
+          f"{', '.join(f'{t.angle / units.DEG:.3f}' for t in det.transitions)} deg")
+    print(f"check_recording: {t_chk:6.2f} s wall ({c_chk:6.2f} s CPU), {'passed' if report.passed else 'FAILED'}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 from schedopt import units
 from schedopt.recording import Recording, RecordingError, detect_schedule
 from schedopt.rotation import rot_x
+from schedopt.schedule import Schedule
 from test_recording_factories import synthetic
 
 
@@ -34,6 +35,8 @@ def test_two_position_trapezoid():
     rebuilt = det.to_schedule()
     assert_allclose(rebuilt.total, sched.total, rtol=0, atol=4 * tol)
     d = det.to_dict()
+    # The dictionary is a schedule file's content: Schedule.from_dict rebuilds the same schedule.
+    assert Schedule.from_dict(d, source="detected") == rebuilt
     assert [p["axis"] for p in d["positions"]] == ["z", "z"]
     assert_allclose([p["angle_deg"] for p in d["positions"]], [0.0, 180.0], rtol=0, atol=0.01)
     assert d["lead_in_s"] == problem.alignment.coarse_time
@@ -84,7 +87,8 @@ def test_spurious_turns_are_ignored():
 
 
 def test_noisy_mems_gyro_still_detected():
-    rec, sched, _ = synthetic(angles_deg=(0.0, 90.0), dwells=(30.0, 30.0), arw_dpsh=0.3, gyro_bias_dph=10.0,
+    # Long dwells: 4-sigma noise spikes far from the turn must not stretch it.
+    rec, sched, _ = synthetic(angles_deg=(0.0, 90.0), dwells=(300.0, 300.0), arw_dpsh=0.3, gyro_bias_dph=10.0,
                               vrw_ugpshz=100.0, max_rate_dps=10.0, seed=8)
     det = detect_schedule(rec, lead_in_s=60.0, gyro_bias_tolerance=50 * units.DPH)
     # ARW 0.3 deg/sqrt(h) over ~10 s of turn and margins: a few thousandths of a degree.

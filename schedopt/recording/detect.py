@@ -198,11 +198,12 @@ class DetectedSchedule:
         return Schedule.from_angles(self.angles, self.dwells, mechanism, self.axes)
 
     def to_dict(self):
-        """Engineering units; ``positions`` and ``mechanism`` as
-        :meth:`schedopt.schedule.Schedule.from_dict` reads them."""
+        """Engineering units (with exact SI copies); ``positions`` and ``mechanism`` as
+        :meth:`schedopt.schedule.Schedule.from_dict` reads them, so the dictionary is a
+        schedule file's content."""
         m = self.mechanism()
         return {
-            "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell}
+            "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell, "angle_rad": p.angle}
                           for p in self.positions],
             "transitions": [t.to_dict() for t in self.transitions],
             "dwell_spans": [dict({"start_s": p.start, "end_s": p.end},
@@ -212,7 +213,8 @@ class DetectedSchedule:
             "lead_in_s": self.lead_in,
             "first_static_s": self.first_static,
             "mechanism": {"axes": list(m.axes), "ideal": False, "max_rate_dps": m.max_rate / units.DPS,
-                          "max_accel_dps2": m.max_accel / units.DPS2},
+                          "max_accel_dps2": m.max_accel / units.DPS2, "max_rate_rad_s": m.max_rate,
+                          "max_accel_rad_s2": m.max_accel},
             "gyro_noise_dps": (self.gyro_noise / units.DPS).tolist(),
             "threshold_dps": self.threshold / units.DPS,
         }
@@ -278,6 +280,9 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
     RecordingError
         A turn about no gimbal axis, or a first turn before the lead-in ends.
     """
+    unknown = [g for g in gimbals if g not in GIMBAL_AXES]
+    if unknown or not gimbals:
+        raise ValueError(f"gimbals must be taken from {GIMBAL_AXES}, got {tuple(gimbals)}")
     rec = recording
     src = rec.source
     n = len(rec)
@@ -312,12 +317,19 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
         s = rec.dtheta[i0:i1].sum(axis=0) - w_static * step[i0:i1].sum()
         norm = float(np.linalg.norm(s))
         u = s / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
-        q = (smooth - w_static) @ u
-        peak = float(q[i0:i1].max())
+        # Rate about the turn axis over the turn and the dwells around it (index offset prev_stop).
+        q = (smooth[prev_stop:next_first] - w_static) @ u
+        r0, r1 = i0 - prev_stop, i1 - prev_stop
+        peak = float(q[r0:r1].max())
         low = max(edge_fraction * peak, low_noise)
-        above = prev_stop + np.flatnonzero(q[prev_stop:next_first] > low)
-        if above.size:
-            i0, i1 = int(above[0]), int(above[-1]) + 1
+        # Walk out from the first and last samples above the edge level to where the rate
+        # drops below it; noise spikes further out in the dwells stay outside.
+        hi = r0 + np.flatnonzero(q[r0:r1] > low)
+        if hi.size:
+            below = np.flatnonzero(q[:hi[0]] <= low)
+            i0 = prev_stop + (int(below[-1]) + 1 if below.size else 0)
+            below = np.flatnonzero(q[hi[-1]:] <= low)
+            i1 = prev_stop + int(hi[-1]) + (int(below[0]) if below.size else q.shape[0] - int(hi[-1]))
         # The angle sums over the turn plus settle margins of the dwells around it, so
         # the soft start and stop below the edge threshold count too; the static rate
         # removed over the margins is all they hold.
@@ -343,8 +355,8 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
         off = float(np.arccos(min(1.0, abs(float(cos[i])))))
         if off > axis_tolerance:
             raise RecordingError(src, f"turn {k + 1}", f"the turn from t = {tr.start:.6g} s to {tr.end:.6g} s is "
-                                 f"about IMU axis {np.round(tr.axis_vector, 3).tolist()}, {off / units.DEG:.3g} deg from "
-                                 f"the nearest gimbal axis", f"one gimbal turning at a time (within "
+                                 f"about IMU axis {np.round(tr.axis_vector, 3).tolist()}, {off / units.DEG:.3g} deg "
+                                 f"from the nearest gimbal axis", f"one gimbal turning at a time (within "
                                  f"{axis_tolerance / units.DEG:g} deg)")
         delta = float(tr.angle * tr.axis_vector @ axes_s[i])
         gimbal[i] += delta
