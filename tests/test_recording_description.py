@@ -82,6 +82,9 @@ def test_axes_matrices(axes, vectors):
     ({"format": "csv", "delimiter": ";;"}, "data.delimiter", "bad delimiter"),
     ({"format": "csv", "time_tolerance": 0.9}, "data.time_tolerance", "bad value"),
     ({"format": "csv", "gyro_columns": [0, -1, 2]}, "data.gyro_columns", "expected 3 columns"),
+    ({"preset": "psins", "dataset": "none", "gyro_columns": ["a", "b", "c"], "accel_columns": ["d", "e", "f"],
+      "time_column": "t"}, "data.dataset", "columns of one matrix"),
+    ({"preset": "psins", "dataset": "none"}, "data.gyro_columns", "give the columns' array names"),
     ("not a table", "data", "must be a table"),
 ])
 def test_bad_mappings_name_the_key(mapping, key, text):

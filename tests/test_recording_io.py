@@ -360,3 +360,16 @@ def test_read_reports_progress_when_asked(turned, tmp_path, capsys):
     assert "read p.h5:" in capsys.readouterr().err
     read(path)
     assert capsys.readouterr().err == ""
+
+
+def test_whitespace_separated_text(tmp_path):
+    path = tmp_path / "log.txt"
+    rows = [f"  {(k + 1) * 0.01:.2f}\t 1e-7  2e-7\t3e-7  1e-5 2e-5   0.098" for k in range(10)]
+    path.write_text("% PSINS-style text export\nt gx gy gz ax ay az\n".replace("%", "#") + "\n".join(rows) + "\n")
+    d = description_from_dict({"format": "csv", "delimiter": " ", "time_column": "t",
+                               "gyro_columns": ["gx", "gy", "gz"], "accel_columns": ["ax", "ay", "az"]}, "t")
+    rec = read(path, d)
+    assert_allclose(rec.dtheta, np.tile([1e-7, 2e-7, 3e-7], (10, 1)), rtol=1e-15, atol=0)
+    assert_allclose(rec.times, (np.arange(10) + 1) * 0.01, rtol=1e-14, atol=0)
+    write(rec, tmp_path / "back.txt", d)
+    _same(rec, read(tmp_path / "back.txt", d))

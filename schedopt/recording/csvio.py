@@ -16,8 +16,13 @@ from .recording import RecordingError
 METADATA_TAG = "schedopt-metadata:"
 
 
+def _sep(delimiter):
+    """numpy's delimiter: a space means any run of white space."""
+    return None if delimiter == " " else delimiter
+
+
 def _split(line, delimiter):
-    return [f.strip().strip('"').strip("'").strip() for f in line.rstrip("\r\n").split(delimiter)]
+    return [f.strip().strip('"').strip("'").strip() for f in line.rstrip("\r\n").split(_sep(delimiter))]
 
 
 class CsvSource:
@@ -109,7 +114,7 @@ class CsvSource:
                 with warnings.catch_warnings():
                     # A block of blank or comment lines only is not worth a warning.
                     warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
-                    data = np.loadtxt(lines, delimiter=d.delimiter, comments=d.comment, usecols=self._cols,
+                    data = np.loadtxt(lines, delimiter=_sep(d.delimiter), comments=d.comment, usecols=self._cols,
                                       ndmin=2, dtype=float, encoding=None)
             except ValueError:
                 self._locate(lines, line0)

@@ -71,7 +71,8 @@ what is allowed.
     Optional turntable log: the column of the gimbal angle at each time stamp, its unit
     (``deg``, ``rad``) and the gimbal that turns (``z``, ``x``, ``y``).
 ``delimiter``, ``header``, ``comment``
-    CSV only: field separator (one character, default ``,``), whether the first
+    CSV only: field separator (one character, default ``,``; a space means any run of
+    spaces and tabs, as in whitespace-separated text files), whether the first
     non-comment line holds column names (default true), comment prefix (default ``#``).
 ``time_tolerance``
     Largest accepted deviation of a time step from the sample interval, as a fraction of
@@ -255,6 +256,8 @@ class Description:
                 _bad("dataset", "a CSV file has no datasets", "omit it")
             if not self.header and len(ints) != len(used):
                 _bad("header", "column names need a header line", "header = true, or column indices")
+        elif self.format == "psins-mat" and self.dataset is None:
+            _bad("dataset", "a MAT file's data are columns of one matrix", "the matrix's name, e.g. imu")
         elif ints and self.dataset is None:
             _bad("dataset", f"column indices {ints} need the 2-D table they index", "the table's name")
         if self.dataset is not None and (not isinstance(self.dataset, str) or not self.dataset):
