@@ -9,7 +9,10 @@ summed and dropped, as a filter consuming the data would). Budgets: 3 s and 1 GB
 read. Then the schedule detection and the physical checks of the same recording are
 timed. The machine's load average is printed beside, since the machine may be shared.
 
-Run: ``python benchmarks/bench_recording.py [--minutes 60] [--rate 1000] [--formats csv,npz,hdf5,psins-mat]``.
+``csv10`` is a CSV file with 10 significant digits (as IMU loggers write), ``csv`` the
+exact 17-digit file schedopt writes by default.
+
+Run: ``python benchmarks/bench_recording.py [--minutes 60] [--rate 1000] [--formats csv,csv10,npz,hdf5,psins-mat]``.
 """
 
 import argparse
@@ -26,7 +29,7 @@ import numpy as np
 
 BUDGET_S = 3.0
 BUDGET_MB = 1024.0
-EXT = {"csv": "csv", "npz": "npz", "hdf5": "h5", "psins-mat": "mat"}
+EXT = {"csv": "csv", "csv10": "csv", "npz": "npz", "hdf5": "h5", "psins-mat": "mat"}
 
 
 def _peak_mb():
@@ -97,7 +100,9 @@ def main(argv=None):
         for fmt in formats:
             path = Path(d) / f"bench.{EXT[fmt]}"
             t0 = time.perf_counter()
-            write(rec, path)
+            # csv10: the same CSV layout with 10 significant digits, as IMU loggers write;
+            # "csv" is schedopt's exact 17-digit dump, whose parsing costs 2.5 times more.
+            write(rec, path, digits=10 if fmt == "csv10" else 17)
             t_write = time.perf_counter() - t0
             size = path.stat().st_size / 2**20
             print(f"{fmt:10s} file {size:7.0f} MB, written in {t_write:6.1f} s")

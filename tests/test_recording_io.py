@@ -373,3 +373,17 @@ def test_whitespace_separated_text(tmp_path):
     assert_allclose(rec.times, (np.arange(10) + 1) * 0.01, rtol=1e-14, atol=0)
     write(rec, tmp_path / "back.txt", d)
     _same(rec, read(tmp_path / "back.txt", d))
+
+
+def test_csv_digits(turned, tmp_path):
+    write(turned, tmp_path / "short.csv", digits=10)
+    back = read(tmp_path / "short.csv")
+    _same(turned, back, rtol=6e-10)
+    assert (tmp_path / "short.csv").stat().st_size < 0.75 * _size_17(turned, tmp_path)
+    with pytest.raises(ValueError, match="digits"):
+        write(turned, tmp_path / "x.csv", digits=18)
+
+
+def _size_17(rec, tmp_path):
+    write(rec, tmp_path / "long.csv")
+    return (tmp_path / "long.csv").stat().st_size

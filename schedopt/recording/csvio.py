@@ -156,10 +156,10 @@ class CsvSource:
         self._f.close()
 
 
-def write_csv(path, columns, description, metadata):
+def write_csv(path, columns, description, metadata, digits=17):
     """Write file columns (see :func:`schedopt.recording._convert.to_file_columns`) as CSV.
 
-    Numbers are written with 17 significant digits, so they read back to the same doubles.
+    With 17 significant digits the numbers read back to the same doubles.
 
     Parameters
     ----------
@@ -169,6 +169,8 @@ def write_csv(path, columns, description, metadata):
     description : Description
     metadata : dict
         JSON-ready metadata for the first comment line.
+    digits : int
+        Significant digits of each number.
     """
     d = description
     n = columns["gyro"].shape[0]
@@ -192,7 +194,7 @@ def write_csv(path, columns, description, metadata):
             f.write(f"{d.comment} {METADATA_TAG} {json.dumps(metadata)}\n")
         if d.header:
             f.write(d.delimiter.join(names) + "\n")
-        row = d.delimiter.join(["%.17g"] * data.shape[1]) + "\n"
+        row = d.delimiter.join([f"%.{int(digits)}g"] * data.shape[1]) + "\n"
         # Formatting a whole block with one % keeps the per-number work in C.
         step = 65536
         for i in range(0, n, step):

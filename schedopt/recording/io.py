@@ -225,7 +225,7 @@ def _atomic(path):
         raise
 
 
-def write(recording, path, description=None, compress=False):
+def write(recording, path, description=None, compress=False, digits=17):
     """Write a recording in a description's layout (atomically: temporary file, rename).
 
     Reading the file back with the same description gives the same recording to
@@ -242,6 +242,10 @@ def write(recording, path, description=None, compress=False):
         Rates are written as interval means (``integration = "rectangle"``).
     compress : bool
         NPZ only: deflate the members.
+    digits : int
+        CSV only: significant digits of each number (17, the default, reads back to the
+        same doubles; 10, as IMU loggers write, gives files a third smaller that parse
+        about 2.5 times faster, exact to 5e-10 relative).
 
     Raises
     ------
@@ -250,6 +254,8 @@ def write(recording, path, description=None, compress=False):
         recording does not have).
     """
     d = _describe(path, description)
+    if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
+        raise ValueError(f"digits must be an integer from 1 to 17, got {digits!r}")
     if d.integration != "rectangle":
         raise ProblemError(str(path), "data.integration", "rates are written as interval means", "rectangle")
     if d.time_column is None and np.any(np.abs(recording.intervals() / recording.sample_interval - 1) > 1e-9):
@@ -265,7 +271,7 @@ def write(recording, path, description=None, compress=False):
     plain = jsonable(meta)
     with _atomic(path) as tmp:
         if d.format == "csv":
-            write_csv(tmp, columns, d, plain)
+            write_csv(tmp, columns, d, plain, digits)
         elif d.format == "npz":
             write_npz(tmp, columns, d, plain, compress)
         elif d.format == "hdf5":
