@@ -16,7 +16,9 @@ from schedopt.recording import Recording, RecordingError, iter_chunks, read, wri
 from test_recording_factories import synthetic
 
 EXT = {"csv": "csv", "npz": "npz", "hdf5": "h5", "psins-mat": "mat"}
-SETTINGS = settings(max_examples=400 if FULL else 40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Derandomised: the same examples every run (SCHEDOPT_FULL=1 runs ten times more).
+SETTINGS = settings(max_examples=400 if FULL else 40, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow])
 
 
 def _valid(rec):
