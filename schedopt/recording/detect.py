@@ -44,7 +44,7 @@ from .recording import RecordingError
 _MAD = 1.4826
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DetectedTransition:
     """One detected turn.
 
@@ -120,7 +120,7 @@ class DetectedPosition:
     logged_angle: float = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DetectedSchedule:
     """Schedule found in a recording (see :func:`detect_schedule`).
 

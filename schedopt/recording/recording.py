@@ -37,7 +37,7 @@ class RecordingError(ProblemError):
         self.sample = sample
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Chunk:
     """A block of consecutive samples (SI, schedopt IMU frame), as the chunk iterator yields it.
 
