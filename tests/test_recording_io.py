@@ -387,3 +387,25 @@ def test_csv_digits(turned, tmp_path):
 def _size_17(rec, tmp_path):
     write(rec, tmp_path / "long.csv")
     return (tmp_path / "long.csv").stat().st_size
+
+
+@pytest.mark.parametrize("fmt", ["npz", "hdf5"])
+def test_chunks_need_the_memory_of_one_chunk(tmp_path, fmt):
+    """NPZ and HDF5 files are read block by block: iterating holds a few blocks, not the file."""
+    import tracemalloc
+    n = 1_000_000
+    rng = np.random.default_rng(1)
+    rec = Recording((np.arange(n) + 1) * 1e-3, rng.normal(size=(n, 3)) * 1e-7, rng.normal(size=(n, 3)) * 1e-5, 1e-3)
+    path = tmp_path / f"big.{EXT[fmt]}"
+    write(rec, path)
+    whole = rec.times.nbytes + rec.dtheta.nbytes + rec.dvel.nbytes          # 56 MB
+    del rec
+    block = 16384
+    tracemalloc.start()
+    total = 0.0
+    for chunk in iter_chunks(path, chunk_samples=block):
+        total += float(chunk.dvel[:, 0].sum())
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    per_block = block * 7 * 8                                           # 0.9 MB; 2.4 MB measured
+    assert peak < 8 * per_block < whole / 3
