@@ -6,9 +6,9 @@ right:
 
 gravity
     First over the whole recording (the median of 1 s means, before any dwell is
-    detected), then over each dwell: the mean specific force magnitude must be the local normal gravity
-    (WGS-84 at the site, or 9.780-9.833 m/s^2 without one) within ``gravity_tolerance``
-    plus four standard deviations of the mean. A factor ``1/dt`` means rates read as
+    detected), then over each dwell: the mean specific force magnitude must be the
+    local normal gravity (WGS-84 at the site, or 9.780-9.833 m/s^2 without one) within
+    ``gravity_tolerance`` plus four standard deviations of the mean. A factor ``1/dt`` means rates read as
     increments, ``dt`` increments read as rates, 9.81 a unit of g taken for m/s^2, ...;
     the message names the likely mistake.
 earth_rate
