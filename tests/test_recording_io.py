@@ -409,3 +409,10 @@ def test_chunks_need_the_memory_of_one_chunk(tmp_path, fmt):
     tracemalloc.stop()
     per_block = block * 7 * 8                                           # 0.9 MB; 2.4 MB measured
     assert peak < 8 * per_block < whole / 3
+
+
+def test_unusable_site_metadata_is_a_recording_error():
+    r = Recording(np.arange(1, 4) * 0.1, np.zeros((3, 3)), np.zeros((3, 3)), 0.1, "f.npz", "npz", None,
+                  {"site": {"latitude": 2.0, "height": 0.0}})
+    with pytest.raises(RecordingError, match="f.npz: site: the file's site is not usable"):
+        r.site

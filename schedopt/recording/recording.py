@@ -13,7 +13,7 @@ import numpy as np
 
 from ..problem import ProblemError
 from ..rotation import mat_from_euler
-from ..spec import Site
+from ..spec import Site, SpecError
 
 #: Components named in error messages, by array.
 COMPONENTS = {"dtheta": ("dtheta_x", "dtheta_y", "dtheta_z"), "dvel": ("dvel_x", "dvel_y", "dvel_z")}
@@ -198,7 +198,11 @@ class Recording:
         s = self.metadata.get("site")
         if not s:
             return None
-        return Site(latitude=float(s["latitude"]), height=float(s.get("height", 0.0)))
+        try:
+            return Site(latitude=float(s["latitude"]), height=float(s.get("height", 0.0)))
+        except (SpecError, KeyError, TypeError, ValueError) as e:
+            raise RecordingError(self.source, "site", f"the file's site is not usable ({e})",
+                                 "latitude [rad] with |latitude| < 90 deg, height [m]") from None
 
     def true_mat_ns(self):
         """True IMU attitude ``C_s^n`` against time from the ``attitude`` metadata.
