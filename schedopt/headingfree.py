@@ -1,0 +1,338 @@
+"""Heading-free first stage of the alignment: converges from any heading error.
+
+The fine-alignment filter of :mod:`schedopt.errormodel` is linear in small attitude
+errors. A MEMS IMU whose gyro bias rivals the horizontal Earth rate leaves analytic
+coarse alignment with tens of degrees of heading error, and a filter linearised about
+that heading does not converge to what it predicts. This stage needs no heading at all.
+
+Model
+    On a static base the Earth rate and the specific force resolved in the body frame,
+    ``u = C_n^b w_ie^n`` [rad/s] and ``a = C_n^b f^n`` [m/s^2], are constant whatever
+    the heading. While the IMU dwells at gimbal orientation ``M = C_s^b`` the gyros and
+    accelerometers average, over an interval of ``h`` seconds,
+
+        y_g = sum(dtheta) / h = M^T u + eps + b_g + n_g,   E[n_g n_g^T] = ARW^2 / h
+        y_a = sum(dv) / h     = M^T a + nab + b_a + n_a,   E[n_a n_a^T] = VRW^2 / h
+
+    with the constant drift ``eps`` and bias ``nab`` (and, with ``filter.markov_states``,
+    the Gauss-Markov parts ``b_g``, ``b_a``). Everything is *linear* in the state
+    ``x = [u, a, eps, nab (, b_g, b_a)]``, so a Kalman filter over ``x`` is exact for any
+    heading, from a diffuse prior on ``u`` and ``a``. Intervals that contain a rotation
+    carry no measurement (the turn rate times the unmodelled scale factor would corrupt
+    them); the Gauss-Markov states propagate through them. Scale-factor and misalignment
+    errors are left to the second stage. The covariance depends only on the schedule, so
+    one covariance and one gain per interval serve every run.
+
+Attitude
+    ``C_b^n`` from ``a`` and ``u`` as analytic coarse alignment builds it from the mean
+    specific force and rate (:func:`schedopt.sim.coarse.analytic`): gravity fixes the
+    level, the horizontal Earth rate the heading, for any heading in (-180, 180] deg.
+
+Handover
+    At the first filter interval end of the fine alignment where the stage's heading
+    1-sigma is below :data:`HANDOVER_SIGMA`, the linear filter takes over with the
+    attitude, drift and bias estimates of this stage, zero velocity, and the prior
+    ``P_B = T P_A T^T``: ``T`` maps the stage's errors into the linear filter's
+    ``[phi, deps, dnab (, db_g, db_a)]`` through the Jacobian of the attitude with respect
+    to ``u`` and ``a`` (central differences at the nominal attitude); the velocity prior is
+    the problem's, the scale-factor and misalignment priors too. Every datum is used
+    once: this stage before the handover, the linear filter after it. If the heading
+    1-sigma never falls below the limit, the alignment ends in this stage and the linear
+    model cannot describe it (``converged`` is False).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import errormodel as em
+from . import kalman, units
+from .rotation import mat_from_rotvec, small_angle_from_mat
+from .schedule import mat_bs_from_gimbal
+
+#: Heading 1-sigma below which the linear filter takes over [rad].
+HANDOVER_SIGMA = 2.0 * units.DEG
+#: Prior 1-sigma of the body-frame Earth rate and specific force, in units of their
+#: magnitudes: diffuse, since nothing about the heading is known.
+PRIOR_SCALE = 1.0
+_DIFF = 1e-7
+
+
+def state_names(markov=False):
+    """Names of the stage's states."""
+    names = tuple(f"{q}_{a}" for q in ("u", "a", "eps", "nabla") for a in "xyz")
+    return names + (em.MARKOV_STATES if markov else ())
+
+
+def body_vectors(problem, mat_nb=None):
+    """True ``u = C_n^b w_ie^n`` [rad/s] and ``a = C_n^b f^n`` [m/s^2] of an attitude (default the problem's)."""
+    mat_nb = problem.attitude.mat_nb if mat_nb is None else np.asarray(mat_nb)
+    return mat_nb.T @ problem.site.rate_n, mat_nb.T @ (-problem.site.gravity_n)
+
+
+def attitude(problem, u, a):
+    """``C_b^n`` (..., 3, 3) from body-frame Earth rate ``u`` and specific force ``a`` (..., 3)."""
+    from .sim.coarse import analytic
+    return analytic(a, u, -problem.site.gravity_n, problem.site.rate_n)
+
+
+def attitude_jacobian(problem, mat_nb=None):
+    """``d phi / d [u, a]`` (3, 6) of :func:`attitude` at an attitude (default the problem's).
+
+    ``phi`` is the misalignment of the computed attitude in the package convention
+    (``C_n'b = (I - [phi x]) C_nb``); central differences with steps relative to the
+    vectors' magnitudes.
+    """
+    mat_nb = problem.attitude.mat_nb if mat_nb is None else np.asarray(mat_nb)
+    u0, a0 = body_vectors(problem, mat_nb)
+    x0 = np.concatenate([u0, a0])
+    scale = np.concatenate([np.full(3, np.linalg.norm(u0)), np.full(3, np.linalg.norm(a0))])
+    jac = np.zeros((3, 6))
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = _DIFF * scale[i]
+        up = small_angle_from_mat(mat_nb, attitude(problem, (x0 + d)[:3], (x0 + d)[3:]))
+        dn = small_angle_from_mat(mat_nb, attitude(problem, (x0 - d)[:3], (x0 - d)[3:]))
+        jac[:, i] = (up - dn) / (2.0 * d[i])
+    return jac
+
+
+@dataclass
+class Stage:
+    """The heading-free stage of one schedule: covariance, gains and the handover.
+
+    Attributes
+    ----------
+    states : tuple of str
+        :func:`state_names`.
+    h : ndarray (J, 6, m)
+        Measurement matrix of every interval (zero where ``measured`` is False).
+    measured : ndarray (J,) of bool
+        The interval lies within one dwell and carries a measurement.
+    phi, qd : ndarray (J, m, m)
+        Transition and process noise of every interval (identity and zero but for the
+        Gauss-Markov states).
+    r : ndarray (J, 6, 6)
+        Measurement covariance of every interval [SI^2].
+    covariances : ndarray (J + 1, m, m)
+        Prior, then the covariance after every interval [SI^2].
+    gains : ndarray (J, m, 6)
+        Gain of every interval (zero without measurement).
+    heading_sigma : ndarray (J + 1,)
+        Heading 1-sigma of the stage's attitude [rad] after every interval.
+    handover : int or None
+        Index of the interval after which the linear filter takes over (``-1``: before the
+        first interval), or None if the heading 1-sigma never falls below the limit.
+    jacobian : ndarray (3, 6)
+        :func:`attitude_jacobian` at the nominal attitude.
+    """
+
+    states: tuple
+    h: np.ndarray
+    measured: np.ndarray
+    phi: np.ndarray
+    qd: np.ndarray
+    r: np.ndarray
+    covariances: np.ndarray
+    gains: np.ndarray
+    heading_sigma: np.ndarray
+    handover: int | None
+    jacobian: np.ndarray
+
+    @property
+    def converged(self):
+        """True if the heading 1-sigma fell below :data:`HANDOVER_SIGMA`."""
+        return self.handover is not None
+
+    def attitude_covariance(self, p):
+        """Covariance of the stage's attitude misalignment ``phi`` (..., 3, 3) [rad^2]."""
+        j = self.jacobian
+        return j @ p[..., :6, :6] @ j.T
+
+    def linear_prior(self, problem, c):
+        """Prior ``P_B`` (n, n) of the linear filter's states ``c.states`` at the handover [SI^2].
+
+        Parameters
+        ----------
+        problem : Problem
+        c : ModelConstants
+            The linear filter's model.
+        """
+        if self.handover is None:
+            raise ValueError("the heading-free stage never reached the handover")
+        pa = self.covariances[self.handover + 1]
+        m = len(self.states)
+        # Linear errors are true minus estimated; phi depends on the estimated minus true u, a.
+        t = np.zeros((9 + (6 if c.markov else 0), m))
+        t[0:3, 0:6] = -self.jacobian
+        t[3:9, 6:12] = np.eye(6)
+        if c.markov:
+            t[9:15, 12:18] = np.eye(6)
+        pb = em.initial_covariance(problem, c)
+        idx = list(range(3, 12)) + ([c.n_states - 6 + i for i in range(6)] if c.markov else [])
+        sub = t @ pa @ t.T
+        pb[np.ix_(idx, idx)] = sub
+        rest = [i for i in range(c.n_states) if i not in idx]
+        pb[np.ix_(rest, idx)] = 0.0
+        pb[np.ix_(idx, rest)] = 0.0
+        return 0.5 * (pb + pb.T)
+
+
+def _prior(problem, markov):
+    g, a = problem.imu.gyro, problem.imu.accel
+    w = np.linalg.norm(problem.site.rate_n)
+    f = problem.site.gravity
+    if markov:
+        eps, nab = g.bias, a.bias
+    else:
+        eps, nab = np.sqrt(g.bias**2 + g.bias_instability**2), np.sqrt(a.bias**2 + a.bias_instability**2)
+    d = [np.full(3, PRIOR_SCALE * w), np.full(3, PRIOR_SCALE * f), eps, nab]
+    if markov:
+        d += [g.bias_instability, a.bias_instability]
+    return np.diag(np.concatenate(d) ** 2)
+
+
+def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
+    """The heading-free stage of a schedule on a grid of filter intervals.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    bounds : array_like (J + 1,) of int
+        Sample indices of the interval ends, counted from the start of the *coarse*
+        alignment (the coarse period is static at position 1 and is used too).
+    sample_rate : float
+        IMU rate [Hz].
+    coarse_samples : int
+        Samples of the coarse period; intervals ending before it lie at position 1, the
+        handover is searched only from its end on.
+
+    Returns
+    -------
+    Stage
+    """
+    markov = problem.alignment.markov_states
+    names = state_names(markov)
+    m = len(names)
+    bounds = np.asarray(bounds, dtype=int)
+    n_j = len(bounds) - 1
+    fs = float(sample_rate)
+    t0 = (bounds[:-1] - coarse_samples) / fs
+    t1 = (bounds[1:] - coarse_samples) / fs
+    lengths = t1 - t0
+    # An interval is static if one dwell (or the coarse period) holds it whole.
+    dwells = [(s, e, k) for kind, k, s, e in schedule.segments() if kind == "dwell" and e > s]
+    measured = np.zeros(n_j, dtype=bool)
+    position = np.zeros(n_j, dtype=int)
+    for j in range(n_j):
+        if t1[j] <= 1e-9:
+            measured[j], position[j] = True, 0
+            continue
+        for s, e, k in dwells:
+            if t0[j] >= s - 1e-9 and t1[j] <= e + 1e-9:
+                measured[j], position[j] = True, k
+                break
+    mats = mat_bs_from_gimbal(schedule.gimbal_angles)                      # (N, 3, 3) C_s^b
+    h = np.zeros((n_j, 6, m))
+    h[:, 0:3, 0:3] = np.swapaxes(mats[position], -1, -2)
+    h[:, 3:6, 3:6] = h[:, 0:3, 0:3]
+    h[:, 0:3, 6:9] = np.eye(3)
+    h[:, 3:6, 9:12] = np.eye(3)
+    if markov:
+        h[:, 0:3, 12:15] = np.eye(3)
+        h[:, 3:6, 15:18] = np.eye(3)
+    h[~measured] = 0.0
+    g, a = problem.imu.gyro, problem.imu.accel
+    r = np.zeros((n_j, 6, 6))
+    # A noise-free sensor would be infinitely informative; a floor far below any real
+    # sensor keeps the update defined.
+    r[:, 0:3, 0:3] = np.eye(3) * (max(g.noise, 1e-12) ** 2 / lengths)[:, None, None]
+    r[:, 3:6, 3:6] = np.eye(3) * (max(a.noise, 1e-12) ** 2 / lengths)[:, None, None]
+    phi = np.broadcast_to(np.eye(m), (n_j, m, m)).copy()
+    qd = np.zeros((n_j, m, m))
+    if markov:
+        tau = np.array([g.bias_instability_tau] * 3 + [a.bias_instability_tau] * 3)
+        sig = np.concatenate([g.bias_instability, a.bias_instability])
+        decay = np.exp(-lengths[:, None] / tau[None, :])
+        idx = np.arange(12, 18)
+        phi[:, idx, idx] = decay
+        qd[:, idx, idx] = sig**2 * (1.0 - decay**2)
+    p = _prior(problem, markov)
+    covs = np.empty((n_j + 1, m, m))
+    gains = np.zeros((n_j, m, 6))
+    covs[0] = p
+    for j in range(n_j):
+        p = kalman.propagate(p, phi[j], qd[j])
+        if measured[j]:
+            gains[j] = kalman.gain(p, h[j], r[j])
+            p = kalman.update(p, h[j], r[j])
+        covs[j + 1] = p
+    jac = attitude_jacobian(problem)
+    att = jac @ covs[:, :6, :6] @ jac.T
+    jh = em.euler_error_jacobian(problem.attitude.mat_nb)[2]
+    heading = np.sqrt(np.maximum(np.einsum("i,kij,j->k", jh, att, jh), 0.0))
+    handover = None
+    # Candidate handovers: the start of the fine alignment (before its first interval) and
+    # every interval end after it.
+    first = int(np.searchsorted(bounds, coarse_samples))
+    for j in range(first, n_j + 1):
+        if heading[j] <= HANDOVER_SIGMA:
+            handover = j - 1
+            break
+    return Stage(names, h, measured, phi, qd, r, covs, gains, heading, handover, jac)
+
+
+def estimate(stage, x, j, y):
+    """Advance the stage's estimates over interval ``j`` with its measured means.
+
+    Parameters
+    ----------
+    stage : Stage
+    x : ndarray (m, R)
+        Estimates of every run before the interval.
+    j : int
+        Interval index.
+    y : ndarray (6, R)
+        Mean angular rate [rad/s] and specific force [m/s^2] of every run over the interval
+        (ignored where the interval carries no measurement).
+
+    Returns
+    -------
+    ndarray (m, R)
+    """
+    x = stage.phi[j] @ x
+    if stage.measured[j]:
+        x = x + stage.gains[j] @ (y - stage.h[j] @ x)
+    return x
+
+
+def initial_estimate(problem):
+    """Prior mean of the stage's states (m, 1): nothing known of ``u`` and ``a``, biases zero."""
+    return np.zeros((len(state_names(problem.alignment.markov_states)), 1))
+
+
+def handover_state(problem, x):
+    """Attitude and sensor estimates at the handover from the stage's estimates.
+
+    Parameters
+    ----------
+    problem : Problem
+    x : ndarray (m, R)
+
+    Returns
+    -------
+    mat_nb : ndarray (R, 3, 3)
+        Estimated ``C_b^n`` of every run.
+    eps, nab : ndarray (3, R)
+        Constant drift [rad/s] and bias [m/s^2] estimates.
+    markov : ndarray (6, R) or None
+        Gauss-Markov estimates (gyro, accelerometer), when the stage has them.
+    """
+    mat = attitude(problem, x[0:3].T, x[3:6].T)
+    return mat, x[6:9], x[9:12], (x[12:18] if x.shape[0] > 12 else None)
+
+
+def rotate_estimate(mat_nb, phi):
+    """``C_b^n`` corrected by a misalignment estimate (package convention), batched."""
+    return mat_from_rotvec(np.asarray(phi)) @ mat_nb
