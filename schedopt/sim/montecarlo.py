@@ -12,15 +12,18 @@ runs may go to worker processes; a run's numbers depend only on the seed and its
 """
 
 import math
-import sys
+import signal
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import _interrupt
 from .. import errormodel as em
 from .. import units
+from .._progress import Progress
 from ..rotation import euler_from_mat, mat_from_rotvec, quat_from_mat, small_angle_from_mat
 from ..spec import SpecError
 from . import coarse, kalman, strapdown, truth
@@ -33,9 +36,16 @@ OPTIONS = {
     "measurement_noise": (True, False),
     "chunk_size": "an integer >= 1",
     "segment": "an integer >= 1",
+    "kernel": ("compiled", "numpy"),
 }
 _DEFAULTS = {"initial": "coarse", "filter_model": "nominal", "imu_errors": True,
-             "measurement_noise": True, "chunk_size": 1000, "segment": 100}
+             "measurement_noise": True, "chunk_size": 1000, "segment": 100, "kernel": "compiled"}
+
+#: State groups of the NEES breakdown (``nees["groups"]``): name and slice of the error
+#: state; ``extras`` holds the scale-factor and misalignment states of extended models.
+NEES_GROUPS = (("velocity", slice(0, 3)), ("attitude", slice(3, 6)), ("drift", slice(6, 9)),
+               ("bias", slice(9, 12)), ("extras", slice(12, None)))
+_NEES_KEYS = ("mean", "lower", "upper", "dof", "consistent")
 
 #: Statements printed with every result: what the simulation takes for granted.
 ASSUMPTIONS = (
@@ -101,8 +111,11 @@ class SimulationResult:
     nees : dict
         ``mean``, ``lower``, ``upper`` (95 % chi-square bounds of the mean), ``dof``,
         ``consistent`` and ``per_run`` (runs,) of the full error state at the end;
-        ``attitude``: the same for the three misalignment states; with ``record``,
-        ``per_time`` (K,) and ``attitude_per_time`` (K,) run means.
+        ``attitude``: the same for the three misalignment states; ``groups``: the same
+        for every group of :data:`NEES_GROUPS` that holds an estimated state (``velocity``,
+        ``attitude``, ``drift``, ``bias``, ``extras``), so an inconsistency can be traced
+        to its states; with ``record``, ``per_time`` (K,) and ``attitude_per_time`` (K,)
+        run means.
     wall_s : float
         Wall-clock time [s].
     history : dict or None
@@ -163,8 +176,9 @@ class SimulationResult:
             out[f"{a}_error_arcsec"] = {k: (None if v is None else v / units.ARCSEC) for k, v in s.items()}
         out["predicted_sigma_arcsec"] = {a: float(self.predicted_sigma[i] / units.ARCSEC)
                                          for i, a in enumerate(_ANGLES)}
-        nees = {k: self.nees[k] for k in ("mean", "lower", "upper", "dof", "consistent")}
-        nees["attitude"] = {k: self.nees["attitude"][k] for k in ("mean", "lower", "upper", "dof", "consistent")}
+        nees = {k: self.nees[k] for k in _NEES_KEYS}
+        nees["attitude"] = {k: self.nees["attitude"][k] for k in _NEES_KEYS}
+        nees["groups"] = {g: {k: v[k] for k in _NEES_KEYS} for g, v in self.nees.get("groups", {}).items()}
         out["nees"] = nees
         out["wall_s"] = self.wall_s
         out["options"] = dict(self.options)
@@ -182,6 +196,8 @@ class SimulationResult:
             out["per_run"] = {"errors_rad": self.errors.tolist(),
                               "nees": self.nees["per_run"].tolist(),
                               "nees_attitude": self.nees["attitude"]["per_run"].tolist(),
+                              "nees_groups": {g: v["per_run"].tolist()
+                                              for g, v in self.nees.get("groups", {}).items()},
                               "predicted_sigma_rad": self.predicted_sigma.tolist(),
                               "truth": {k: v.tolist() for k, v in self.truth.items()},
                               "estimates": {k: v.tolist() for k, v in self.estimates.items()}}
@@ -196,6 +212,9 @@ class SimulationResult:
         nees = dict(data["nees"])
         nees["per_run"] = np.array(pr["nees"])
         nees["attitude"] = dict(nees["attitude"], per_run=np.array(pr["nees_attitude"]))
+        per_group = pr.get("nees_groups", {})
+        nees["groups"] = {g: dict(v, per_run=np.array(per_group[g])) if g in per_group else dict(v)
+                          for g, v in nees.get("groups", {}).items()}
         return cls(runs=int(data["runs"]), seed=int(data["seed"]), errors=np.array(pr["errors_rad"]),
                    predicted_sigma=np.array(pr["predicted_sigma_rad"]), nees=nees,
                    wall_s=float(data["wall_s"]),
@@ -249,24 +268,31 @@ def _attitude_sigma(ctx, p):
 
 # -- one chunk of runs ------------------------------------------------------------------
 
-def _start(ctx, errs, src, runs):
+def _start(ctx, errs, src, runs, arrays=None):
     """Run the coarse period; return ``q_ns`` (4, R), velocity (3, R) and the last increments.
 
     ``initial="coarse"``: analytic coarse alignment at position 1 from the summed increments
     (running sums, see :mod:`schedopt.sim.strapdown`), velocity zero. ``"sampled"``: the
     true attitude and zero velocity perturbed by errors drawn from the filter's ``P0``.
+    ``arrays`` (:class:`schedopt.sim._compiled.ImuArrays`) selects the compiled kernels.
     """
     problem = ctx.problem
     tl = ctx.ideal.timeline
-    sum_th = np.zeros((3, runs))
-    sum_dv = np.zeros((3, runs))
-    done = 0
-    while done < tl.n_coarse:
-        n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
-        th, dv = src.next(n)
-        sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
-        sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
-        done += n
+    if arrays is not None:
+        from . import _compiled
+        sum_th, sum_dv, last_th, last_dv = _compiled.imu_sums(arrays, tl.n_coarse, _interrupt.check)
+    else:
+        sum_th = np.zeros((3, runs))
+        sum_dv = np.zeros((3, runs))
+        done = 0
+        while done < tl.n_coarse:
+            n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
+            th, dv = src.next(n)
+            sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
+            sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
+            done += n
+            _interrupt.check()
+        last_th, last_dv = th[:, -1].copy(), dv[:, -1].copy()
     if ctx.opts["initial"] == "coarse":
         c_ns = coarse.align(problem, sum_th.T, sum_dv.T, tl.coarse_time)
         v = np.zeros((3, runs))
@@ -275,7 +301,19 @@ def _start(ctx, errs, src, runs):
         phi0 = sd[3:6, None] * errs.initial_phi
         c_ns = mat_from_rotvec(-phi0.T) @ ctx.ideal.mat_ns_fine[0]
         v = sd[0:3, None] * errs.initial_velocity
-    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, th[:, -1].copy(), dv[:, -1].copy()
+    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, last_th, last_dv
+
+
+def _group_nees(e, p):
+    """``{group: (nees (R,), dof)}`` of the groups of :data:`NEES_GROUPS` with an estimated state."""
+    d = np.diagonal(p, axis1=-2, axis2=-1)
+    d = d if d.ndim == 1 else d.max(0)
+    out = {}
+    for name, sl in NEES_GROUPS:
+        if not np.any(d[sl] > 0.0):
+            continue                      # no state of the group is estimated (or the model has none)
+        out[name] = kalman.nees(e[sl], p[..., sl, sl])
+    return out
 
 
 _OFF_ROW, _OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
@@ -304,13 +342,17 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     errs = truth.draw_errors(problem, [s[0] for s in streams], enabled)
     src = truth.ImuSource(problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
                           enabled)
+    arrays = None
+    if opts["kernel"] == "compiled":
+        from . import _compiled
+        arrays = _compiled.ImuArrays(src, ctx.ideal)
     plan = ctx.plan
     n_int = plan.n_intervals
     sigma_v = problem.alignment.velocity_noise if opts["measurement_noise"] else 0.0
     meas = np.stack([s[3].standard_normal((n_int, 3)) for s in streams], -1)
     meas = np.transpose(meas, (1, 0, 2)) * sigma_v                            # (3, J, R)
 
-    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs)
+    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs, arrays)
     ext = ctx.n_states > 12
     mis = ctx.n_states > 18
     eps_hat = np.zeros((3, runs))
@@ -358,22 +400,33 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             # The output is (I + dK + dM) x + b: undo the estimated sensor matrix exactly.
             gyro_inv = _sensor_inverse(kg_hat, mg_hat)
             accel_inv = _sensor_inverse(ka_hat, ma_hat)
-        k = k0
-        while k < k1:
-            n = min(seg, k1 - k)
-            th, dv = src.next(n)
-            thc = th - eps_hat[:, None, :] * dt
-            dvc = dv - nab_hat[:, None, :] * dt
+        if arrays is not None:
             if mis:
-                thc = _unapply(gyro_inv, thc)
-                dvc = _unapply(accel_inv, dvc)
+                comp = _compiled.Compensation(eps_hat, nab_hat, gyro_inverse=gyro_inv, accel_inverse=accel_inv)
             elif ext:
-                thc = thc / (1.0 + kg_hat[:, None, :])
-                dvc = dvc / (1.0 + ka_hat[:, None, :])
-            frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
-            q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
-            prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
-            k += n
+                comp = _compiled.Compensation(eps_hat, nab_hat, kg_hat, ka_hat)
+            else:
+                comp = _compiled.Compensation(eps_hat, nab_hat)
+            frames = strapdown.interval_frames(k1 - k0, seg, dt, rate_n, grav_n)
+            # q, v and the last increments are advanced in place.
+            _compiled.navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, _interrupt.check)
+        else:
+            k = k0
+            while k < k1:
+                n = min(seg, k1 - k)
+                th, dv = src.next(n)
+                thc = th - eps_hat[:, None, :] * dt
+                dvc = dv - nab_hat[:, None, :] * dt
+                if mis:
+                    thc = _unapply(gyro_inv, thc)
+                    dvc = _unapply(accel_inv, dvc)
+                elif ext:
+                    thc = thc / (1.0 + kg_hat[:, None, :])
+                    dvc = dvc / (1.0 + ka_hat[:, None, :])
+                frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
+                q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
+                prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
+                k += n
         if plan.update[j]:
             z = v + meas[:, j]
             if filt.per_run:
@@ -394,6 +447,7 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             observe(j, k1)
         if tick is not None:
             tick(1)
+        _interrupt.check()
 
     j_last = n_int - 1
     k_end = plan.bounds[-1]
@@ -401,9 +455,12 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     p_end = filt.covariance(j_last)
     nees_all, _ = kalman.nees(e, p_end)
     nees_att, _ = kalman.nees(e[3:6], p_end[..., 3:6, 3:6])
+    groups = _group_nees(e, p_end)
     out = {
         "errors": _euler_errors(ctx, q, k_end),
         "nees": nees_all, "nees_attitude": nees_att,
+        "nees_groups": {g: vals for g, (vals, _) in groups.items()},
+        "nees_group_dof": {g: dof for g, (_, dof) in groups.items()},
         "truth": {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
                   "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T,
                   "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T},
@@ -427,6 +484,57 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
 def _worker(args):
     ctx, first, last, record = args
     return _run_chunk(ctx, first, last, record)
+
+
+def _worker_init():
+    # Ctrl-C reaches the whole process group: the parent alone handles it and ends the
+    # workers. A forked worker inherits the parent's SIGTERM handler, which would turn
+    # the parent's terminate() into an exception the pool reports instead of an exit.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _pool_context():
+    """Start method of the worker processes.
+
+    ``fork`` where it is safe (no other thread in this process): the workers then start
+    at once with the imports and the compiled kernels of this process. Otherwise the
+    fork server (or spawn), which costs a fresh import per worker.
+    """
+    import multiprocessing
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def _abort(pool):
+    """End the workers now: their chunks are lost anyway, and waiting would take as long
+    as the chunks."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_pool(ctx, chunks, record, workers, bar):
+    mp_context = _pool_context()
+    if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
+        from . import _compiled
+        _compiled.warm()              # forked workers inherit the compiled kernels
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
+                               initializer=_worker_init)
+    parts = [None] * len(chunks)
+    try:
+        futures = {pool.submit(_worker, (ctx, a, b, record)): i for i, (a, b) in enumerate(chunks)}
+        for fut in as_completed(futures):
+            parts[futures[fut]] = fut.result()
+            bar.update(1)
+            _interrupt.check()
+    except BaseException:
+        _abort(pool)
+        raise
+    pool.shutdown(wait=True)
+    return parts
 
 
 # -- public entry -----------------------------------------------------------------------
@@ -453,7 +561,7 @@ def _options(options):
     return opts
 
 
-def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, workers=1, **options):
+def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, workers=1, **options):
     """Monte Carlo simulation of the alignment with a schedule.
 
     Parameters
@@ -469,8 +577,10 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
         Seed; run ``i`` uses ``SeedSequence(seed, spawn_key=(i, ...))``.
     record : bool
         Keep time histories (errors, predicted sigma, NEES at every measurement).
-    progress : bool
-        Show a progress bar on stderr.
+    progress : bool or None
+        Progress on stderr through :class:`schedopt._progress.Progress`: None
+        (automatic: a bar on a terminal, a plain line every few seconds otherwise, nothing
+        for short work), True (always), False (never).
     workers : int
         Worker processes (chunks of runs); the numbers do not depend on it.
     **options
@@ -480,7 +590,10 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
         ``filter_model``: ``"nominal"`` (default, one covariance and gain for all runs)
         or ``"per_run"``; ``imu_errors`` (default True; False gives error-free IMU
         data); ``measurement_noise`` (default True); ``chunk_size`` (runs per chunk,
-        default 1000); ``segment`` (samples per vectorised step, default 100).
+        default 1000); ``segment`` (samples per mechanisation segment, default 100);
+        ``kernel``: ``"compiled"`` (default, the numba kernels of
+        :mod:`schedopt.sim._compiled`) or ``"numpy"`` (the NumPy reference; the same
+        numbers to rounding, several times slower).
 
     Returns
     -------
@@ -490,6 +603,14 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
     ------
     SpecError
         Unknown option or bad value.
+    schedopt._interrupt.Interrupted
+        On SIGINT/SIGTERM inside :func:`schedopt._interrupt.handling` (a plain
+        KeyboardInterrupt otherwise); worker processes are ended at once.
+
+    Notes
+    -----
+    The first simulation in a fresh environment compiles the kernels (see
+    :data:`schedopt.sim._compiled.COMPILE_NOTE`); :func:`estimate` predicts the cost.
     """
     t_start = time.perf_counter()
     runs = _check_int("simulate.runs", runs, 1)
@@ -500,28 +621,18 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
     size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
     chunks = [(a, min(runs, a + size)) for a in range(0, runs, size)]
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        per = ctx.plan.n_intervals if workers == 1 else 1
-        bar = tqdm(total=len(chunks) * per, file=sys.stderr, desc="simulate",
-                   unit="interval" if workers == 1 else "chunk", leave=False)
+    parallel = workers > 1 and len(chunks) > 1
+    per = 1 if parallel else ctx.plan.n_intervals
+    bar = Progress(len(chunks) * per, "simulate", enabled=progress, unit="chunk" if parallel else "interval")
     try:
-        if workers == 1 or len(chunks) == 1:
-            tick = bar.update if bar is not None and workers == 1 else None
-            parts = [_run_chunk(ctx, a, b, record, tick) for a, b in chunks]
-            if bar is not None and workers != 1:
-                bar.update(len(chunks))
+        if parallel:
+            parts = _run_pool(ctx, chunks, record, workers, bar)
         else:
             parts = []
-            with ProcessPoolExecutor(max_workers=min(workers, len(chunks))) as pool:
-                for part in pool.map(_worker, [(ctx, a, b, record) for a, b in chunks]):
-                    parts.append(part)
-                    if bar is not None:
-                        bar.update(1)
+            for a, b in chunks:
+                parts.append(_run_chunk(ctx, a, b, record, bar.update))
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     return _assemble(ctx, parts, runs, seed, record, time.perf_counter() - t_start)
 
 
@@ -552,6 +663,9 @@ def _assemble(ctx, parts, runs, seed, record, wall):
         dof_att = 3
     nees = _nees_summary(_cat(parts, "nees"), dof_all, runs)
     nees["attitude"] = _nees_summary(_cat(parts, "nees_attitude"), dof_att, runs)
+    nees["groups"] = {g: _nees_summary(np.concatenate([p["nees_groups"][g] for p in parts]),
+                                       parts[0]["nees_group_dof"][g], runs)
+                      for g in parts[0]["nees_groups"]}
     history = None
     if record:
         he = _cat(parts, "hist_err")

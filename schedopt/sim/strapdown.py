@@ -143,6 +143,70 @@ def segment_frame(b, dt, rate_n, gravity_n):
                          tuple(float(x) for x in gravity_n))
 
 
+@dataclass(frozen=True)
+class IntervalFrames:
+    """:class:`SegmentFrame` data of consecutive segments, stacked for the compiled kernels.
+
+    Attributes
+    ----------
+    n : int
+        Samples covered.
+    seg_ends : ndarray (S + 1,) of int
+        Segment bounds in samples from the first, ``seg_ends[0] == 0``.
+    q_frames : ndarray (S, 4)
+        ``q_frame`` of every segment.
+    vel_transitions : ndarray (S, 3, 3)
+        ``vel_transition`` of every segment.
+    vel_gravity : ndarray (S, 3)
+        ``vel_gravity`` of every segment [m/s].
+    vel_matrices : ndarray (n, 3, 3)
+        ``vel_matrices`` of the segments, sample by sample (sample ``j`` of a segment
+        uses its own segment's matrix ``j``).
+    """
+
+    n: int
+    seg_ends: np.ndarray
+    q_frames: np.ndarray
+    vel_transitions: np.ndarray
+    vel_gravity: np.ndarray
+    vel_matrices: np.ndarray
+
+    @property
+    def args(self):
+        """The arrays in the order the kernels take them."""
+        return (self.seg_ends, self.q_frames, self.vel_transitions, self.vel_gravity, self.vel_matrices)
+
+
+@lru_cache(maxsize=64)
+def _interval_cached(n, segment, dt, rate, gravity):
+    lengths = [min(segment, n - k) for k in range(0, n, segment)]
+    frames = [_frame_cached(b, dt, rate, gravity) for b in lengths]
+    c = np.ascontiguousarray
+    return IntervalFrames(
+        n=n, seg_ends=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        q_frames=c(np.stack([f.q_frame for f in frames])),
+        vel_transitions=c(np.stack([f.vel_transition for f in frames])),
+        vel_gravity=c(np.stack([f.vel_gravity for f in frames])),
+        vel_matrices=c(np.concatenate([np.moveaxis(f.vel_matrices, -1, 0) for f in frames])))
+
+
+def interval_frames(n, segment, dt, rate_n, gravity_n):
+    """:class:`IntervalFrames` of ``n`` samples cut into segments of ``segment`` samples
+    (the last one shorter), as :func:`integrate` cuts them (cached).
+
+    Parameters
+    ----------
+    n, segment : int
+        Samples [-].
+    dt : float
+        Sample interval [s].
+    rate_n, gravity_n : array_like (3,)
+        Earth rate [rad/s] and gravity [m/s^2] in n.
+    """
+    return _interval_cached(int(n), int(segment), float(dt), tuple(float(x) for x in rate_n),
+                            tuple(float(x) for x in gravity_n))
+
+
 def navigate(q, v, dtheta, dvel, prev_dtheta, prev_dvel, frame):
     """Run the mechanisation over one segment for all runs.
 

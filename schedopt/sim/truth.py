@@ -148,17 +148,11 @@ class IdealIncrements:
 
 
 def _breakpoints(schedule):
-    """Times [s] where a gimbal rate or acceleration changes (phase boundaries)."""
-    out = []
-    for kind, k, t0, _ in schedule.segments():
-        if kind != "rotation":
-            continue
-        t = t0
-        out.append(t)
-        for dur, _, _ in schedule.transitions[k].phases():
-            t += dur
-            out.append(t)
-    return np.array(out, dtype=float)
+    """Times [s] where a gimbal angle, rate or acceleration may jump: the bounds of the
+    schedule's phases, with the zero-length phases of instantaneous rotations (the step
+    itself) kept."""
+    bounds = [(ph.start, ph.end) for ph in schedule.phases(empty=True)]
+    return np.unique(np.array(bounds, dtype=float).ravel())
 
 
 def ideal_increments(problem, schedule, sample_rate=None):
