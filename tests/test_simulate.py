@@ -92,20 +92,116 @@ def test_two_positions_beat_a_single_position_for_the_paper_imu(paper_problem, s
     assert two.predicted_sigma[2] < 0.5 * one.predicted_sigma[2]
 
 
-def test_same_seed_same_numbers_whatever_the_chunking_and_workers():
+@pytest.mark.parametrize("kernel", ["compiled", "numpy"])
+def test_same_seed_same_numbers_whatever_the_chunking_and_workers(kernel):
     p = _short_problem(fine=30.0)
     sched = _flip(p, 11.5)
-    a = simulate(p, sched, runs=5, seed=9)
-    b = simulate(p, sched, runs=5, seed=9)
-    c = simulate(p, sched, runs=5, seed=9, chunk_size=2)
-    d = simulate(p, sched, runs=5, seed=9, workers=2)
-    e = simulate(p, sched, runs=2, seed=9)
+    a = simulate(p, sched, runs=5, seed=9, kernel=kernel)
+    b = simulate(p, sched, runs=5, seed=9, kernel=kernel)
+    c = simulate(p, sched, runs=5, seed=9, chunk_size=2, kernel=kernel)
+    d = simulate(p, sched, runs=5, seed=9, workers=2, kernel=kernel)
+    e = simulate(p, sched, runs=2, seed=9, kernel=kernel)
     for other in (b, c, d):
         assert_allclose(other.errors, a.errors, rtol=0, atol=0)
         assert_allclose(other.nees["per_run"], a.nees["per_run"], rtol=0, atol=0)
+        for g, v in a.nees["groups"].items():
+            assert_allclose(other.nees["groups"][g]["per_run"], v["per_run"], rtol=0, atol=0)
     assert_allclose(e.errors, a.errors[:2], rtol=0, atol=0)
-    f = simulate(p, sched, runs=5, seed=10)
+    f = simulate(p, sched, runs=5, seed=10, kernel=kernel)
     assert np.all(f.errors != a.errors)
+
+
+def test_workers_from_the_fork_server_give_the_same_numbers():
+    # With another thread alive, forking is unsafe and the workers come from the fork
+    # server: fresh processes that load the compiled kernel themselves.
+    import threading
+    p = _short_problem(fine=20.0)
+    sched = _flip(p, 6.5)
+    a = simulate(p, sched, runs=4, seed=11)
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    try:
+        b = simulate(p, sched, runs=4, seed=11, workers=2, chunk_size=2)
+    finally:
+        stop.set()
+        t.join()
+    assert_allclose(b.errors, a.errors, rtol=0, atol=0)
+    assert_allclose(b.nees["per_run"], a.nees["per_run"], rtol=0, atol=0)
+
+
+def _every_error_source(p):
+    g = p.imu.gyro.replace(misalignment=np.full(6, 6 * ARCSEC), bias_instability=np.full(3, 0.002 * units.DPH),
+                           bias_instability_tau=40.0, quantization=0.01 * ARCSEC)
+    a = p.imu.accel.replace(misalignment=np.full(6, 10 * ARCSEC), bias_instability=np.full(3, 3 * units.UG),
+                            bias_instability_tau=60.0, quantization=1e-6)
+    return p.replace(imu=p.imu.replace(gyro=g, accel=a))
+
+
+@pytest.mark.parametrize("states", ["basic", "scale_factor", "misalignment"])
+def test_compiled_kernel_and_numpy_reference_agree_to_rounding(states):
+    # Every error source and every compensation the filter feeds back (drift and bias;
+    # scale factors; the full sensor matrices): the two paths differ only in the order of
+    # a few roundings, which the closed loop keeps far below a micro-arcsecond.
+    p = _every_error_source(_short_problem(fine=30.0, states=states, gyro_sf=30.0, accel_sf=40.0))
+    sched = Schedule.from_angles(np.radians([0.0, 180.0, 90.0]), [8.0, 8.0, 8.0], p.mechanism)
+    a = simulate(p, sched, runs=3, seed=12, record=True)
+    b = simulate(p, sched, runs=3, seed=12, record=True, kernel="numpy")
+    assert a.options["kernel"] == "compiled" and b.options["kernel"] == "numpy"
+    assert_allclose(a.errors / ARCSEC, b.errors / ARCSEC, rtol=0, atol=1e-6)
+    assert_allclose(a.history["errors"] / ARCSEC, b.history["errors"] / ARCSEC, rtol=0, atol=1e-6)
+    assert_allclose(a.nees["per_run"], b.nees["per_run"], rtol=1e-7, atol=0)
+    for k in a.estimates:
+        scale = np.max(np.abs(a.truth[k])) + 1e-30
+        assert_allclose(a.estimates[k] / scale, b.estimates[k] / scale, rtol=0, atol=1e-6)
+    # Not a trivial agreement: the runs differ from each other by far more.
+    assert np.min(np.ptp(a.errors, axis=0)) / ARCSEC > 1e-3
+
+
+def test_compiled_and_numpy_paths_agree_on_the_paper_alignment(paper_problem):
+    sched = reference_schedule(paper_problem)
+    a = simulate(paper_problem, sched, runs=3, seed=1)
+    b = simulate(paper_problem, sched, runs=3, seed=1, kernel="numpy")
+    assert_allclose(a.errors / ARCSEC, b.errors / ARCSEC, rtol=0, atol=1e-8)
+    assert_allclose(a.nees["per_run"], b.nees["per_run"], rtol=1e-9, atol=0)
+
+
+def test_nees_is_reported_per_state_group():
+    p = _short_problem(fine=30.0, states="scale_factor", gyro_sf=30.0)
+    res = simulate(p, _flip(p, 11.5), runs=6, seed=3, initial="sampled")
+    groups = res.nees["groups"]
+    # Only the gyro scale factors are declared: the accelerometer ones are known (zero
+    # prior), so "extras" holds three estimated states.
+    assert list(groups) == ["velocity", "attitude", "drift", "bias", "extras"]
+    assert [groups[g]["dof"] for g in groups] == [3, 3, 3, 3, 3]
+    assert res.nees["dof"] == 15
+    # The attitude group is the attitude NEES; every group uses the chi-square bounds of its dof.
+    assert_allclose(groups["attitude"]["per_run"], res.nees["attitude"]["per_run"], rtol=0, atol=0)
+    lo, hi = chi2.ppf(0.025, 3 * 6) / 6, chi2.ppf(0.975, 3 * 6) / 6
+    for g in groups.values():
+        assert (g["lower"], g["upper"]) == pytest.approx((lo, hi), rel=1e-12)
+        assert g["mean"] == pytest.approx(np.mean(g["per_run"]), rel=1e-12)
+        assert g["consistent"] == (lo <= g["mean"] <= hi)
+    # A group's NEES is e^T P^-1 e over its own block of the covariance.
+    i = res.states.index("kg_x")
+    e = res.truth["gyro_scale"] - res.estimates["gyro_scale"]
+    block = res.covariance[i:i + 3, i:i + 3]
+    assert_allclose(groups["extras"]["per_run"], np.einsum("ri,ij,rj->r", e, np.linalg.inv(block), e), rtol=1e-9)
+    # JSON: the summary of every group, and the per-run values with per_run=True.
+    d = json.loads(json.dumps(res.to_dict(per_run=True)))
+    assert set(d["nees"]["groups"]) == set(groups)
+    assert set(d["nees"]["groups"]["drift"]) == {"mean", "lower", "upper", "dof", "consistent"}
+    back = SimulationResult.from_dict(d)
+    assert_allclose(back.nees["groups"]["bias"]["per_run"], groups["bias"]["per_run"], rtol=1e-15, atol=0)
+    assert back.to_dict()["nees"]["groups"] == res.to_dict()["nees"]["groups"]
+
+
+def test_a_group_without_estimated_states_is_left_out():
+    # No accelerometer bias and the basic model: the bias group has nothing to test.
+    p = _short_problem(fine=20.0, accel_bias=0.0)
+    res = simulate(p, _flip(p, 6.5), runs=3, seed=1)
+    assert list(res.nees["groups"]) == ["velocity", "attitude", "drift"]
+    assert "bias" not in res.to_dict()["nees"]["groups"]
 
 
 def test_per_run_filter_model_agrees_with_the_shared_one(paper_problem):
@@ -229,14 +325,53 @@ def test_bad_options_are_rejected(paper_problem):
         simulate(paper_problem, sched, runs=1, workers=1.5)
     with pytest.raises(SpecError, match="imu_errors"):
         simulate(paper_problem, sched, runs=1, imu_errors="no")
+    with pytest.raises(SpecError, match="kernel.*compiled"):
+        simulate(paper_problem, sched, runs=1, kernel="fortran")
 
 
-def test_progress_bar_goes_to_stderr(capsys):
+def test_progress_goes_to_stderr_under_the_common_policy(capsys):
     p = _short_problem(fine=10.0)
-    simulate(p, Schedule.from_angles([0.0], [10.0], p.mechanism), runs=2, progress=True)
+    sched = Schedule.from_angles([0.0], [10.0], p.mechanism)
+    simulate(p, sched, runs=2, progress=True)
     out, err = capsys.readouterr()
+    # Off a terminal: plain lines, the first at once with progress=True, and a last one.
     assert out == ""
-    assert "simulate" in err
+    assert err.splitlines()[-1].startswith("simulate: 10/10 interval")
+    simulate(p, sched, runs=2, progress=False)
+    simulate(p, sched, runs=2)                 # automatic: nothing for work this short
+    assert capsys.readouterr() == ("", "")
+    simulate(p, sched, runs=4, progress=True, workers=2, chunk_size=2)
+    assert capsys.readouterr().err.splitlines()[-1].startswith("simulate: 2/2 chunk")
+
+
+def test_cost_estimate_is_of_the_right_size():
+    import time
+    import tracemalloc
+    from schedopt.sim.montecarlo import estimate
+    p = _short_problem(fine=30.0)
+    sched = _flip(p, 11.5)
+    simulate(p, sched, runs=2, seed=0)                       # compile or load the kernel first
+    for kw in ({}, {"record": True}, {"kernel": "numpy"}, {"filter_model": "per_run"}):
+        runs = 4 if kw.get("filter_model") == "per_run" else 60
+        est = estimate(p, sched, runs, **kw)
+        t0 = time.perf_counter()
+        simulate(p, sched, runs=runs, seed=0, **kw)
+        seconds = time.perf_counter() - t0
+        tracemalloc.start()
+        simulate(p, sched, runs=runs, seed=0, **kw)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        # A model of the job size, not a timing assertion: within a factor of 5 either way.
+        assert 0.2 < est["seconds"] / seconds < 5.0, (kw, est, seconds)
+        assert 0.2 < est["bytes"] / peak < 5.0, (kw, est, peak)
+    # More runs and workers: the estimate scales the way the work does.
+    one = estimate(p, sched, 10000)
+    assert estimate(p, sched, 20000)["seconds"] > 1.8 * one["seconds"]
+    assert estimate(p, sched, 10000, workers=2)["seconds"] < 0.7 * one["seconds"]
+    assert estimate(p, sched, 10000, workers=2)["bytes"] > one["bytes"]
+    assert set(one) == {"seconds", "bytes"} and isinstance(one["bytes"], int)
+    with pytest.raises(SpecError, match="kernel"):
+        estimate(p, sched, 10, kernel="fortran")
 
 
 def test_cli_json(capsys):

@@ -34,6 +34,11 @@ Compilation happens on the first call in a fresh environment and is cached on di
 (``cache=True``, next to this module); see :data:`COMPILE_NOTE`.
 """
 
+import os
+import signal
+import threading
+from contextlib import contextmanager
+
 import numpy as np
 from numba import njit, typed
 
@@ -49,6 +54,46 @@ CALL_SAMPLES = 1 << 18
 _C_GYRO_BIAS, _C_ACCEL_BIAS, _C_GYRO_MAT, _C_ACCEL_MAT = 0, 3, 6, 15
 _P_DT, _P_NOISE, _P_PHI, _P_DRIVE, _P_QUANT = 0, 1, 7, 13, 19
 _F_WHITE, _F_MARKOV, _F_GYRO_MAT, _F_ACCEL_MAT = 0, 1, 2, 3
+
+
+_HELD = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def _signals_held():
+    """Handle SIGINT and SIGTERM when the block ends instead of inside it.
+
+    A Python signal handler that raises (KeyboardInterrupt, or
+    :class:`schedopt._interrupt.Interrupted`) while numba runs Python code on its way
+    into compiled code (building a typed list, boxing an argument) leaves numba's state
+    broken and can crash the process. Inside the block a signal is only recorded; the
+    handler in force is then called as the block ends, in plain Python. The block is
+    short: a list of generators, or one kernel call (:data:`CALL_SAMPLES`).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending = []
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in _HELD}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if pending:
+            s = pending[0]
+            h = old[s]
+            if callable(h):
+                h(s, None)
+            elif h == signal.SIG_DFL:
+                os.kill(os.getpid(), s)          # what the signal would have done
+
+
+def _call(*args):
+    if not _kernel.signatures:
+        warm()                 # compile (or load) with signals free: it may take seconds
+    with _signals_held():
+        _kernel(*args)
 
 
 class ImuArrays:
@@ -81,8 +126,9 @@ class ImuArrays:
                               dtype=np.int64)
         src.markov = np.ascontiguousarray(src.markov, dtype=float)
         src.residual = np.ascontiguousarray(src.residual, dtype=float)
-        self.white = typed.List(src.white_rngs)
-        self.drive = typed.List(src.markov_rngs)
+        with _signals_held():
+            self.white = typed.List(src.white_rngs)
+            self.drive = typed.List(src.markov_rngs)
 
     def _claim(self, n):
         src = self.src
@@ -130,7 +176,7 @@ def imu_output(arrays, n, check=None):
     out = np.empty((3, n, arrays.runs)), np.empty((3, n, arrays.runs))
     nav = _Idle(arrays.runs, n)
     for r0, r1 in run_ranges(arrays.runs, n):
-        _kernel(_SOURCE_MODEL, _SINK_OUTPUT, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
+        _call(_SOURCE_MODEL, _SINK_OUTPUT, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
                 *nav.args, *out)
         if check is not None:
             check()
@@ -158,7 +204,7 @@ def imu_sums(arrays, n, check=None):
     sums = np.zeros((3, 1, r)), np.zeros((3, 1, r))
     nav = _Idle(r, n)
     for r0, r1 in run_ranges(r, n):
-        _kernel(_SOURCE_MODEL, _SINK_SUMS, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
+        _call(_SOURCE_MODEL, _SINK_SUMS, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
                 *nav.args, *sums)
         if check is not None:
             check()
@@ -226,7 +272,7 @@ def navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, check=None):
         if not (a.flags.c_contiguous and a.dtype == np.float64):
             raise ValueError("navigation state arrays must be C-contiguous float64 (updated in place)")
     for r0, r1 in run_ranges(arrays.runs, n):
-        _kernel(_SOURCE_MODEL, _SINK_NAVIGATE, r0, r1, k0, *arrays.args, *_NO_INPUT, *comp.args,
+        _call(_SOURCE_MODEL, _SINK_NAVIGATE, r0, r1, k0, *arrays.args, *_NO_INPUT, *comp.args,
                 *frames.args, q, v, prev_th, prev_dv, *_NO_OUTPUT)
         if check is not None:
             check()
@@ -260,7 +306,7 @@ def navigate_increments(q, v, dtheta, dvel, prev_th, prev_dv, frames):
     given = np.ascontiguousarray(dtheta, dtype=float), np.ascontiguousarray(dvel, dtype=float)
     runs = q.shape[1]
     comp = Compensation(np.zeros((3, runs)), np.zeros((3, runs)))
-    _kernel(_SOURCE_GIVEN, _SINK_NAVIGATE, 0, runs, 0, *_no_model(), *given, *comp.args, *frames.args,
+    _call(_SOURCE_GIVEN, _SINK_NAVIGATE, 0, runs, 0, *_no_model(), *given, *comp.args, *frames.args,
             q, v, pt, pv, *_NO_OUTPUT)
     return q, v
 
@@ -276,7 +322,8 @@ _NO_COMPENSATION = (0, _NO_SCALE, _NO_SCALE, _NO_SCALE, _NO_SCALE, _NO_MATRIX, _
 
 def _no_model():
     """IMU-model arguments of a call that does not use the model."""
-    gens = typed.List([np.random.default_rng(0)])
+    with _signals_held():
+        gens = typed.List([np.random.default_rng(0)])
     return (np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(21), np.zeros(4, dtype=np.int64), np.zeros((24, 1)),
             np.zeros((6, 1)), np.zeros((6, 1)), gens, gens)
 

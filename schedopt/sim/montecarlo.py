@@ -312,8 +312,16 @@ def _group_nees(e, p):
     for name, sl in NEES_GROUPS:
         if not np.any(d[sl] > 0.0):
             continue                      # no state of the group is estimated (or the model has none)
-        out[name] = kalman.nees(e[sl], p[..., sl, sl])
+        vals, dof = _nees(e[sl], p[..., sl, sl])
+        out[name] = vals, dof
     return out
+
+
+def _nees(e, p):
+    """:func:`kalman.nees` with values of their own: its result is a view into an
+    (R, m^2) work array, which a kept history would otherwise keep alive."""
+    vals, dof = kalman.nees(e, p)
+    return vals.copy(), dof
 
 
 _OFF_ROW, _OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
@@ -384,8 +392,8 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         e = error_state(k)
         p = filt.covariance(j)
         hist_err.append(_euler_errors(ctx, q, k))
-        hist_nees.append(kalman.nees(e, p)[0])
-        hist_att.append(kalman.nees(e[3:6], p[..., 3:6, 3:6])[0])
+        hist_nees.append(_nees(e, p)[0])
+        hist_att.append(_nees(e[3:6], p[..., 3:6, 3:6])[0])
 
     if record:
         observe(-1, 0)
@@ -453,8 +461,8 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     k_end = plan.bounds[-1]
     e = error_state(k_end)
     p_end = filt.covariance(j_last)
-    nees_all, _ = kalman.nees(e, p_end)
-    nees_att, _ = kalman.nees(e[3:6], p_end[..., 3:6, 3:6])
+    nees_all, _ = _nees(e, p_end)
+    nees_att, _ = _nees(e[3:6], p_end[..., 3:6, 3:6])
     groups = _group_nees(e, p_end)
     out = {
         "errors": _euler_errors(ctx, q, k_end),
@@ -550,7 +558,7 @@ def _options(options):
     if unknown:
         raise SpecError(f"simulate.{unknown[0]}", f"unknown option; allowed: {', '.join(OPTIONS)}")
     opts = dict(_DEFAULTS, **options)
-    for k in ("initial", "filter_model"):
+    for k in ("initial", "filter_model", "kernel"):
         if opts[k] not in OPTIONS[k]:
             raise SpecError(f"simulate.{k}", f"must be one of {list(OPTIONS[k])}")
     for k in ("imu_errors", "measurement_noise"):
@@ -634,6 +642,120 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, w
     finally:
         bar.close()
     return _assemble(ctx, parts, runs, seed, record, time.perf_counter() - t_start)
+
+
+#: Constants of the cost model of :func:`estimate`, measured with
+#: ``benchmarks/bench_simulate.py --calibrate``: median CPU times of the pieces (kernel
+#: calls of 500 runs, whole chunks of 1 and 401 runs) on the paper's 5-minute alignment,
+#: on a 2-core Xeon VM (load average about 3: other jobs shared the cores), and
+#: tracemalloc peaks of the same pieces.
+_COST = {
+    # Time [s].
+    "call_s": 0.01,                      # options, result assembly and statistics of a call
+    "setup_s_per_sample": 2.7e-6,        # ideal increments + shared filter, per IMU sample
+    "coarse_s_per_sample_run": 6e-9,     # compiled IMU error model and sums, per sample and run
+    "fine_s_per_sample_run": 3.4e-8,     # compiled IMU model, compensation and mechanisation
+    "normal_s": 3.6e-9,                  # one standard normal drawn in the kernel
+    "chunk_s_per_interval": 6e-5,        # Python work of a chunk per filter interval
+    "run_s_per_interval": 5e-7,          # feedback arithmetic per run and interval
+    "run_s": 9e-5,                       # streams, constants and measurement noise of a run
+    "record_s_per_run_interval": 2.5e-6,
+    "numpy_s_per_sample_run": 3.1e-7,    # the NumPy reference path instead of the kernel
+    "per_run_s_per_piece": 3.3e-4,       # per-run filter: discretising one piece (12 states) ...
+    "per_run_s_per_piece_run": 1.2e-5,   # ... and propagating one run's covariance over it
+    "pool_s": 0.3,                       # starting the worker pool and shipping the common data
+    # Memory [bytes].
+    "context_bytes_per_piece": 1100.0,   # peak of the exact ideal increments, per quadrature piece
+    "bytes_per_sample": 48.0,            # kept ideal increments
+    "bytes_per_run": 8.2e3,              # streams, drawn constants, state and results of a run
+    "bytes_per_run_interval": 48.0,      # measurement noise
+    "record_bytes_per_run_interval": 62.0,
+    "numpy_bytes_per_run": 2.06e5,       # noise blocks and segment temporaries of the NumPy path
+}
+
+
+def estimate(problem, schedule, runs, workers=1, record=False, **options):
+    """Predicted wall time and peak memory of :func:`simulate` with the same arguments.
+
+    A model of the measured costs (:data:`_COST`): the common data (ideal increments,
+    shared filter) in proportion to the samples, the kernel per sample and run (plus
+    each normal drawn: six per sample with white noise, six more with Gauss-Markov
+    biases), the Python work per filter interval of each chunk and per run, and with
+    workers the pool start-up and the chunks spread over ``min(workers, chunks,
+    CPUs)`` processes. Compilation in a fresh environment (once, see
+    :data:`schedopt.sim._compiled.COMPILE_NOTE`) is not included.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    runs : int
+        Number of runs [-].
+    workers : int
+        Worker processes [-].
+    record : bool
+        Time histories kept.
+    **options
+        As for :func:`simulate`.
+
+    Returns
+    -------
+    dict
+        ``seconds`` (float) [s] and ``bytes`` (int) [B]: the memory allocated at the
+        peak, over all processes (the parent's common data and results, and every
+        busy worker's copy of the common data and its chunk).
+    """
+    import os
+
+    c = _COST
+    runs = _check_int("simulate.runs", runs, 1)
+    workers = _check_int("simulate.workers", workers, 1)
+    opts = _options(options)
+    tl = truth.timeline(problem, schedule)
+    plan = kalman.measurement_plan(tl.n_fine, tl.sample_rate, problem.alignment.measurement_rate)
+    j = plan.n_intervals
+    n_states = em.constants(problem).n_states
+    g, a = problem.imu.gyro, problem.imu.accel
+    on = opts["imu_errors"]
+    normals = 6 * (on and (g.noise > 0 or a.noise > 0)) \
+        + 6 * (on and bool(np.any(g.bias_instability > 0) or np.any(a.bias_instability > 0)))
+    size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
+    chunks = math.ceil(runs / size)
+    parallel = min(workers, chunks, os.cpu_count() or 1) if workers > 1 and chunks > 1 else 1
+    scale = (n_states / 12.0) ** 3
+
+    if opts["kernel"] == "compiled":
+        per_run = tl.n_coarse * (c["coarse_s_per_sample_run"] + normals * c["normal_s"]) \
+            + tl.n_fine * (c["fine_s_per_sample_run"] + normals * c["normal_s"])
+    else:
+        per_run = tl.n_total * c["numpy_s_per_sample_run"]
+    per_run += c["run_s"] + j * (c["run_s_per_interval"] + record * c["record_s_per_run_interval"])
+    rotation_samples = schedule.rotation_time * tl.sample_rate
+    chunk_s = j * c["chunk_s_per_interval"]
+    if opts["filter_model"] == "per_run":
+        per_run += (j + rotation_samples) * c["per_run_s_per_piece_run"] * scale
+        chunk_s += (j + rotation_samples) * c["per_run_s_per_piece"] * scale
+    # Chunks go to the workers as they free up: the busiest one runs ceil(chunks / parallel).
+    work = math.ceil(chunks / parallel) * (chunk_s + size * per_run) if parallel > 1 \
+        else chunks * chunk_s + runs * per_run
+    seconds = c["call_s"] + tl.n_total * c["setup_s_per_sample"] + work + (c["pool_s"] if parallel > 1 else 0.0)
+
+    n_sub = max(1, math.ceil(problem.mechanism.max_rate / tl.sample_rate / truth._MAX_PIECE_ANGLE))
+    context_peak = c["context_bytes_per_piece"] * (tl.n_fine + 4 * len(schedule.transitions)) * n_sub
+    common = c["bytes_per_sample"] * tl.n_total + 3 * 8.0 * (j + 1) * n_states ** 2
+    chunk_run = c["bytes_per_run"] + j * (c["bytes_per_run_interval"] + record * c["record_bytes_per_run_interval"])
+    if opts["kernel"] == "numpy":
+        chunk_run += c["numpy_bytes_per_run"]
+    if opts["filter_model"] == "per_run":
+        # Covariance history, plus the discretised pieces of the longest interval.
+        longest = min(max(plan.bounds[1:] - plan.bounds[:-1]), rotation_samples + 1)
+        chunk_run += 8.0 * n_states ** 2 * ((j + 1) * (1 + record) + 4 * longest)
+    results = runs * (c["bytes_per_run"] / 4 + record * j * c["record_bytes_per_run_interval"])
+    if parallel > 1:
+        total = max(context_peak, common + results) + parallel * (common + size * chunk_run)
+    else:
+        total = max(context_peak, common + size * chunk_run + results)
+    return {"seconds": float(seconds), "bytes": int(total)}
 
 
 def _cat(parts, key):
