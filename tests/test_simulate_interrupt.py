@@ -104,10 +104,10 @@ from schedopt.sim import _compiled, truth
 p = load_problem({problem!r})
 s = reference_schedule(p)
 ideal = truth.ideal_increments(p, s)
-runs = 40000
-streams = [truth.run_streams(0, i) for i in range(runs)]
-errs = truth.draw_errors(p, [x[0] for x in streams])
-src = truth.ImuSource(p, ideal, errs, [x[1] for x in streams], [x[2] for x in streams])
+runs = 30000
+gens = truth.run_streams(0, 0)       # one run's generators for every run: the list is what matters
+errs = truth.draw_errors(p, [gens[0]] * runs)
+src = truth.ImuSource(p, ideal, errs, [gens[1]] * runs, [gens[2]] * runs)
 _compiled.warm()
 
 def fire():
@@ -128,7 +128,7 @@ except KeyboardInterrupt as e:
 
 
 @pytest.mark.skipif(os.name != "posix", reason="needs POSIX signals")
-@pytest.mark.parametrize("delay", [0.05, 0.2])
+@pytest.mark.parametrize("delay", [0.02, 0.1])
 def test_a_signal_while_numba_builds_its_generator_list_does_not_crash(delay):
     # Raised inside numba's typed-list construction, the interrupt used to crash the
     # process (segmentation fault); the compiled module holds it until the list is built.

@@ -16,7 +16,10 @@ coarse
 kalman
     The fine-alignment filter on the model of :mod:`schedopt.errormodel`.
 montecarlo
-    :func:`simulate` and :class:`SimulationResult`.
+    :func:`simulate`, :class:`SimulationResult` and the cost model :func:`estimate`.
+_compiled
+    The compiled (numba) kernel: IMU error model, compensation and mechanisation fused
+    per run and sample; the same numbers as truth and strapdown to rounding.
 
 Array layout
 ------------
@@ -26,6 +29,6 @@ then works on contiguous rows of ``R`` values. Public results use the package's 
 layout, runs first (``errors`` is ``(runs, 3)``).
 """
 
-from .montecarlo import SimulationResult, one_sigma, simulate
+from .montecarlo import SimulationResult, estimate, one_sigma, simulate
 
-__all__ = ["simulate", "SimulationResult", "one_sigma"]
+__all__ = ["simulate", "SimulationResult", "one_sigma", "estimate"]

@@ -9,6 +9,20 @@ angle readout is taken as exact), and compared with the true ``C_b^n``.
 All runs advance together: every quantity carries a run axis, and what is common to all
 runs (ideal increments, the filter's covariance and gains) is computed once. Chunks of
 runs may go to worker processes; a run's numbers depend only on the seed and its index.
+
+Kernels
+    Between two filter updates, the IMU output, its compensation with the filter's
+    estimates and the strapdown mechanisation run in the compiled kernel of
+    :mod:`schedopt.sim._compiled` (default, ``kernel="compiled"``) or in the NumPy
+    reference of :mod:`schedopt.sim.truth` and :mod:`schedopt.sim.strapdown`
+    (``kernel="numpy"``); both give the same numbers to rounding. The updates, the
+    feedback and the statistics are the same NumPy code for both.
+Interrupts and progress
+    :func:`simulate` checks :func:`schedopt._interrupt.check` after every filter
+    interval and kernel call (each a few milliseconds), ends its worker processes at
+    once on an interrupt (the workers ignore SIGINT themselves), and reports progress
+    through :class:`schedopt._progress.Progress`. :func:`estimate` predicts its wall
+    time and memory.
 """
 
 import math
@@ -524,7 +538,7 @@ def _abort(pool):
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_pool(ctx, chunks, record, workers, bar):
+def _run_pool(ctx, chunks, record, workers, make_bar):
     mp_context = _pool_context()
     if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
         from . import _compiled
@@ -532,8 +546,12 @@ def _run_pool(ctx, chunks, record, workers, bar):
     pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
                                initializer=_worker_init)
     parts = [None] * len(chunks)
+    bar = None
     try:
+        # The first submission forks the workers; the progress bar (which may start a
+        # thread) comes after.
         futures = {pool.submit(_worker, (ctx, a, b, record)): i for i, (a, b) in enumerate(chunks)}
+        bar = make_bar()
         for fut in as_completed(futures):
             parts[futures[fut]] = fut.result()
             bar.update(1)
@@ -541,6 +559,9 @@ def _run_pool(ctx, chunks, record, workers, bar):
     except BaseException:
         _abort(pool)
         raise
+    finally:
+        if bar is not None:
+            bar.close()
     pool.shutdown(wait=True)
     return parts
 
@@ -629,18 +650,12 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, w
     size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
     chunks = [(a, min(runs, a + size)) for a in range(0, runs, size)]
 
-    parallel = workers > 1 and len(chunks) > 1
-    per = 1 if parallel else ctx.plan.n_intervals
-    bar = Progress(len(chunks) * per, "simulate", enabled=progress, unit="chunk" if parallel else "interval")
-    try:
-        if parallel:
-            parts = _run_pool(ctx, chunks, record, workers, bar)
-        else:
-            parts = []
-            for a, b in chunks:
-                parts.append(_run_chunk(ctx, a, b, record, bar.update))
-    finally:
-        bar.close()
+    if workers > 1 and len(chunks) > 1:
+        parts = _run_pool(ctx, chunks, record, workers,
+                          lambda: Progress(len(chunks), "simulate", enabled=progress, unit="chunk"))
+    else:
+        with Progress(len(chunks) * ctx.plan.n_intervals, "simulate", enabled=progress, unit="interval") as bar:
+            parts = [_run_chunk(ctx, a, b, record, bar.update) for a, b in chunks]
     return _assemble(ctx, parts, runs, seed, record, time.perf_counter() - t_start)
 
 

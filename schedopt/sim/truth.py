@@ -39,8 +39,11 @@ Randomness
     Every run owns four streams, ``SeedSequence(seed, spawn_key=(run, p))``: constants
     (p = 0), white noise (1), Gauss-Markov driving noise (2), measurement noise (3). A
     run's numbers therefore depend on ``seed`` and its index only, not on how the runs
-    are chunked or spread over processes. Noise is drawn in blocks of :data:`NOISE_BLOCK`
-    samples, always in the same order.
+    are chunked or spread over processes. A stream's normals are used in a fixed order
+    (six per sample: gyro x, y, z, then accelerometer x, y, z), so a run's noise does
+    not depend on how it is drawn: :class:`ImuSource` draws blocks of
+    :data:`NOISE_BLOCK` samples, the compiled kernel (:mod:`schedopt.sim._compiled`)
+    one sample at a time from the same generators, and both get the same numbers.
 
 Array layout
     Arrays that carry the run axis put it last and the component first, ``(3, K, R)``;
