@@ -8,7 +8,8 @@ second, CPU times (the machine may be shared: CPU time is the steadier figure) a
 peak memory. ``--calibrate`` measures the per-sample-run constants of
 :func:`schedopt.sim.montecarlo.estimate` and prints them beside the values in the code.
 
-Run: ``python benchmarks/bench_simulate.py [--runs N] [--numpy-runs M] [--workers W] [--calibrate]``.
+Run: ``python benchmarks/bench_simulate.py [--runs N] [--numpy-runs M] [--workers W] [--calibrate]``
+(about 30 s with the defaults, most of it the NumPy reference).
 """
 
 import argparse
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from schedopt import units
 from schedopt.problem import load_problem, reference_schedule
 from schedopt.sim import montecarlo, simulate
 
@@ -54,7 +56,8 @@ def _timed(fn):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--numpy-runs", type=int, default=200, help="runs timed on the NumPy reference path")
+    ap.add_argument("--numpy-runs", type=int, default=None,
+                    help="runs timed on the NumPy reference path (default --runs; 0: skip)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes of the parallel case (0: skip)")
     ap.add_argument("--calibrate", action="store_true", help="measure the constants of montecarlo.estimate")
     args = ap.parse_args(argv)
@@ -70,8 +73,9 @@ def main(argv=None):
     _, t_first, _ = _timed(lambda: simulate(problem, schedule, runs=2, seed=0, progress=False))
     print(f"first call (imports, kernel compile or cache load): {t_first:.2f} s")
     rss_before = _rss_mb()
-    tracemalloc.start()
     res, t_one, c_one = _timed(lambda: simulate(problem, schedule, runs=args.runs, seed=0, progress=False))
+    tracemalloc.start()                   # a second run for the memory: tracing slows allocations
+    simulate(problem, schedule, runs=args.runs, seed=0, progress=False)
     traced = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     est = montecarlo.estimate(problem, schedule, args.runs)
@@ -99,15 +103,17 @@ def main(argv=None):
         print(f"    identical numbers to 1 process: {same}; worker peak RSS {_rss_mb(resource.RUSAGE_CHILDREN):.0f} MB;"
               f" estimated {est_w['seconds']:.2f} s, {est_w['bytes'] / 1e6:.0f} MB")
 
-    if args.numpy_runs > 0:
-        ref, t_np, c_np = _timed(lambda: simulate(problem, schedule, runs=args.numpy_runs, seed=0, kernel="numpy",
-                                                  progress=False))
-        n = args.numpy_runs
+    n = args.runs if args.numpy_runs is None else args.numpy_runs
+    if n > 0:
+        ref, t_np, c_np = _timed(lambda: simulate(problem, schedule, runs=n, seed=0, kernel="numpy", progress=False))
         agree = np.max(np.abs(ref.errors - res.errors[:n])) if n <= args.runs else float("nan")
-        _, t_c, c_c = _timed(lambda: simulate(problem, schedule, runs=n, seed=0, progress=False))
+        if n == args.runs:
+            t_c, c_c = t_one, c_one
+        else:
+            _, t_c, c_c = _timed(lambda: simulate(problem, schedule, runs=n, seed=0, progress=False))
         print(f"NumPy reference      : {n} runs in {t_np:6.2f} s wall, {c_np:6.2f} s CPU; compiled on the same "
               f"runs {t_c:.2f} s wall, {c_c:.2f} s CPU: speed-up {t_np / t_c:.1f} x wall, {c_np / c_c:.1f} x CPU")
-        print(f"    largest difference of the final errors, compiled vs NumPy: {agree / 4.84813681109536e-06:.2e} arcsec")
+        print(f"    largest difference of the final errors, compiled vs NumPy: {agree / units.ARCSEC:.2e} arcsec")
     if args.calibrate:
         calibrate(problem, schedule)
     return 0

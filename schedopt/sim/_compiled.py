@@ -42,9 +42,9 @@ from contextlib import contextmanager
 import numpy as np
 from numba import njit, typed
 
-#: What a first call costs (measured on a 2-core Xeon VM; see benchmarks/bench_simulate.py).
-COMPILE_NOTE = ("the kernels compile on the first simulation in a fresh environment "
-                "(about 10-20 s, once) and load from numba's on-disk cache afterwards (well under 1 s)")
+#: What a first call costs (measured on a 2-core Xeon VM under load: 4.5 s compile, 0.7 s cache load).
+COMPILE_NOTE = ("the kernel compiles on the first simulation in a fresh environment "
+                "(about 5 s, once) and loads from numba's on-disk cache afterwards (under 1 s)")
 
 #: Runs times samples handled by one kernel call at most, so that a call returns to Python
 #: (interrupt checks, progress) every few tens of milliseconds.
@@ -70,7 +70,8 @@ def _signals_held():
     handler in force is then called as the block ends, in plain Python. The block is
     short: a list of generators, or one kernel call (:data:`CALL_SAMPLES`).
     """
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() \
+            or any(signal.getsignal(s) is None for s in _HELD):    # a handler Python cannot restore
         yield
         return
     pending = []
