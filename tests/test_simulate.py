@@ -158,6 +158,15 @@ def test_compiled_kernel_and_numpy_reference_agree_to_rounding(states):
     assert np.min(np.ptp(a.errors, axis=0)) / ARCSEC > 1e-3
 
 
+def test_compiled_and_numpy_paths_agree_with_the_per_run_filter():
+    p = _short_problem(fine=20.0)
+    sched = _flip(p, 6.5)
+    a = simulate(p, sched, runs=2, seed=4, initial="sampled", filter_model="per_run")
+    b = simulate(p, sched, runs=2, seed=4, initial="sampled", filter_model="per_run", kernel="numpy")
+    assert_allclose(a.errors / ARCSEC, b.errors / ARCSEC, rtol=0, atol=1e-6)
+    assert_allclose(a.predicted_sigma, b.predicted_sigma, rtol=1e-9, atol=0)
+
+
 def test_compiled_and_numpy_paths_agree_on_the_paper_alignment(paper_problem):
     sched = reference_schedule(paper_problem)
     a = simulate(paper_problem, sched, runs=3, seed=1)

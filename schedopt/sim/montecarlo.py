@@ -293,8 +293,7 @@ def _start(ctx, errs, src, runs, arrays=None):
     problem = ctx.problem
     tl = ctx.ideal.timeline
     if arrays is not None:
-        from . import _compiled
-        sum_th, sum_dv, last_th, last_dv = _compiled.imu_sums(arrays, tl.n_coarse, _interrupt.check)
+        sum_th, sum_dv, last_th, last_dv = _compiled_module().imu_sums(arrays, tl.n_coarse, _interrupt.check)
     else:
         sum_th = np.zeros((3, runs))
         sum_dv = np.zeros((3, runs))
@@ -354,6 +353,15 @@ def _unapply(inv, x):
     return np.einsum("rij,jnr->inr", inv, x)
 
 
+def _compiled_module():
+    try:
+        from . import _compiled
+    except ImportError as e:                 # numba missing or built for another NumPy
+        raise ImportError(f"kernel='compiled' needs numba ({e}); install it (pip install numba) "
+                          "or pass kernel='numpy' for the slower NumPy reference") from e
+    return _compiled
+
+
 def _run_chunk(ctx, first, last, record=False, tick=None):
     problem, opts = ctx.problem, ctx.opts
     tl = ctx.ideal.timeline
@@ -366,7 +374,7 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
                           enabled)
     arrays = None
     if opts["kernel"] == "compiled":
-        from . import _compiled
+        _compiled = _compiled_module()
         arrays = _compiled.ImuArrays(src, ctx.ideal)
     plan = ctx.plan
     n_int = plan.n_intervals
@@ -541,8 +549,7 @@ def _abort(pool):
 def _run_pool(ctx, chunks, record, workers, make_bar):
     mp_context = _pool_context()
     if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
-        from . import _compiled
-        _compiled.warm()              # forked workers inherit the compiled kernels
+        _compiled_module().warm()     # forked workers inherit the compiled kernel
     pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
                                initializer=_worker_init)
     parts = [None] * len(chunks)
