@@ -68,6 +68,11 @@ def test_matched_models_give_consistent_errors():
     att = res.nees["attitude"]
     assert att["lower"] <= att["mean"] <= att["upper"]
     assert res.nees["consistent"] and att["consistent"]
+    # Every state group on its own: mean NEES of runs x dof ~ chi2(runs dof) / runs (99.9 %).
+    assert set(res.nees["groups"]) == {"velocity", "attitude", "drift", "bias"}
+    for name, g in res.nees["groups"].items():
+        k = g["dof"] * runs
+        assert chi2.ppf(0.0005, k) / runs < g["mean"] < chi2.ppf(0.9995, k) / runs, (name, g["mean"])
     # sum e^2 / sigma^2 ~ chi2(runs) per angle; 99.9 % two-sided bounds.
     ratio = np.sum(res.errors ** 2, axis=0) / res.predicted_sigma ** 2
     lo, hi = chi2.ppf(0.0005, runs), chi2.ppf(0.9995, runs)

@@ -50,9 +50,10 @@ COMPILE_NOTE = ("the kernel compiles on the first simulation in a fresh environm
 #: (interrupt checks, progress) every few tens of milliseconds.
 CALL_SAMPLES = 1 << 18
 
-# Layout of the per-run constants ``const`` (24, R) and of the common parameters ``params``.
-_C_GYRO_BIAS, _C_ACCEL_BIAS, _C_GYRO_MAT, _C_ACCEL_MAT = 0, 3, 6, 15
-_P_DT, _P_NOISE, _P_PHI, _P_DRIVE, _P_QUANT = 0, 1, 7, 13, 19
+# Per-run constants ``const`` (24, R): gyro drift (3) [rad/s], accelerometer bias (3)
+# [m/s^2], gyro and accelerometer matrices dK + dG (9 each, row by row) [-].
+# Common parameters ``params`` (21,) and flags ``flags`` (4,), at these offsets:
+_P_DT, _P_NOISE, _P_PHI, _P_DRIVE, _P_QUANT = 0, 1, 7, 13, 19      # [s], noise, GM phi, GM drive, quanta
 _F_WHITE, _F_MARKOV, _F_GYRO_MAT, _F_ACCEL_MAT = 0, 1, 2, 3
 
 
