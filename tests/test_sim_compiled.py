@@ -87,6 +87,18 @@ def test_sums_of_the_coarse_period_agree_with_the_reference():
     assert_allclose(last_dv, dv[:, -1], rtol=0, atol=0)
 
 
+def test_sums_in_pieces_are_the_sums_at_once(monkeypatch):
+    p = _full_error_problem()
+    ideal = _ideal(p)
+    _, src = _sources(p, ideal, runs=3)
+    whole = _compiled.imu_sums(_compiled.ImuArrays(src, ideal), 1000)
+    monkeypatch.setattr(_compiled, "CALL_SAMPLES", 300)      # pieces of 300 samples, one run per call
+    _, src = _sources(p, ideal, runs=3)
+    cut = _compiled.imu_sums(_compiled.ImuArrays(src, ideal), 1000)
+    for a, b in zip(whole, cut):
+        assert_allclose(b, a, rtol=0, atol=0)
+
+
 def test_a_source_feeds_one_path_only():
     p = make_problem()
     ideal = _ideal(p)
@@ -149,3 +161,36 @@ def test_a_run_does_not_depend_on_the_runs_computed_with_it():
     b = _compiled.imu_output(_compiled.ImuArrays(two, ideal), 800)
     assert_allclose(b[0], a[0][..., 3:], rtol=0, atol=0)
     assert_allclose(b[1], a[1][..., 3:], rtol=0, atol=0)
+
+
+def test_long_intervals_are_cut_at_segment_boundaries_without_changing_a_number(monkeypatch):
+    p = _full_error_problem()
+    ideal = _ideal(p)
+    frames = strapdown.interval_frames(1000, 100, ideal.timeline.dt, p.site.rate_n, p.site.gravity_n)
+    kernel = _compiled._kernel
+    _compiled.warm()
+
+    def run(limit):
+        calls = []
+
+        def counted(*args):
+            calls.append(args[2:5])                  # r0, r1, first sample
+            return kernel(*args)
+        counted.signatures = kernel.signatures
+        monkeypatch.setattr(_compiled, "CALL_SAMPLES", limit)
+        monkeypatch.setattr(_compiled, "_kernel", counted)
+        _, src = _sources(p, ideal, runs=3)
+        arrays = _compiled.ImuArrays(src, ideal)
+        q = np.zeros((4, 3))
+        q[0] = 1.0
+        state = [q] + [np.zeros((3, 3)) for _ in range(3)]
+        comp = _compiled.Compensation(np.full((3, 3), 1e-7), np.full((3, 3), 1e-4))
+        _compiled.navigate_imu(arrays, frames, comp, *state)
+        return state, calls
+
+    whole, calls_whole = run(1 << 18)
+    cut, calls_cut = run(250)                # groups of two segments, one run per call
+    assert calls_whole == [(0, 3, 0)]
+    assert calls_cut == [(r, r + 1, k) for k in range(0, 1000, 200) for r in range(3)]
+    for a, b in zip(whole, cut):
+        assert_allclose(b, a, rtol=0, atol=0)

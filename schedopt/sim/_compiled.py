@@ -47,7 +47,9 @@ COMPILE_NOTE = ("the kernel compiles on the first simulation in a fresh environm
                 "(about 5 s, once) and loads from numba's on-disk cache afterwards (under 1 s)")
 
 #: Runs times samples handled by one kernel call at most, so that a call returns to Python
-#: (interrupt checks, progress) every few tens of milliseconds.
+#: (interrupt checks, progress) every few tens of milliseconds (at 30-150 ns per sample
+#: and run). Calls are cut by runs, at segment boundaries and, in the coarse period, by
+#: samples; only a single mechanisation segment longer than this is not cut.
 CALL_SAMPLES = 1 << 18
 
 # Per-run constants ``const`` (24, R): gyro drift (3) [rad/s], accelerometer bias (3)
@@ -179,7 +181,7 @@ def imu_output(arrays, n, check=None):
     nav = _Idle(arrays.runs, n)
     for r0, r1 in run_ranges(arrays.runs, n):
         _call(_SOURCE_MODEL, _SINK_OUTPUT, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
-                *nav.args, *out)
+              *nav.args, *out)
         if check is not None:
             check()
     return out
@@ -204,13 +206,17 @@ def imu_sums(arrays, n, check=None):
     k0 = arrays._claim(n)
     r = arrays.runs
     sums = np.zeros((3, 1, r)), np.zeros((3, 1, r))
-    nav = _Idle(r, n)
-    for r0, r1 in run_ranges(r, n):
-        _call(_SOURCE_MODEL, _SINK_SUMS, r0, r1, k0, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
-                *nav.args, *sums)
-        if check is not None:
-            check()
-    return sums[0][:, 0], sums[1][:, 0], nav.prev_th, nav.prev_dv
+    prev = np.zeros((3, r)), np.zeros((3, r))
+    # The kernel adds to the sums it is given: a long period goes in pieces of samples.
+    for a in range(0, n, CALL_SAMPLES):
+        b = min(n, a + CALL_SAMPLES)
+        nav = _Idle(r, b - a, prev)
+        for r0, r1 in run_ranges(r, b - a):
+            _call(_SOURCE_MODEL, _SINK_SUMS, r0, r1, k0 + a, *arrays.args, *_NO_INPUT, *_NO_COMPENSATION,
+                  *nav.args, *sums)
+            if check is not None:
+                check()
+    return sums[0][:, 0], sums[1][:, 0], prev[0], prev[1]
 
 
 class Compensation:
@@ -240,11 +246,10 @@ class Compensation:
 
 class _Idle:
     """Navigation arguments of a call that does not navigate: one segment of ``n``
-    samples, and the last sample's increments in ``prev_th``, ``prev_dv``."""
+    samples, and the last sample's increments in ``prev`` (two arrays (3, runs))."""
 
-    def __init__(self, runs, n):
-        self.prev_th = np.zeros((3, runs))
-        self.prev_dv = np.zeros((3, runs))
+    def __init__(self, runs, n, prev=None):
+        self.prev_th, self.prev_dv = prev if prev is not None else (np.zeros((3, runs)), np.zeros((3, runs)))
         frames = (np.array([0, n], dtype=np.int64), np.zeros((1, 4)), np.zeros((1, 3, 3)), np.zeros((1, 3)),
                   np.zeros((1, 3, 3)))
         self.args = frames + (np.zeros((4, 1)), np.zeros((3, 1)), self.prev_th, self.prev_dv)
@@ -268,16 +273,35 @@ def navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, check=None):
     check : callable, optional
         Called between kernel calls (interrupt check).
     """
-    n = frames.n
-    k0 = arrays._claim(n)
+    k0 = arrays._claim(frames.n)
     for a in (q, v, prev_th, prev_dv):
         if not (a.flags.c_contiguous and a.dtype == np.float64):
             raise ValueError("navigation state arrays must be C-contiguous float64 (updated in place)")
-    for r0, r1 in run_ranges(arrays.runs, n):
-        _call(_SOURCE_MODEL, _SINK_NAVIGATE, r0, r1, k0, *arrays.args, *_NO_INPUT, *comp.args,
-                *frames.args, q, v, prev_th, prev_dv, *_NO_OUTPUT)
-        if check is not None:
-            check()
+    # A segment starts from the state the one before stored, so groups of segments (a
+    # long filter interval) and ranges of runs can go to separate calls.
+    for seg_args, first in _segment_groups(frames):
+        for r0, r1 in run_ranges(arrays.runs, seg_args[0][-1]):
+            _call(_SOURCE_MODEL, _SINK_NAVIGATE, r0, r1, k0 + first, *arrays.args, *_NO_INPUT, *comp.args,
+                  *seg_args, q, v, prev_th, prev_dv, *_NO_OUTPUT)
+            if check is not None:
+                check()
+
+
+def _segment_groups(frames):
+    """``(frame arrays, first sample)`` of consecutive groups of whole segments, each of
+    at most :data:`CALL_SAMPLES` samples (or a single segment)."""
+    ends, qf, vt, vg, vm = frames.args
+    out = []
+    s0 = 0
+    n_seg = len(ends) - 1
+    while s0 < n_seg:
+        s1 = s0 + 1
+        while s1 < n_seg and ends[s1 + 1] - ends[s0] <= CALL_SAMPLES:
+            s1 += 1
+        a, b = ends[s0], ends[s1]
+        out.append(((ends[s0:s1 + 1] - a, qf[s0:s1], vt[s0:s1], vg[s0:s1], vm[a:b]), int(a)))
+        s0 = s1
+    return out
 
 
 def navigate_increments(q, v, dtheta, dvel, prev_th, prev_dv, frames):
@@ -309,7 +333,7 @@ def navigate_increments(q, v, dtheta, dvel, prev_th, prev_dv, frames):
     runs = q.shape[1]
     comp = Compensation(np.zeros((3, runs)), np.zeros((3, runs)))
     _call(_SOURCE_GIVEN, _SINK_NAVIGATE, 0, runs, 0, *_no_model(), *given, *comp.args, *frames.args,
-            q, v, pt, pv, *_NO_OUTPUT)
+          q, v, pt, pv, *_NO_OUTPUT)
     return q, v
 
 
