@@ -9,18 +9,35 @@ angle readout is taken as exact), and compared with the true ``C_b^n``.
 All runs advance together: every quantity carries a run axis, and what is common to all
 runs (ideal increments, the filter's covariance and gains) is computed once. Chunks of
 runs may go to worker processes; a run's numbers depend only on the seed and its index.
+
+Kernels
+    Between two filter updates, the IMU output, its compensation with the filter's
+    estimates and the strapdown mechanisation run in the compiled kernel of
+    :mod:`schedopt.sim._compiled` (default, ``kernel="compiled"``) or in the NumPy
+    reference of :mod:`schedopt.sim.truth` and :mod:`schedopt.sim.strapdown`
+    (``kernel="numpy"``); both give the same numbers to rounding. The updates, the
+    feedback and the statistics are the same NumPy code for both.
+Interrupts and progress
+    :func:`simulate` checks :func:`schedopt._interrupt.check` after every filter
+    interval and kernel call (each a few milliseconds), ends its worker processes at
+    once on an interrupt (the workers ignore SIGINT themselves), and reports progress
+    through :class:`schedopt._progress.Progress`. :func:`estimate` predicts its wall
+    time and memory.
 """
 
 import math
-import sys
+import signal
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import _interrupt
 from .. import errormodel as em
 from .. import units
+from .._progress import Progress
 from ..rotation import euler_from_mat, mat_from_rotvec, quat_from_mat, small_angle_from_mat
 from ..spec import SpecError
 from . import coarse, kalman, strapdown, truth
@@ -33,9 +50,16 @@ OPTIONS = {
     "measurement_noise": (True, False),
     "chunk_size": "an integer >= 1",
     "segment": "an integer >= 1",
+    "kernel": ("compiled", "numpy"),
 }
 _DEFAULTS = {"initial": "coarse", "filter_model": "nominal", "imu_errors": True,
-             "measurement_noise": True, "chunk_size": 1000, "segment": 100}
+             "measurement_noise": True, "chunk_size": 1000, "segment": 100, "kernel": "compiled"}
+
+#: State groups of the NEES breakdown (``nees["groups"]``): name and slice of the error
+#: state; ``extras`` holds the scale-factor and misalignment states of extended models.
+NEES_GROUPS = (("velocity", slice(0, 3)), ("attitude", slice(3, 6)), ("drift", slice(6, 9)),
+               ("bias", slice(9, 12)), ("extras", slice(12, None)))
+_NEES_KEYS = ("mean", "lower", "upper", "dof", "consistent")
 
 #: Statements printed with every result: what the simulation takes for granted.
 ASSUMPTIONS = (
@@ -101,8 +125,11 @@ class SimulationResult:
     nees : dict
         ``mean``, ``lower``, ``upper`` (95 % chi-square bounds of the mean), ``dof``,
         ``consistent`` and ``per_run`` (runs,) of the full error state at the end;
-        ``attitude``: the same for the three misalignment states; with ``record``,
-        ``per_time`` (K,) and ``attitude_per_time`` (K,) run means.
+        ``attitude``: the same for the three misalignment states; ``groups``: the same
+        for every group of :data:`NEES_GROUPS` that holds an estimated state (``velocity``,
+        ``attitude``, ``drift``, ``bias``, ``extras``), so an inconsistency can be traced
+        to its states; with ``record``, ``per_time`` (K,) and ``attitude_per_time`` (K,)
+        run means.
     wall_s : float
         Wall-clock time [s].
     history : dict or None
@@ -163,8 +190,9 @@ class SimulationResult:
             out[f"{a}_error_arcsec"] = {k: (None if v is None else v / units.ARCSEC) for k, v in s.items()}
         out["predicted_sigma_arcsec"] = {a: float(self.predicted_sigma[i] / units.ARCSEC)
                                          for i, a in enumerate(_ANGLES)}
-        nees = {k: self.nees[k] for k in ("mean", "lower", "upper", "dof", "consistent")}
-        nees["attitude"] = {k: self.nees["attitude"][k] for k in ("mean", "lower", "upper", "dof", "consistent")}
+        nees = {k: self.nees[k] for k in _NEES_KEYS}
+        nees["attitude"] = {k: self.nees["attitude"][k] for k in _NEES_KEYS}
+        nees["groups"] = {g: {k: v[k] for k in _NEES_KEYS} for g, v in self.nees.get("groups", {}).items()}
         out["nees"] = nees
         out["wall_s"] = self.wall_s
         out["options"] = dict(self.options)
@@ -182,6 +210,8 @@ class SimulationResult:
             out["per_run"] = {"errors_rad": self.errors.tolist(),
                               "nees": self.nees["per_run"].tolist(),
                               "nees_attitude": self.nees["attitude"]["per_run"].tolist(),
+                              "nees_groups": {g: v["per_run"].tolist()
+                                              for g, v in self.nees.get("groups", {}).items()},
                               "predicted_sigma_rad": self.predicted_sigma.tolist(),
                               "truth": {k: v.tolist() for k, v in self.truth.items()},
                               "estimates": {k: v.tolist() for k, v in self.estimates.items()}}
@@ -196,6 +226,9 @@ class SimulationResult:
         nees = dict(data["nees"])
         nees["per_run"] = np.array(pr["nees"])
         nees["attitude"] = dict(nees["attitude"], per_run=np.array(pr["nees_attitude"]))
+        per_group = pr.get("nees_groups", {})
+        nees["groups"] = {g: dict(v, per_run=np.array(per_group[g])) if g in per_group else dict(v)
+                          for g, v in nees.get("groups", {}).items()}
         return cls(runs=int(data["runs"]), seed=int(data["seed"]), errors=np.array(pr["errors_rad"]),
                    predicted_sigma=np.array(pr["predicted_sigma_rad"]), nees=nees,
                    wall_s=float(data["wall_s"]),
@@ -249,24 +282,30 @@ def _attitude_sigma(ctx, p):
 
 # -- one chunk of runs ------------------------------------------------------------------
 
-def _start(ctx, errs, src, runs):
+def _start(ctx, errs, src, runs, arrays=None):
     """Run the coarse period; return ``q_ns`` (4, R), velocity (3, R) and the last increments.
 
     ``initial="coarse"``: analytic coarse alignment at position 1 from the summed increments
     (running sums, see :mod:`schedopt.sim.strapdown`), velocity zero. ``"sampled"``: the
     true attitude and zero velocity perturbed by errors drawn from the filter's ``P0``.
+    ``arrays`` (:class:`schedopt.sim._compiled.ImuArrays`) selects the compiled kernels.
     """
     problem = ctx.problem
     tl = ctx.ideal.timeline
-    sum_th = np.zeros((3, runs))
-    sum_dv = np.zeros((3, runs))
-    done = 0
-    while done < tl.n_coarse:
-        n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
-        th, dv = src.next(n)
-        sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
-        sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
-        done += n
+    if arrays is not None:
+        sum_th, sum_dv, last_th, last_dv = _compiled_module().imu_sums(arrays, tl.n_coarse, _interrupt.check)
+    else:
+        sum_th = np.zeros((3, runs))
+        sum_dv = np.zeros((3, runs))
+        done = 0
+        while done < tl.n_coarse:
+            n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
+            th, dv = src.next(n)
+            sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
+            sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
+            done += n
+            _interrupt.check()
+        last_th, last_dv = th[:, -1].copy(), dv[:, -1].copy()
     if ctx.opts["initial"] == "coarse":
         c_ns = coarse.align(problem, sum_th.T, sum_dv.T, tl.coarse_time)
         v = np.zeros((3, runs))
@@ -275,7 +314,27 @@ def _start(ctx, errs, src, runs):
         phi0 = sd[3:6, None] * errs.initial_phi
         c_ns = mat_from_rotvec(-phi0.T) @ ctx.ideal.mat_ns_fine[0]
         v = sd[0:3, None] * errs.initial_velocity
-    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, th[:, -1].copy(), dv[:, -1].copy()
+    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, last_th, last_dv
+
+
+def _group_nees(e, p):
+    """``{group: (nees (R,), dof)}`` of the groups of :data:`NEES_GROUPS` with an estimated state."""
+    d = np.diagonal(p, axis1=-2, axis2=-1)
+    d = d if d.ndim == 1 else d.max(0)
+    out = {}
+    for name, sl in NEES_GROUPS:
+        if not np.any(d[sl] > 0.0):
+            continue                      # no state of the group is estimated (or the model has none)
+        vals, dof = _nees(e[sl], p[..., sl, sl])
+        out[name] = vals, dof
+    return out
+
+
+def _nees(e, p):
+    """:func:`kalman.nees` with values of their own: its result is a view into an
+    (R, m^2) work array, which a kept history would otherwise keep alive."""
+    vals, dof = kalman.nees(e, p)
+    return vals.copy(), dof
 
 
 _OFF_ROW, _OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
@@ -294,6 +353,15 @@ def _unapply(inv, x):
     return np.einsum("rij,jnr->inr", inv, x)
 
 
+def _compiled_module():
+    try:
+        from . import _compiled
+    except ImportError as e:                 # numba missing or built for another NumPy
+        raise ImportError(f"kernel='compiled' needs numba ({e}); install it (pip install numba) "
+                          "or pass kernel='numpy' for the slower NumPy reference") from e
+    return _compiled
+
+
 def _run_chunk(ctx, first, last, record=False, tick=None):
     problem, opts = ctx.problem, ctx.opts
     tl = ctx.ideal.timeline
@@ -304,13 +372,17 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     errs = truth.draw_errors(problem, [s[0] for s in streams], enabled)
     src = truth.ImuSource(problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
                           enabled)
+    arrays = None
+    if opts["kernel"] == "compiled":
+        _compiled = _compiled_module()
+        arrays = _compiled.ImuArrays(src, ctx.ideal)
     plan = ctx.plan
     n_int = plan.n_intervals
     sigma_v = problem.alignment.velocity_noise if opts["measurement_noise"] else 0.0
     meas = np.stack([s[3].standard_normal((n_int, 3)) for s in streams], -1)
     meas = np.transpose(meas, (1, 0, 2)) * sigma_v                            # (3, J, R)
 
-    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs)
+    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs, arrays)
     ext = ctx.n_states > 12
     mis = ctx.n_states > 18
     eps_hat = np.zeros((3, runs))
@@ -342,8 +414,8 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         e = error_state(k)
         p = filt.covariance(j)
         hist_err.append(_euler_errors(ctx, q, k))
-        hist_nees.append(kalman.nees(e, p)[0])
-        hist_att.append(kalman.nees(e[3:6], p[..., 3:6, 3:6])[0])
+        hist_nees.append(_nees(e, p)[0])
+        hist_att.append(_nees(e[3:6], p[..., 3:6, 3:6])[0])
 
     if record:
         observe(-1, 0)
@@ -358,22 +430,33 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             # The output is (I + dK + dM) x + b: undo the estimated sensor matrix exactly.
             gyro_inv = _sensor_inverse(kg_hat, mg_hat)
             accel_inv = _sensor_inverse(ka_hat, ma_hat)
-        k = k0
-        while k < k1:
-            n = min(seg, k1 - k)
-            th, dv = src.next(n)
-            thc = th - eps_hat[:, None, :] * dt
-            dvc = dv - nab_hat[:, None, :] * dt
+        if arrays is not None:
             if mis:
-                thc = _unapply(gyro_inv, thc)
-                dvc = _unapply(accel_inv, dvc)
+                comp = _compiled.Compensation(eps_hat, nab_hat, gyro_inverse=gyro_inv, accel_inverse=accel_inv)
             elif ext:
-                thc = thc / (1.0 + kg_hat[:, None, :])
-                dvc = dvc / (1.0 + ka_hat[:, None, :])
-            frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
-            q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
-            prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
-            k += n
+                comp = _compiled.Compensation(eps_hat, nab_hat, kg_hat, ka_hat)
+            else:
+                comp = _compiled.Compensation(eps_hat, nab_hat)
+            frames = strapdown.interval_frames(k1 - k0, seg, dt, rate_n, grav_n)
+            # q, v and the last increments are advanced in place.
+            _compiled.navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, _interrupt.check)
+        else:
+            k = k0
+            while k < k1:
+                n = min(seg, k1 - k)
+                th, dv = src.next(n)
+                thc = th - eps_hat[:, None, :] * dt
+                dvc = dv - nab_hat[:, None, :] * dt
+                if mis:
+                    thc = _unapply(gyro_inv, thc)
+                    dvc = _unapply(accel_inv, dvc)
+                elif ext:
+                    thc = thc / (1.0 + kg_hat[:, None, :])
+                    dvc = dvc / (1.0 + ka_hat[:, None, :])
+                frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
+                q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
+                prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
+                k += n
         if plan.update[j]:
             z = v + meas[:, j]
             if filt.per_run:
@@ -394,16 +477,20 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             observe(j, k1)
         if tick is not None:
             tick(1)
+        _interrupt.check()
 
     j_last = n_int - 1
     k_end = plan.bounds[-1]
     e = error_state(k_end)
     p_end = filt.covariance(j_last)
-    nees_all, _ = kalman.nees(e, p_end)
-    nees_att, _ = kalman.nees(e[3:6], p_end[..., 3:6, 3:6])
+    nees_all, _ = _nees(e, p_end)
+    nees_att, _ = _nees(e[3:6], p_end[..., 3:6, 3:6])
+    groups = _group_nees(e, p_end)
     out = {
         "errors": _euler_errors(ctx, q, k_end),
         "nees": nees_all, "nees_attitude": nees_att,
+        "nees_groups": {g: vals for g, (vals, _) in groups.items()},
+        "nees_group_dof": {g: dof for g, (_, dof) in groups.items()},
         "truth": {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
                   "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T,
                   "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T},
@@ -429,6 +516,63 @@ def _worker(args):
     return _run_chunk(ctx, first, last, record)
 
 
+def _worker_init():
+    # Ctrl-C reaches the whole process group: the parent alone handles it and ends the
+    # workers. A forked worker inherits the parent's SIGTERM handler, which would turn
+    # the parent's terminate() into an exception the pool reports instead of an exit.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _pool_context():
+    """Start method of the worker processes.
+
+    ``fork`` where it is safe (no other thread in this process): the workers then start
+    at once with the imports and the compiled kernels of this process. Otherwise the
+    fork server (or spawn), which costs a fresh import per worker.
+    """
+    import multiprocessing
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def _abort(pool):
+    """End the workers now: their chunks are lost anyway, and waiting would take as long
+    as the chunks."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_pool(ctx, chunks, record, workers, make_bar):
+    mp_context = _pool_context()
+    if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
+        _compiled_module().warm()     # forked workers inherit the compiled kernel
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
+                               initializer=_worker_init)
+    parts = [None] * len(chunks)
+    bar = None
+    try:
+        # The first submission forks the workers; the progress bar (which may start a
+        # thread) comes after.
+        futures = {pool.submit(_worker, (ctx, a, b, record)): i for i, (a, b) in enumerate(chunks)}
+        bar = make_bar()
+        for fut in as_completed(futures):
+            parts[futures[fut]] = fut.result()
+            bar.update(1)
+            _interrupt.check()
+    except BaseException:
+        _abort(pool)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    pool.shutdown(wait=True)
+    return parts
+
+
 # -- public entry -----------------------------------------------------------------------
 
 def _check_int(key, value, minimum):
@@ -442,7 +586,7 @@ def _options(options):
     if unknown:
         raise SpecError(f"simulate.{unknown[0]}", f"unknown option; allowed: {', '.join(OPTIONS)}")
     opts = dict(_DEFAULTS, **options)
-    for k in ("initial", "filter_model"):
+    for k in ("initial", "filter_model", "kernel"):
         if opts[k] not in OPTIONS[k]:
             raise SpecError(f"simulate.{k}", f"must be one of {list(OPTIONS[k])}")
     for k in ("imu_errors", "measurement_noise"):
@@ -453,7 +597,7 @@ def _options(options):
     return opts
 
 
-def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, workers=1, **options):
+def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, workers=1, **options):
     """Monte Carlo simulation of the alignment with a schedule.
 
     Parameters
@@ -469,8 +613,10 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
         Seed; run ``i`` uses ``SeedSequence(seed, spawn_key=(i, ...))``.
     record : bool
         Keep time histories (errors, predicted sigma, NEES at every measurement).
-    progress : bool
-        Show a progress bar on stderr.
+    progress : bool or None
+        Progress on stderr through :class:`schedopt._progress.Progress`: None
+        (automatic: a bar on a terminal, a plain line every few seconds otherwise, nothing
+        for short work), True (always), False (never).
     workers : int
         Worker processes (chunks of runs); the numbers do not depend on it.
     **options
@@ -480,7 +626,10 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
         ``filter_model``: ``"nominal"`` (default, one covariance and gain for all runs)
         or ``"per_run"``; ``imu_errors`` (default True; False gives error-free IMU
         data); ``measurement_noise`` (default True); ``chunk_size`` (runs per chunk,
-        default 1000); ``segment`` (samples per vectorised step, default 100).
+        default 1000); ``segment`` (samples per mechanisation segment, default 100);
+        ``kernel``: ``"compiled"`` (default, the numba kernels of
+        :mod:`schedopt.sim._compiled`) or ``"numpy"`` (the NumPy reference; the same
+        numbers to rounding, several times slower).
 
     Returns
     -------
@@ -490,6 +639,14 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
     ------
     SpecError
         Unknown option or bad value.
+    schedopt._interrupt.Interrupted
+        On SIGINT/SIGTERM inside :func:`schedopt._interrupt.handling` (a plain
+        KeyboardInterrupt otherwise); worker processes are ended at once.
+
+    Notes
+    -----
+    The first simulation in a fresh environment compiles the kernels (see
+    :data:`schedopt.sim._compiled.COMPILE_NOTE`); :func:`estimate` predicts the cost.
     """
     t_start = time.perf_counter()
     runs = _check_int("simulate.runs", runs, 1)
@@ -500,29 +657,127 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=False, 
     size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
     chunks = [(a, min(runs, a + size)) for a in range(0, runs, size)]
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        per = ctx.plan.n_intervals if workers == 1 else 1
-        bar = tqdm(total=len(chunks) * per, file=sys.stderr, desc="simulate",
-                   unit="interval" if workers == 1 else "chunk", leave=False)
-    try:
-        if workers == 1 or len(chunks) == 1:
-            tick = bar.update if bar is not None and workers == 1 else None
-            parts = [_run_chunk(ctx, a, b, record, tick) for a, b in chunks]
-            if bar is not None and workers != 1:
-                bar.update(len(chunks))
-        else:
-            parts = []
-            with ProcessPoolExecutor(max_workers=min(workers, len(chunks))) as pool:
-                for part in pool.map(_worker, [(ctx, a, b, record) for a, b in chunks]):
-                    parts.append(part)
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+    if workers > 1 and len(chunks) > 1:
+        parts = _run_pool(ctx, chunks, record, workers,
+                          lambda: Progress(len(chunks), "simulate", enabled=progress, unit="chunk"))
+    else:
+        with Progress(len(chunks) * ctx.plan.n_intervals, "simulate", enabled=progress, unit="interval") as bar:
+            parts = [_run_chunk(ctx, a, b, record, bar.update) for a, b in chunks]
     return _assemble(ctx, parts, runs, seed, record, time.perf_counter() - t_start)
+
+
+#: Constants of the cost model of :func:`estimate`, measured with
+#: ``benchmarks/bench_simulate.py --calibrate``: median CPU times of the pieces (kernel
+#: calls of 500 runs, whole chunks of 1 and 401 runs) on the paper's 5-minute alignment,
+#: on a 2-core Xeon VM (load average about 3: other jobs shared the cores), and
+#: tracemalloc peaks of the same pieces.
+_COST = {
+    # Time [s].
+    "call_s": 0.01,                      # options, result assembly and statistics of a call
+    "setup_s_per_sample": 2.7e-6,        # ideal increments + shared filter, per IMU sample
+    "coarse_s_per_sample_run": 6e-9,     # compiled IMU error model and sums, per sample and run
+    "fine_s_per_sample_run": 3.4e-8,     # compiled IMU model, compensation and mechanisation
+    "normal_s": 3.6e-9,                  # one standard normal drawn in the kernel
+    "chunk_s_per_interval": 6e-5,        # Python work of a chunk per filter interval
+    "run_s_per_interval": 5e-7,          # feedback arithmetic per run and interval
+    "run_s": 9e-5,                       # streams, constants and measurement noise of a run
+    "record_s_per_run_interval": 2.5e-6,
+    "numpy_s_per_sample_run": 3.1e-7,    # the NumPy reference path instead of the kernel
+    "per_run_s_per_piece": 3.3e-4,       # per-run filter: discretising one piece (12 states) ...
+    "per_run_s_per_piece_run": 1.2e-5,   # ... and propagating one run's covariance over it
+    "pool_s": 0.3,                       # starting the worker pool and shipping the common data
+    # Memory [bytes].
+    "context_bytes_per_piece": 1100.0,   # peak of the exact ideal increments, per quadrature piece
+    "bytes_per_sample": 48.0,            # kept ideal increments
+    "bytes_per_run": 8.2e3,              # streams, drawn constants, state and results of a run
+    "bytes_per_run_interval": 48.0,      # measurement noise
+    "record_bytes_per_run_interval": 62.0,
+    "numpy_bytes_per_run": 2.06e5,       # noise blocks and segment temporaries of the NumPy path
+}
+
+
+def estimate(problem, schedule, runs, workers=1, record=False, **options):
+    """Predicted wall time and peak memory of :func:`simulate` with the same arguments.
+
+    A model of the measured costs (:data:`_COST`): the common data (ideal increments,
+    shared filter) in proportion to the samples, the kernel per sample and run (plus
+    each normal drawn: six per sample with white noise, six more with Gauss-Markov
+    biases), the Python work per filter interval of each chunk and per run, and with
+    workers the pool start-up and the chunks spread over ``min(workers, chunks,
+    CPUs)`` processes. Compilation in a fresh environment (once, see
+    :data:`schedopt.sim._compiled.COMPILE_NOTE`) is not included.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    runs : int
+        Number of runs [-].
+    workers : int
+        Worker processes [-].
+    record : bool
+        Time histories kept.
+    **options
+        As for :func:`simulate`.
+
+    Returns
+    -------
+    dict
+        ``seconds`` (float) [s] and ``bytes`` (int) [B]: the memory allocated at the
+        peak, over all processes (the parent's common data and results, and every
+        busy worker's copy of the common data and its chunk).
+    """
+    import os
+
+    c = _COST
+    runs = _check_int("simulate.runs", runs, 1)
+    workers = _check_int("simulate.workers", workers, 1)
+    opts = _options(options)
+    tl = truth.timeline(problem, schedule)
+    plan = kalman.measurement_plan(tl.n_fine, tl.sample_rate, problem.alignment.measurement_rate)
+    j = plan.n_intervals
+    n_states = em.constants(problem).n_states
+    g, a = problem.imu.gyro, problem.imu.accel
+    on = opts["imu_errors"]
+    normals = 6 * (on and (g.noise > 0 or a.noise > 0)) \
+        + 6 * (on and bool(np.any(g.bias_instability > 0) or np.any(a.bias_instability > 0)))
+    size = min(opts["chunk_size"], max(1, math.ceil(runs / workers)))
+    chunks = math.ceil(runs / size)
+    parallel = min(workers, chunks, os.cpu_count() or 1) if workers > 1 and chunks > 1 else 1
+    scale = (n_states / 12.0) ** 3
+
+    if opts["kernel"] == "compiled":
+        per_run = tl.n_coarse * (c["coarse_s_per_sample_run"] + normals * c["normal_s"]) \
+            + tl.n_fine * (c["fine_s_per_sample_run"] + normals * c["normal_s"])
+    else:
+        per_run = tl.n_total * c["numpy_s_per_sample_run"]
+    per_run += c["run_s"] + j * (c["run_s_per_interval"] + record * c["record_s_per_run_interval"])
+    rotation_samples = schedule.rotation_time * tl.sample_rate
+    chunk_s = j * c["chunk_s_per_interval"]
+    if opts["filter_model"] == "per_run":
+        per_run += (j + rotation_samples) * c["per_run_s_per_piece_run"] * scale
+        chunk_s += (j + rotation_samples) * c["per_run_s_per_piece"] * scale
+    # Chunks go to the workers as they free up: the busiest one runs ceil(chunks / parallel).
+    work = math.ceil(chunks / parallel) * (chunk_s + size * per_run) if parallel > 1 \
+        else chunks * chunk_s + runs * per_run
+    seconds = c["call_s"] + tl.n_total * c["setup_s_per_sample"] + work + (c["pool_s"] if parallel > 1 else 0.0)
+
+    n_sub = max(1, math.ceil(problem.mechanism.max_rate / tl.sample_rate / truth._MAX_PIECE_ANGLE))
+    context_peak = c["context_bytes_per_piece"] * (tl.n_fine + 4 * len(schedule.transitions)) * n_sub
+    common = c["bytes_per_sample"] * tl.n_total + 3 * 8.0 * (j + 1) * n_states ** 2
+    chunk_run = c["bytes_per_run"] + j * (c["bytes_per_run_interval"] + record * c["record_bytes_per_run_interval"])
+    if opts["kernel"] == "numpy":
+        chunk_run += c["numpy_bytes_per_run"]
+    if opts["filter_model"] == "per_run":
+        # Covariance history, plus the discretised pieces of the longest interval.
+        longest = min(max(plan.bounds[1:] - plan.bounds[:-1]), rotation_samples + 1)
+        chunk_run += 8.0 * n_states ** 2 * ((j + 1) * (1 + record) + 4 * longest)
+    results = runs * (c["bytes_per_run"] / 4 + record * j * c["record_bytes_per_run_interval"])
+    if parallel > 1:
+        total = max(context_peak, common + results) + parallel * (common + size * chunk_run)
+    else:
+        total = max(context_peak, common + size * chunk_run + results)
+    return {"seconds": float(seconds), "bytes": int(total)}
 
 
 def _cat(parts, key):
@@ -552,6 +807,9 @@ def _assemble(ctx, parts, runs, seed, record, wall):
         dof_att = 3
     nees = _nees_summary(_cat(parts, "nees"), dof_all, runs)
     nees["attitude"] = _nees_summary(_cat(parts, "nees_attitude"), dof_att, runs)
+    nees["groups"] = {g: _nees_summary(np.concatenate([p["nees_groups"][g] for p in parts]),
+                                       parts[0]["nees_group_dof"][g], runs)
+                      for g in parts[0]["nees_groups"]}
     history = None
     if record:
         he = _cat(parts, "hist_err")
