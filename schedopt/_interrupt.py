@@ -72,3 +72,28 @@ def handling(signals=(signal.SIGINT, signal.SIGTERM)):
         for s, h in old.items():
             signal.signal(s, h)
         _received = None
+
+
+def stop_pool(pool, timeout=2.0):
+    """End a :class:`concurrent.futures.ProcessPoolExecutor` now: its work is lost anyway.
+
+    The workers are terminated, waited for (killed if they outlive ``timeout`` seconds),
+    and only then is the pool shut down: a pool shut down without waiting keeps its
+    management thread, which the interpreter joins at exit, so the process could hang
+    after it has reported the interrupt.
+
+    Parameters
+    ----------
+    pool : ProcessPoolExecutor
+    timeout : float
+        Seconds a terminated worker may take to end [s].
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout)
+    pool.shutdown(wait=True, cancel_futures=True)

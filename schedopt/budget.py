@@ -28,10 +28,6 @@ ANNOUNCE_SECONDS = 30.0
 #: Riccati prediction: seconds per filter interval of the 12-state model, and the growth with
 #: the state count (cubic in n); 240 intervals of the 12-state model take about 3-15 ms.
 PREDICT_SECONDS_PER_INTERVAL = 4e-5
-#: Simulator: seconds per IMU sample and run (1000 runs of 30000 samples in 10 s in one process).
-SIMULATE_SECONDS_PER_SAMPLE_RUN = 3.5e-7
-#: Runs simulated together in one vectorised chunk.
-SIMULATE_CHUNK = 1000
 #: Designer: seconds per IPOPT run of a 2-position programme, growing linearly with N
 #: (0.13-2.7 s for 13-16 runs of 2-3 positions).
 DESIGN_SECONDS_PER_RUN = 0.1
@@ -109,7 +105,8 @@ def predict(problem, schedule):
 
 
 def simulate(problem, schedule, runs, workers=1):
-    """Cost of a Monte Carlo simulation (:func:`schedopt.sim.simulate`).
+    """Cost of a Monte Carlo simulation (:func:`schedopt.sim.simulate`): the simulator's own
+    cost model (:func:`schedopt.sim.montecarlo.estimate`).
 
     Parameters
     ----------
@@ -118,12 +115,10 @@ def simulate(problem, schedule, runs, workers=1):
     runs : int
     workers : int
     """
+    from .sim.montecarlo import estimate
+    e = estimate(problem, schedule, runs, workers)
     samples = int(round((problem.alignment.coarse_time + schedule.total) * problem.imu.sample_rate))
-    chunk = min(runs, SIMULATE_CHUNK)
-    seconds = samples * runs * SIMULATE_SECONDS_PER_SAMPLE_RUN / max(1, min(workers, runs))
-    # Per sample: ideal increments and true orientations; per run of a chunk: noise blocks and state.
-    memory = samples * 200.0 + chunk * min(workers, max(1, runs // chunk)) * 1.2e5 + 5e7
-    return Estimate(f"simulate: {runs} runs x {samples} IMU samples", seconds, memory) + predict(problem, schedule)
+    return Estimate(f"simulate: {runs} runs x {samples} IMU samples", e["seconds"], e["bytes"])
 
 
 def design(problem, positions=None, starts=None):

@@ -1,15 +1,10 @@
 """``schedopt simulate``: Monte Carlo validation of a schedule with the built-in Kalman alignment."""
 
-import sys
-
 from .. import budget, units, validity
 from ..sim import simulate
 from ..sim.montecarlo import OPTIONS
 from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, add_schedule_args,
                       check_out_path, dumps, load, print_json)
-
-#: Runs times fine-alignment seconds above which the progress bar is shown by default.
-_LONG = 2000.0
 
 
 def register(sub):
@@ -52,10 +47,7 @@ def run(args):
         check_out_path(args.out, "file")
     problem, schedule = load(args)
     budget.enforce(budget.simulate(problem, schedule, args.runs, args.workers), args.force)
-    progress = args.progress
-    if progress is None:
-        progress = sys.stderr.isatty() and args.runs * schedule.total > _LONG
-    res = simulate(problem, schedule, runs=args.runs, seed=args.seed, record=args.record, progress=progress,
+    res = simulate(problem, schedule, runs=args.runs, seed=args.seed, record=args.record, progress=args.progress,
                    workers=args.workers, initial=args.initial, filter_model=args.filter_model)
     out = res.to_dict(per_run=args.per_run)
     out["warnings"] = validity.check(problem, schedule) + validity.consistency(res)

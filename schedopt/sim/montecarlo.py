@@ -36,6 +36,7 @@ import numpy as np
 
 from .. import _interrupt
 from .. import errormodel as em
+from .. import kalman as kalman_core
 from .. import units
 from .._progress import Progress
 from ..rotation import euler_from_mat, mat_from_rotvec, quat_from_mat, small_angle_from_mat
@@ -276,8 +277,7 @@ def _euler_errors(ctx, q, k):
 
 
 def _attitude_sigma(ctx, p):
-    cov = ctx.jac @ p[..., 3:6, 3:6] @ ctx.jac.T
-    return np.sqrt(np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0))
+    return kalman_core.attitude_sigma(p, ctx.jac)
 
 
 # -- one chunk of runs ------------------------------------------------------------------
@@ -540,10 +540,8 @@ def _pool_context():
 
 def _abort(pool):
     """End the workers now: their chunks are lost anyway, and waiting would take as long
-    as the chunks."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        proc.terminate()
-    pool.shutdown(wait=False, cancel_futures=True)
+    as the chunks (:func:`schedopt._interrupt.stop_pool`)."""
+    _interrupt.stop_pool(pool)
 
 
 def _run_pool(ctx, chunks, record, workers, make_bar):
@@ -683,8 +681,8 @@ _COST = {
     "run_s": 9e-5,                       # streams, constants and measurement noise of a run
     "record_s_per_run_interval": 2.5e-6,
     "numpy_s_per_sample_run": 3.1e-7,    # the NumPy reference path instead of the kernel
-    "per_run_s_per_piece": 3.3e-4,       # per-run filter: discretising one piece (12 states) ...
-    "per_run_s_per_piece_run": 1.2e-5,   # ... and propagating one run's covariance over it
+    "per_run_s_per_piece": 5e-6,         # per-run filter: the shared sub-step tables of one piece ...
+    "per_run_s_per_piece_run": 2e-6,     # ... and one run's coupling block and covariance over it
     "pool_s": 0.3,                       # starting the worker pool and shipping the common data
     # Memory [bytes].
     "context_bytes_per_piece": 1100.0,   # peak of the exact ideal increments, per quadrature piece

@@ -20,6 +20,7 @@ import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 
+from .._interrupt import stop_pool
 from .._io import process_alive
 
 
@@ -131,9 +132,9 @@ class ProcessBackend:
         if abort:
             # Running points are lost anyway (they are not recorded); end them now
             # rather than at interpreter exit, which would wait for them.
-            for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
-                proc.terminate()
-        self._pool.shutdown(wait=not abort, cancel_futures=True)
+            stop_pool(self._pool)
+            return
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 class DaskBackend:

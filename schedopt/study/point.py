@@ -76,7 +76,8 @@ def run_task(task):
         if task.get("simulate") and schedule is not None:
             from ..sim import simulate
             t1 = time.perf_counter()
-            sim = simulate(problem, schedule, runs=task["runs"], seed=task["seed"])
+            # The study shows its own progress, point by point.
+            sim = simulate(problem, schedule, runs=task["runs"], seed=task["seed"], progress=False)
             out["simulation"], _ = _simulation_summary(sim)
             t_sim = time.perf_counter() - t1
     except Exception as e:  # reported in the table, retried on resume
