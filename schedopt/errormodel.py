@@ -120,6 +120,32 @@ class ModelConstants:
         return self.markov_tau is not None
 
 
+def state_slices(c):
+    """Where each group of states sits in the model's state vector.
+
+    Parameters
+    ----------
+    c : ModelConstants
+
+    Returns
+    -------
+    dict
+        ``{"velocity", "attitude", "drift", "bias"}`` always, ``"gyro_scale"``,
+        ``"accel_scale"`` with scale factors, ``"gyro_misalignment"``,
+        ``"accel_misalignment"`` with misalignments, ``"gyro_markov"``, ``"accel_markov"``
+        with Gauss-Markov states: slices into the state vector.
+    """
+    out = {"velocity": IDX_VEL, "attitude": IDX_PHI, "drift": IDX_EPS, "bias": IDX_NABLA}
+    if c.extended:
+        out.update(gyro_scale=IDX_KG, accel_scale=IDX_KA)
+    if c.misalignment:
+        out.update(gyro_misalignment=IDX_MG, accel_misalignment=IDX_MA)
+    if c.markov:
+        n = c.n_states
+        out.update(gyro_markov=slice(n - 6, n - 3), accel_markov=slice(n - 3, n))
+    return out
+
+
 def constants(problem, states=None, markov=None):
     """:class:`ModelConstants` of a problem.
 

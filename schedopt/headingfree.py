@@ -37,8 +37,10 @@ Handover
     to ``u`` and ``a`` (central differences at the nominal attitude); the velocity prior is
     the problem's, the scale-factor and misalignment priors too. Every datum is used
     once: this stage before the handover, the linear filter after it. If the heading
-    1-sigma never falls below the limit, the alignment ends in this stage and the linear
-    model cannot describe it (``converged`` is False).
+    1-sigma never falls below the limit, the alignment ends in this stage: its covariance
+    still predicts the error while the heading 1-sigma is below :data:`PREDICTION_LIMIT`
+    (the stage is linear; only the attitude mapping is linearised), and beyond that nothing
+    linear does (``predictable`` is False).
 """
 
 from dataclasses import dataclass
@@ -52,6 +54,10 @@ from .schedule import mat_bs_from_gimbal
 
 #: Heading 1-sigma below which the linear filter takes over [rad].
 HANDOVER_SIGMA = 2.0 * units.DEG
+#: Heading 1-sigma below which the stage's own covariance is a prediction of its attitude
+#: error [rad]: its model is linear for any heading, and only the mapping of ``u``, ``a``
+#: into the attitude is linearised, which holds to a few per cent up to here.
+PREDICTION_LIMIT = 10.0 * units.DEG
 #: Prior 1-sigma of the body-frame Earth rate and specific force, in units of their
 #: magnitudes: diffuse, since nothing about the heading is known.
 PRIOR_SCALE = 1.0
@@ -143,6 +149,12 @@ class Stage:
     def converged(self):
         """True if the heading 1-sigma fell below :data:`HANDOVER_SIGMA`."""
         return self.handover is not None
+
+    @property
+    def predictable(self):
+        """True if the final heading 1-sigma, with or without a handover, is below
+        :data:`PREDICTION_LIMIT`: the stage's covariance then predicts its error."""
+        return self.handover is not None or self.heading_sigma[-1] <= PREDICTION_LIMIT
 
     def attitude_covariance(self, p):
         """Covariance of the stage's attitude misalignment ``phi`` (..., 3, 3) [rad^2]."""

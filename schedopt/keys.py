@@ -17,7 +17,7 @@ can still leave the linearised model's domain (a 30 deg heading prior, a latitud
 from dataclasses import dataclass
 
 from . import units
-from .spec import GIMBAL_AXES, OBJECTIVES, STATE_MODELS
+from .spec import FIRST_STAGES, GIMBAL_AXES, OBJECTIVES, STATE_MODELS
 
 #: Kinds of value: a number, a number or 3 / 6 numbers (per axis), an integer, a boolean,
 #: a string, a list of distinct gimbal axes, a list of gimbal axes (one per position), a
@@ -234,6 +234,10 @@ KEYS = tuple([
     Key("filter", "states", "str", "alignment.states", label="error-state model", choices=STATE_MODELS),
     Key("filter", "markov_states", "bool", "alignment.markov_states", label="Gauss-Markov bias states",
         note="append first-order Gauss-Markov bias states for the bias instability"),
+    Key("filter", "first_stage", "str", "alignment.first_stage", label="first stage of the fine alignment",
+        choices=FIRST_STAGES, note="coarse: analytic coarse alignment; heading_free: a stage that converges from "
+                                    "any heading; auto: heading_free where coarse alignment leaves the small-angle "
+                                    "domain"),
     Key("mechanism", "axes", "axes", "mechanism.axes", label="gimbal axes", note=f"from {list(GIMBAL_AXES)}"),
     Key("mechanism", "max_rate_dps", "num", "mechanism.max_rate", "deg/s", units.DPS, "rotation rate limit [deg/s]",
         0.01, 3600),

@@ -20,6 +20,8 @@ OBJECTIVES = ("drift", "observability", "heading", "weighted")
 MAX_ALIGNMENT_TIME = 86400.0
 #: Error-state models.
 STATE_MODELS = ("basic", "scale_factor", "misalignment")
+#: How the fine alignment starts (see :class:`Alignment`).
+FIRST_STAGES = ("auto", "coarse", "heading_free")
 
 
 class SpecError(ValueError):
@@ -234,6 +236,13 @@ class Alignment(_Frozen):
         Error-state model, one of :data:`STATE_MODELS`.
     markov_states : bool
         Append first-order Gauss-Markov bias states for the bias instability.
+    first_stage : str
+        One of :data:`FIRST_STAGES`: how the fine alignment starts. ``"coarse"``: analytic
+        coarse alignment, then the linear filter throughout; ``"heading_free"``: the
+        heading-free stage of :mod:`schedopt.headingfree` until its heading 1-sigma is
+        small, then the linear filter; ``"auto"``: the heading-free stage where coarse
+        alignment would leave the linear filter's small-angle domain
+        (:func:`schedopt.validity.needs_heading_free`).
     """
 
     coarse_time: float = 60.0
@@ -245,6 +254,7 @@ class Alignment(_Frozen):
     initial_heading_sigma: float = 0.02
     states: str = "basic"
     markov_states: bool = False
+    first_stage: str = "auto"
 
     def __post_init__(self):
         _positive("coarse_time", self.coarse_time)
@@ -264,6 +274,8 @@ class Alignment(_Frozen):
             raise SpecError("states", f"must be one of {list(STATE_MODELS)}")
         if not isinstance(self.markov_states, bool):
             raise SpecError("markov_states", "must be true or false")
+        if self.first_stage not in FIRST_STAGES:
+            raise SpecError("first_stage", f"must be one of {list(FIRST_STAGES)}")
 
 
 @dataclass(frozen=True, eq=False)

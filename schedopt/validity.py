@@ -28,6 +28,9 @@ Checks
     bias instability; scale factor or misalignment with the ``basic`` model;
     quantisation larger than the white noise of a sample): the simulated truth then
     differs from the filter and the predicted sigma is optimistic.
+``world_differs``
+    The ``[truth]`` section makes the simulated world differ from the filter's model:
+    Monte Carlo results and predictions then answer different questions.
 ``schedule_shorter``
     The schedule ends before the fine alignment does; predictions and simulations
     cover the schedule only.
@@ -59,6 +62,23 @@ def coarse_heading_sigma(problem):
     terms = (eps / w_h, nab * abs(np.tan(lat)) / problem.site.gravity, g.noise / (w_h * np.sqrt(t)))
     # Beyond pi the heading is simply unknown.
     return float(min(np.sqrt(sum(x * x for x in terms)), np.pi))
+
+
+def needs_heading_free(problem):
+    """True if the fine alignment should start with the heading-free stage.
+
+    ``filter.first_stage = "heading_free"``, or ``"auto"`` where analytic coarse alignment
+    is expected to leave more heading error than :data:`SMALL_ANGLE`, or the filter's
+    own heading prior exceeds it (:func:`coarse_heading_sigma`).
+
+    Parameters
+    ----------
+    problem : Problem
+    """
+    mode = problem.alignment.first_stage
+    if mode != "auto":
+        return mode == "heading_free"
+    return coarse_heading_sigma(problem) > SMALL_ANGLE or problem.alignment.initial_heading_sigma > SMALL_ANGLE
 
 
 def _deg(x):
@@ -124,10 +144,42 @@ def check(problem, schedule=None):
         warn("unmodelled_truth",
              "the simulated IMU has error sources the filter does not model: " + "; ".join(missing)
              + ". The predicted sigma is then optimistic; compare it with the Monte Carlo result")
+    if problem.world_differs:
+        warn("world_differs",
+             "the simulated world differs from the filter's model (" + "; ".join(world_differences(problem))
+             + "): Monte Carlo results are what this world achieves, the predicted sigma what the filter "
+               "believes, and the two need not agree")
     if schedule is not None and schedule.total < al.fine_time * (1 - 1e-9) - 1e-9:
         warn("schedule_shorter",
              f"the schedule lasts {schedule.total:.6g} s of the {al.fine_time:g} s fine alignment: predictions "
              f"and simulations cover those {schedule.total:.6g} s only")
+    return out
+
+
+def world_differences(problem):
+    """What the ``[truth]`` world does that the filter does not assume, in words."""
+    t = problem.truth
+    if t is None:
+        return []
+    out = []
+    names = {"bias": "bias", "noise": "white noise", "bias_instability": "bias instability",
+             "bias_instability_tau": "instability correlation time", "scale_factor": "scale factor",
+             "misalignment": "misalignment", "quantization": "quantisation"}
+    for who, true, model in (("gyro", t.gyro, problem.imu.gyro), ("accelerometer", t.accel, problem.imu.accel)):
+        diff = [label for f, label in names.items()
+                if not np.array_equal(np.asarray(getattr(true, f)), np.asarray(getattr(model, f)))]
+        if diff:
+            out.append(f"true {who} {', '.join(diff)}")
+    if t.gyro_bias_value is not None or t.accel_bias_value is not None:
+        out.append("fixed biases instead of drawn ones")
+    if t.measurement == "none":
+        out.append("no measurement disturbance (a quiet base)")
+    elif t.measurement == "white":
+        out.append(f"measurement noise {t.measurement_noise:g} m/s instead of {problem.alignment.velocity_noise:g} m/s")
+    if t.sway is not None and t.sway.active:
+        out.append("angular sway of the base")
+    if t.vibration is not None and t.vibration.active:
+        out.append("linear vibration of the base")
     return out
 
 

@@ -99,6 +99,11 @@ class NominalFilter:
     plan : MeasurementPlan
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
+    p0 : ndarray (n, n), optional
+        Covariance at the start (default :func:`schedopt.errormodel.initial_covariance`).
+    start : int
+        The filter starts at the end of interval ``start`` (``-1``: at the start of the
+        fine alignment); earlier intervals have zero gain and the covariance ``p0``.
 
     Attributes
     ----------
@@ -106,21 +111,28 @@ class NominalFilter:
         Kalman gain of every interval (zero where there is no update).
     covariances : ndarray (J + 1, n, n)
         ``P0`` then the covariance at every interval end (after its update).
+    start : int
     """
 
     per_run = False
 
-    def __init__(self, problem, schedule, plan, states=None):
+    def __init__(self, problem, schedule, plan, states=None, p0=None, start=-1):
         self.c = c = em.constants(problem, states)
         self.plan = plan
+        self.start = int(start)
         # The analysis core's discretisation on the simulator's measurement grid, with
         # rotation sub-steps of one IMU sample (the mechanisation's own step).
         steps = covariance.intervals(c, schedule, problem.attitude.mat_nb, None,
                                      rotation_step=1.0 / plan.sample_rate,
                                      times=plan.times[1:], update=plan.update)
-        self.covariances, self.gains = kalman.riccati(
-            em.initial_covariance(problem, c), steps.phi, steps.qd, em.measurement_matrix(c),
-            em.measurement_noise(problem), plan.update, joseph=True)
+        p0 = em.initial_covariance(problem, c) if p0 is None else np.asarray(p0, dtype=float)
+        first = self.start + 1
+        n, n_j = c.n_states, plan.n_intervals
+        covs, gains = kalman.riccati(p0, steps.phi[first:], steps.qd[first:], em.measurement_matrix(c),
+                                     em.measurement_noise(problem), plan.update[first:], joseph=True)
+        self.covariances = np.concatenate([np.broadcast_to(p0, (first, n, n)), covs])
+        self.gains = np.concatenate([np.zeros((first, n, 3)), gains]) if first else gains
+        assert self.covariances.shape[0] == n_j + 1
 
     def gain(self, j, mat_nb_hat=None):
         """Gain ``(n, 3)`` of interval ``j`` (the same for every run).

@@ -52,14 +52,19 @@ OPTIONS = {
     "chunk_size": "an integer >= 1",
     "segment": "an integer >= 1",
     "kernel": ("compiled", "numpy"),
+    "fixed_errors": (True, False),
 }
 _DEFAULTS = {"initial": "coarse", "filter_model": "nominal", "imu_errors": True,
-             "measurement_noise": True, "chunk_size": 1000, "segment": 100, "kernel": "compiled"}
+             "measurement_noise": True, "chunk_size": 1000, "segment": 100, "kernel": "compiled",
+             "fixed_errors": False}
 
-#: State groups of the NEES breakdown (``nees["groups"]``): name and slice of the error
-#: state; ``extras`` holds the scale-factor and misalignment states of extended models.
-NEES_GROUPS = (("velocity", slice(0, 3)), ("attitude", slice(3, 6)), ("drift", slice(6, 9)),
-               ("bias", slice(9, 12)), ("extras", slice(12, None)))
+#: State groups of the NEES breakdown (``nees["groups"]``): name and the groups of
+#: :func:`schedopt.errormodel.state_slices` it holds; ``extras`` are the scale-factor and
+#: misalignment states of extended models, ``markov`` the Gauss-Markov bias states.
+NEES_GROUPS = (("velocity", ("velocity",)), ("attitude", ("attitude",)), ("drift", ("drift",)),
+               ("bias", ("bias",)),
+               ("extras", ("gyro_scale", "accel_scale", "gyro_misalignment", "accel_misalignment")),
+               ("markov", ("gyro_markov", "accel_markov")))
 _NEES_KEYS = ("mean", "lower", "upper", "dof", "consistent")
 
 #: Statements printed with every result: what the simulation takes for granted.
@@ -155,6 +160,23 @@ class SimulationResult:
     options : dict
         Options in force.
     assumptions : tuple of str
+    converged : bool
+        False when the alignment ended in the heading-free first stage with a heading
+        1-sigma beyond :data:`schedopt.headingfree.PREDICTION_LIMIT`: no linear model
+        predicts it (``predicted_sigma`` holds NaN; ``first_stage`` says why). An
+        alignment that ends in the stage below that limit is predicted by the stage's
+        own covariance.
+    first_stage : dict
+        ``mode`` (``"coarse"``, ``"sampled"`` or ``"heading_free"``), and for the heading-free
+        stage ``handover_s`` (fine-alignment time at which the linear filter took over, None if
+        never) and ``stage_heading_sigma_rad`` (the stage's heading 1-sigma at the handover or
+        at the end).
+    linear_prediction : ndarray (3,) or None
+        The analysis core's prediction (:func:`schedopt.covariance.predict`, the designer's
+        number) of pitch, roll, heading 1-sigma [rad], beside the filter's own.
+    world : dict
+        ``differs`` (the simulated world is not the filter's model) and ``differences``
+        (what differs, in words).
     """
 
     runs: int
@@ -172,6 +194,10 @@ class SimulationResult:
     schedule: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
     assumptions: tuple = ASSUMPTIONS
+    converged: bool = True
+    first_stage: dict = field(default_factory=dict)
+    linear_prediction: np.ndarray | None = None
+    world: dict = field(default_factory=dict)
 
     def statistics(self):
         """``{angle: {mean, std, rms, one_sigma}}`` of the errors [rad]."""
@@ -189,8 +215,24 @@ class SimulationResult:
         out = {"runs": self.runs, "seed": self.seed, "problem": self.problem}
         for a, s in self.statistics().items():
             out[f"{a}_error_arcsec"] = {k: (None if v is None else v / units.ARCSEC) for k, v in s.items()}
-        out["predicted_sigma_arcsec"] = {a: float(self.predicted_sigma[i] / units.ARCSEC)
-                                         for i, a in enumerate(_ANGLES)}
+        out["predicted_sigma_arcsec"] = {a: (float(self.predicted_sigma[i] / units.ARCSEC) if self.converged
+                                             else None) for i, a in enumerate(_ANGLES)}
+        out["converged"] = bool(self.converged)
+        stage_sigma = self.first_stage.get("stage_heading_sigma_rad", float("nan")) / units.DEG
+        if not self.converged:
+            out["predicted_note"] = ("the heading-free first stage ended with a heading 1-sigma of "
+                                     f"{stage_sigma:.3g} deg, beyond what a linear model describes: no prediction "
+                                     "of this alignment is possible")
+        elif self.first_stage.get("mode") == "heading_free" and self.first_stage.get("handover_s") is None:
+            out["predicted_note"] = ("the alignment ended in the heading-free first stage (heading 1-sigma "
+                                     f"{stage_sigma:.3g} deg, never small enough for the linear filter): the "
+                                     "predicted sigma is the stage's own")
+        out["first_stage"] = {k: (v / units.DEG if k.endswith("_rad") else v) for k, v in self.first_stage.items()}
+        out["first_stage"] = {k.replace("_rad", "_deg"): v for k, v in out["first_stage"].items()}
+        if self.linear_prediction is not None:
+            out["linear_prediction_arcsec"] = {a: float(self.linear_prediction[i] / units.ARCSEC)
+                                               for i, a in enumerate(_ANGLES)}
+        out["world"] = dict(self.world)
         nees = {k: self.nees[k] for k in _NEES_KEYS}
         nees["attitude"] = {k: self.nees["attitude"][k] for k in _NEES_KEYS}
         nees["groups"] = {g: {k: v[k] for k in _NEES_KEYS} for g, v in self.nees.get("groups", {}).items()}
@@ -247,37 +289,91 @@ class _Context:
     schedule: object
     seed: int
     opts: dict
+    world: object         # the simulated world (spec.Truth)
+    truth_problem: object  # the problem with the world's IMU, for drawing errors and noise
     ideal: truth.IdealIncrements
     plan: kalman.MeasurementPlan
-    filt: object          # NominalFilter, or None for the per-run model
+    filt: object          # NominalFilter (from the handover on), or None for the per-run model
     jac: np.ndarray       # Euler-error Jacobian at the true attitude
     euler_true: np.ndarray
-    n_states: int
+    c: object             # ModelConstants of the filter
+    slices: dict          # state groups of the filter (errormodel.state_slices)
+    sigma_v: float        # 1-sigma of the measurement disturbance [m/s]
+    stage: object = None  # headingfree.Stage, or None (coarse alignment and the linear filter)
+    stage_bounds: np.ndarray = None   # sample bounds of the stage's intervals from the coarse start
+    n_coarse_intervals: int = 0
+    handover: int | None = -1         # fine interval after which the linear filter runs (None: never)
+
+    @property
+    def n_states(self):
+        return self.c.n_states
+
+
+def _measurement_sigma(problem, world, opts):
+    if not opts["measurement_noise"] or world.measurement == "none":
+        return 0.0
+    return world.measurement_noise if world.measurement == "white" else problem.alignment.velocity_noise
 
 
 def _context(problem, schedule, seed, opts):
+    from .. import headingfree, validity
+    world = problem.world
+    truth_problem = problem.replace(imu=problem.imu.replace(gyro=world.gyro, accel=world.accel), truth=None)
     ideal = truth.ideal_increments(problem, schedule)
     tl = ideal.timeline
     plan = kalman.measurement_plan(tl.n_fine, tl.sample_rate, problem.alignment.measurement_rate)
-    filt = kalman.NominalFilter(problem, schedule, plan) if opts["filter_model"] == "nominal" else None
+    c = em.constants(problem)
     mat_nb = problem.attitude.mat_nb
-    return _Context(problem, schedule, seed, opts, ideal, plan, filt,
-                    em.euler_error_jacobian(mat_nb), np.array(euler_from_mat(mat_nb)),
-                    em.constants(problem).n_states)
+    ctx = _Context(problem, schedule, seed, opts, world, truth_problem, ideal, plan, None,
+                   em.euler_error_jacobian(mat_nb), np.array(euler_from_mat(mat_nb)), c,
+                   em.state_slices(c), _measurement_sigma(problem, world, opts))
+    heading_free = opts["initial"] == "coarse" and validity.needs_heading_free(problem)
+    if heading_free:
+        if opts["filter_model"] != "nominal":
+            raise SpecError("simulate.filter_model", "the heading-free first stage runs with the nominal filter only")
+        coarse_plan = kalman.measurement_plan(tl.n_coarse, tl.sample_rate, problem.alignment.measurement_rate)
+        bounds = np.concatenate([coarse_plan.bounds, tl.n_coarse + plan.bounds[1:]])
+        ctx.stage = headingfree.build(problem, schedule, bounds, tl.sample_rate, tl.n_coarse)
+        ctx.stage_bounds = bounds
+        ctx.n_coarse_intervals = coarse_plan.n_intervals
+        ctx.handover = None if ctx.stage.handover is None else ctx.stage.handover - ctx.n_coarse_intervals
+        if ctx.handover is not None:
+            ctx.filt = kalman.NominalFilter(problem, schedule, plan, p0=ctx.stage.linear_prior(problem, c),
+                                            start=ctx.handover)
+    elif opts["filter_model"] == "nominal":
+        ctx.filt = kalman.NominalFilter(problem, schedule, plan)
+    return ctx
 
 
-def _euler_errors(ctx, q, k):
-    """Computed minus true Euler angles (R, 3) [rad] from ``q_ns`` (4, R) at fine sample k."""
-    c_ns = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
-    c_nb = c_ns @ ctx.ideal.mat_bs_fine[k].T
-    e = np.stack(euler_from_mat(c_nb), -1) - ctx.euler_true
+def _true_attitude(ctx, k):
+    """True ``C_b^n`` at fine sample ``k`` (the base may sway)."""
+    seq = getattr(ctx.ideal, "mat_nb_fine", None)
+    return ctx.problem.attitude.mat_nb if seq is None else seq[k]
+
+
+def _true_velocity(ctx, k):
+    """True velocity in n at fine sample ``k`` [m/s], (3, 1) (the base may vibrate)."""
+    seq = getattr(ctx.ideal, "velocity_fine", None)
+    return np.zeros((3, 1)) if seq is None else np.asarray(seq[k], dtype=float)[:, None]
+
+
+def _euler_of(ctx, c_nb, k):
+    """Computed minus true Euler angles (R, 3) [rad] of body attitudes (R, 3, 3) at fine sample k."""
+    e = np.stack(euler_from_mat(c_nb), -1) - np.array(euler_from_mat(_true_attitude(ctx, k)))
     e[:, 1] = _wrap(e[:, 1])
     e[:, 2] = _wrap(e[:, 2])
     return e
 
 
+def _euler_errors(ctx, q, k):
+    """Computed minus true Euler angles (R, 3) [rad] from ``q_ns`` (4, R) at fine sample k."""
+    c_ns = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
+    return _euler_of(ctx, c_ns @ ctx.ideal.mat_bs_fine[k].T, k)
+
+
 def _attitude_sigma(ctx, p):
     return kalman_core.attitude_sigma(p, ctx.jac)
+
 
 
 # -- one chunk of runs ------------------------------------------------------------------
@@ -317,15 +413,17 @@ def _start(ctx, errs, src, runs, arrays=None):
     return np.ascontiguousarray(quat_from_mat(c_ns).T), v, last_th, last_dv
 
 
-def _group_nees(e, p):
+def _group_nees(ctx, e, p):
     """``{group: (nees (R,), dof)}`` of the groups of :data:`NEES_GROUPS` with an estimated state."""
     d = np.diagonal(p, axis1=-2, axis2=-1)
     d = d if d.ndim == 1 else d.max(0)
     out = {}
-    for name, sl in NEES_GROUPS:
-        if not np.any(d[sl] > 0.0):
+    for name, members in NEES_GROUPS:
+        idx = np.concatenate([np.arange(ctx.c.n_states)[ctx.slices[m]] for m in members if m in ctx.slices] or
+                             [np.zeros(0, dtype=int)])
+        if not len(idx) or not np.any(d[idx] > 0.0):
             continue                      # no state of the group is estimated (or the model has none)
-        vals, dof = _nees(e[sl], p[..., sl, sl])
+        vals, dof = _nees(e[idx], p[..., idx[:, None], idx[None, :]])
         out[name] = vals, dof
     return out
 
@@ -362,6 +460,71 @@ def _compiled_module():
     return _compiled
 
 
+def _draw(ctx, streams, enabled):
+    """The runs' IMU constants from the world's 1-sigma (or its fixed biases); with
+    ``fixed_errors`` every run has the constants of run 0 (one IMU, only the noise redrawn)."""
+    errs = truth.draw_errors(ctx.truth_problem, [s[0] for s in streams], enabled)
+    if ctx.opts["fixed_errors"]:
+        one = truth.draw_errors(ctx.truth_problem, [truth.run_streams(ctx.seed, 0)[0] for _ in streams], enabled)
+        for name in ("gyro_bias", "accel_bias", "gyro_scale", "accel_scale", "gyro_matrix", "accel_matrix"):
+            setattr(errs, name, getattr(one, name))
+    w = ctx.world
+    on = 1.0 if enabled else 0.0
+    if w.gyro_bias_value is not None:
+        errs.gyro_bias = np.repeat(w.gyro_bias_value[:, None] * on, len(streams), axis=1)
+    if w.accel_bias_value is not None:
+        errs.accel_bias = np.repeat(w.accel_bias_value[:, None] * on, len(streams), axis=1)
+    return errs
+
+
+class _Estimates:
+    """The filter's accumulated sensor estimates of a chunk of runs (closed loop)."""
+
+    def __init__(self, ctx, runs):
+        self.s = ctx.slices
+        self.eps = np.zeros((3, runs))
+        self.nab = np.zeros((3, runs))
+        self.kg = np.zeros((3, runs))
+        self.ka = np.zeros((3, runs))
+        self.mg = np.zeros((6, runs))
+        self.ma = np.zeros((6, runs))
+        self.bg = np.zeros((3, runs))
+        self.ba = np.zeros((3, runs))
+        c = ctx.c
+        self.markov = c.markov
+        self.decay = None
+        if c.markov:
+            self.tau = c.markov_tau
+
+    def gyro_bias(self):
+        """Drift estimate that compensates the gyros [rad/s] (constant plus Gauss-Markov)."""
+        return self.eps + self.bg if self.markov else self.eps
+
+    def accel_bias(self):
+        return self.nab + self.ba if self.markov else self.nab
+
+    def propagate(self, h):
+        """The Gauss-Markov estimates decay over ``h`` seconds (the state prediction of the filter)."""
+        if self.markov:
+            f = np.exp(-h / self.tau)
+            self.bg = self.bg * f[:3, None]
+            self.ba = self.ba * f[3:, None]
+
+    def correct(self, dx):
+        s = self.s
+        self.eps = self.eps + dx[s["drift"]]
+        self.nab = self.nab + dx[s["bias"]]
+        if "gyro_scale" in s:
+            self.kg = self.kg + dx[s["gyro_scale"]]
+            self.ka = self.ka + dx[s["accel_scale"]]
+        if "gyro_misalignment" in s:
+            self.mg = self.mg + dx[s["gyro_misalignment"]]
+            self.ma = self.ma + dx[s["accel_misalignment"]]
+        if self.markov:
+            self.bg = self.bg + dx[s["gyro_markov"]]
+            self.ba = self.ba + dx[s["accel_markov"]]
+
+
 def _run_chunk(ctx, first, last, record=False, tick=None):
     problem, opts = ctx.problem, ctx.opts
     tl = ctx.ideal.timeline
@@ -369,8 +532,8 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     runs = last - first
     enabled = opts["imu_errors"]
     streams = [truth.run_streams(ctx.seed, i) for i in range(first, last)]
-    errs = truth.draw_errors(problem, [s[0] for s in streams], enabled)
-    src = truth.ImuSource(problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
+    errs = _draw(ctx, streams, enabled)
+    src = truth.ImuSource(ctx.truth_problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
                           enabled)
     arrays = None
     if opts["kernel"] == "compiled":
@@ -378,37 +541,92 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         arrays = _compiled.ImuArrays(src, ctx.ideal)
     plan = ctx.plan
     n_int = plan.n_intervals
-    sigma_v = problem.alignment.velocity_noise if opts["measurement_noise"] else 0.0
     meas = np.stack([s[3].standard_normal((n_int, 3)) for s in streams], -1)
-    meas = np.transpose(meas, (1, 0, 2)) * sigma_v                            # (3, J, R)
-
-    q, v, prev_th, prev_dv = _start(ctx, errs, src, runs, arrays)
-    ext = ctx.n_states > 12
-    mis = ctx.n_states > 18
-    eps_hat = np.zeros((3, runs))
-    nab_hat = np.zeros((3, runs))
-    kg_hat = np.zeros((3, runs))
-    ka_hat = np.zeros((3, runs))
-    mg_hat = np.zeros((6, runs))
-    ma_hat = np.zeros((6, runs))
+    meas = np.transpose(meas, (1, 0, 2)) * ctx.sigma_v                        # (3, J, R)
+    sl = ctx.slices
+    ext = "gyro_scale" in sl
+    mis = "gyro_misalignment" in sl
+    est = _Estimates(ctx, runs)
     true_mg = errs.gyro_matrix[_OFF_ROW, _OFF_COL]        # (6, R)
     true_ma = errs.accel_matrix[_OFF_ROW, _OFF_COL]
-    filt = ctx.filt if ctx.filt is not None else kalman.PerRunFilter(problem, ctx.schedule, plan, runs)
     rate_n, grav_n = problem.site.rate_n, problem.site.gravity_n
     seg = opts["segment"]
 
+    def sums(n):
+        """Sums of the next ``n`` raw IMU samples of every run, and the last sample."""
+        if arrays is not None:
+            return _compiled.imu_sums(arrays, n, _interrupt.check)
+        s_th, s_dv = np.zeros((3, runs)), np.zeros((3, runs))
+        done = 0
+        while done < n:
+            m = min(truth.NOISE_BLOCK, n - done)
+            th, dv = src.next(m)
+            s_th = s_th + np.cumsum(th, axis=1)[:, -1]
+            s_dv = s_dv + np.cumsum(dv, axis=1)[:, -1]
+            done += m
+            _interrupt.check()
+        return s_th, s_dv, th[:, -1].copy(), dv[:, -1].copy()
+
+    hist_err, hist_nees, hist_att, hist_sig = [], [], [], []
+    stage = ctx.stage
+    if stage is None:
+        q, v, prev_th, prev_dv = _start(ctx, errs, src, runs, arrays)
+        j_begin = 0
+        filt = ctx.filt if ctx.filt is not None else kalman.PerRunFilter(problem, ctx.schedule, plan, runs)
+    else:
+        from .. import headingfree
+        x = np.repeat(headingfree.initial_estimate(problem), runs, axis=1)
+        n_stage = len(ctx.stage_bounds) - 1 if ctx.handover is None else ctx.handover + 1 + ctx.n_coarse_intervals
+        for gj in range(n_stage):
+            n = int(ctx.stage_bounds[gj + 1] - ctx.stage_bounds[gj])
+            s_th, s_dv, last_th, last_dv = sums(n)
+            x = headingfree.estimate(stage, x, gj, np.concatenate([s_th, s_dv]) / (n * dt))
+            j = gj - ctx.n_coarse_intervals
+            if j >= 0:
+                if record:
+                    mat_hat = headingfree.attitude(problem, x[0:3].T, x[3:6].T)
+                    att = stage.attitude_covariance(stage.covariances[gj + 1])
+                    phi = small_angle_from_mat(_true_attitude(ctx, plan.bounds[j + 1]), mat_hat).T
+                    hist_err.append(_euler_of(ctx, mat_hat, plan.bounds[j + 1]))
+                    hist_att.append(_nees(phi, att)[0])
+                    hist_nees.append(np.full(runs, np.nan))
+                    hist_sig.append(np.sqrt(np.maximum(np.diagonal(ctx.jac @ att @ ctx.jac.T), 0.0)))
+                if tick is not None:
+                    tick(1)
+            _interrupt.check()
+        mat_hat, eps, nab, gm = headingfree.handover_state(problem, x)
+        if ctx.handover is None:
+            return _stage_result(ctx, errs, mat_hat, x, record, hist_err, hist_att, hist_nees, hist_sig,
+                                 true_mg, true_ma, src)
+        k0 = plan.bounds[ctx.handover + 1]
+        c_ns = mat_hat @ ctx.ideal.mat_bs_fine[k0]
+        q = np.ascontiguousarray(quat_from_mat(c_ns).T)
+        v = np.zeros((3, runs))
+        est.eps, est.nab = np.array(eps), np.array(nab)
+        if est.markov:
+            est.bg, est.ba = np.array(gm[:3]), np.array(gm[3:])
+        prev_th = np.ascontiguousarray(last_th - est.gyro_bias() * dt)
+        prev_dv = np.ascontiguousarray(last_dv - est.accel_bias() * dt)
+        j_begin = ctx.handover + 1
+        filt = ctx.filt
+
     def error_state(k):
         c_nav = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
-        phi = small_angle_from_mat(ctx.ideal.mat_ns_fine[k], c_nav).T
-        gm = src.markov_now
-        parts = [v, phi, errs.gyro_bias + gm[:3] - eps_hat, errs.accel_bias + gm[3:] - nab_hat]
+        true_ns = ctx.ideal.mat_ns_fine[k]
+        phi = small_angle_from_mat(true_ns, c_nav).T
+        gm_true = src.markov_now
+        if est.markov:
+            parts = [v - _true_velocity(ctx, k), phi, errs.gyro_bias - est.eps, errs.accel_bias - est.nab]
+        else:
+            parts = [v - _true_velocity(ctx, k), phi, errs.gyro_bias + gm_true[:3] - est.eps,
+                     errs.accel_bias + gm_true[3:] - est.nab]
         if ext:
-            parts += [errs.gyro_scale - kg_hat, errs.accel_scale - ka_hat]
+            parts += [errs.gyro_scale - est.kg, errs.accel_scale - est.ka]
         if mis:
-            parts += [true_mg - mg_hat, true_ma - ma_hat]
+            parts += [true_mg - est.mg, true_ma - est.ma]
+        if est.markov:
+            parts += [gm_true[:3] - est.bg, gm_true[3:] - est.ba]
         return np.concatenate(parts)
-
-    hist_err, hist_nees, hist_att = [], [], []
 
     def observe(j, k):
         e = error_state(k)
@@ -416,10 +634,12 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         hist_err.append(_euler_errors(ctx, q, k))
         hist_nees.append(_nees(e, p)[0])
         hist_att.append(_nees(e[3:6], p[..., 3:6, 3:6])[0])
+        if not filt.per_run:
+            hist_sig.append(_attitude_sigma(ctx, p))
 
-    if record:
+    if record and j_begin == 0:
         observe(-1, 0)
-    for j in range(n_int):
+    for j in range(j_begin, n_int):
         k0, k1 = plan.bounds[j], plan.bounds[j + 1]
         if filt.per_run:
             c_nb_hat = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0) @ ctx.ideal.mat_bs_fine[k0].T
@@ -428,20 +648,22 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             gain = filt.gain(j)
         if mis:
             # The output is (I + dK + dM) x + b: undo the estimated sensor matrix exactly.
-            gyro_inv = _sensor_inverse(kg_hat, mg_hat)
-            accel_inv = _sensor_inverse(ka_hat, ma_hat)
+            gyro_inv = _sensor_inverse(est.kg, est.mg)
+            accel_inv = _sensor_inverse(est.ka, est.ma)
         if arrays is not None:
             if mis:
-                comp = _compiled.Compensation(eps_hat, nab_hat, gyro_inverse=gyro_inv, accel_inverse=accel_inv)
+                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias(), gyro_inverse=gyro_inv,
+                                              accel_inverse=accel_inv)
             elif ext:
-                comp = _compiled.Compensation(eps_hat, nab_hat, kg_hat, ka_hat)
+                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias(), est.kg, est.ka)
             else:
-                comp = _compiled.Compensation(eps_hat, nab_hat)
+                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias())
             frames = strapdown.interval_frames(k1 - k0, seg, dt, rate_n, grav_n)
             # q, v and the last increments are advanced in place.
             _compiled.navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, _interrupt.check)
         else:
             k = k0
+            eps_hat, nab_hat = est.gyro_bias(), est.accel_bias()
             while k < k1:
                 n = min(seg, k1 - k)
                 th, dv = src.next(n)
@@ -451,12 +673,13 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
                     thc = _unapply(gyro_inv, thc)
                     dvc = _unapply(accel_inv, dvc)
                 elif ext:
-                    thc = thc / (1.0 + kg_hat[:, None, :])
-                    dvc = dvc / (1.0 + ka_hat[:, None, :])
+                    thc = thc / (1.0 + est.kg[:, None, :])
+                    dvc = dvc / (1.0 + est.ka[:, None, :])
                 frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
                 q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
                 prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
                 k += n
+        est.propagate((k1 - k0) * dt)
         if plan.update[j]:
             z = v + meas[:, j]
             if filt.per_run:
@@ -465,14 +688,7 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
                 dx = gain[:, 0, None] * z[0] + gain[:, 1, None] * z[1] + gain[:, 2, None] * z[2]
             v = v - dx[0:3]
             q = strapdown.quat_normalise_c(strapdown.quat_multiply_c(strapdown.quat_from_rotvec_c(dx[3:6]), q))
-            eps_hat = eps_hat + dx[6:9]
-            nab_hat = nab_hat + dx[9:12]
-            if ext:
-                kg_hat = kg_hat + dx[12:15]
-                ka_hat = ka_hat + dx[15:18]
-            if mis:
-                mg_hat = mg_hat + dx[18:24]
-                ma_hat = ma_hat + dx[24:30]
+            est.correct(dx)
         if record:
             observe(j, k1)
         if tick is not None:
@@ -485,18 +701,16 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
     p_end = filt.covariance(j_last)
     nees_all, _ = _nees(e, p_end)
     nees_att, _ = _nees(e[3:6], p_end[..., 3:6, 3:6])
-    groups = _group_nees(e, p_end)
+    groups = _group_nees(ctx, e, p_end)
     out = {
         "errors": _euler_errors(ctx, q, k_end),
         "nees": nees_all, "nees_attitude": nees_att,
         "nees_groups": {g: vals for g, (vals, _) in groups.items()},
         "nees_group_dof": {g: dof for g, (_, dof) in groups.items()},
-        "truth": {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
-                  "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T,
-                  "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T},
-        "estimates": {"gyro_bias": eps_hat.T, "accel_bias": nab_hat.T,
-                      "gyro_scale": kg_hat.T, "accel_scale": ka_hat.T,
-                      "gyro_misalignment": mg_hat.T, "accel_misalignment": ma_hat.T},
+        "truth": _truth_record(errs, true_mg, true_ma),
+        "estimates": {"gyro_bias": est.eps.T, "accel_bias": est.nab.T,
+                      "gyro_scale": est.kg.T, "accel_scale": est.ka.T,
+                      "gyro_misalignment": est.mg.T, "accel_misalignment": est.ma.T},
     }
     if filt.per_run:
         out["sigma_sq"] = _attitude_sigma(ctx, p_end) ** 2                      # (R, 3)
@@ -508,6 +722,52 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
         out["hist_err"] = np.stack(hist_err, 1)
         out["hist_nees"] = np.stack(hist_nees, 1)
         out["hist_att"] = np.stack(hist_att, 1)
+        if hist_sig:
+            out["hist_sigma"] = np.stack(hist_sig)
+    return out
+
+
+def _truth_record(errs, true_mg, true_ma):
+    return {"gyro_bias": errs.gyro_bias.T, "accel_bias": errs.accel_bias.T,
+            "gyro_scale": errs.gyro_scale.T, "accel_scale": errs.accel_scale.T,
+            "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T}
+
+
+def _stage_result(ctx, errs, mat_hat, x, record, hist_err, hist_att, hist_nees, hist_sig, true_mg, true_ma, src):
+    """Result of runs whose alignment never left the heading-free stage."""
+    stage = ctx.stage
+    k_end = ctx.plan.bounds[-1]
+    p = stage.covariances[-1]
+    att = stage.attitude_covariance(p)
+    phi = small_angle_from_mat(_true_attitude(ctx, k_end), mat_hat).T
+    gm = src.markov_now
+    sensors = np.concatenate([errs.gyro_bias - x[6:9], errs.accel_bias - x[9:12]])
+    if x.shape[0] > 12:
+        sensors = np.concatenate([sensors, gm - x[12:18]])
+    else:
+        sensors = sensors + np.concatenate([gm[:3], gm[3:]])
+    e = np.concatenate([phi, sensors])
+    t = np.zeros((3 + len(sensors), x.shape[0]))
+    t[0:3, 0:6] = -stage.jacobian
+    t[3:, 6:] = np.eye(len(sensors))
+    pe = t @ p @ t.T
+    runs = x.shape[1]
+    groups = {"attitude": slice(0, 3), "drift": slice(3, 6), "bias": slice(6, 9), "markov": slice(9, None)}
+    nees_g = {g: _nees(e[sl], pe[sl, sl]) for g, sl in groups.items() if e[sl].shape[0]}
+    nees_g = {g: v for g, v in nees_g.items() if np.any(np.diag(pe[groups[g], groups[g]]) > 0)}
+    out = {"errors": _euler_of(ctx, mat_hat, k_end), "nees": _nees(e, pe)[0], "nees_attitude": _nees(phi, att)[0],
+           "nees_groups": {g: v[0] for g, v in nees_g.items()},
+           "nees_group_dof": {g: v[1] for g, v in nees_g.items()},
+           "truth": _truth_record(errs, true_mg, true_ma),
+           "estimates": {"gyro_bias": x[6:9].T, "accel_bias": x[9:12].T,
+                         "gyro_scale": np.zeros((runs, 3)), "accel_scale": np.zeros((runs, 3)),
+                         "gyro_misalignment": np.zeros((runs, 6)), "accel_misalignment": np.zeros((runs, 6))},
+           "stage_covariance": pe}
+    if record:
+        out["hist_err"] = np.stack(hist_err, 1)
+        out["hist_nees"] = np.stack(hist_nees, 1)
+        out["hist_att"] = np.stack(hist_att, 1)
+        out["hist_sigma"] = np.stack(hist_sig)
     return out
 
 
@@ -587,7 +847,7 @@ def _options(options):
     for k in ("initial", "filter_model", "kernel"):
         if opts[k] not in OPTIONS[k]:
             raise SpecError(f"simulate.{k}", f"must be one of {list(OPTIONS[k])}")
-    for k in ("imu_errors", "measurement_noise"):
+    for k in ("imu_errors", "measurement_noise", "fixed_errors"):
         if not isinstance(opts[k], bool):
             raise SpecError(f"simulate.{k}", "must be True or False")
     for k in ("chunk_size", "segment"):
@@ -627,7 +887,15 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, w
         default 1000); ``segment`` (samples per mechanisation segment, default 100);
         ``kernel``: ``"compiled"`` (default, the numba kernels of
         :mod:`schedopt.sim._compiled`) or ``"numpy"`` (the NumPy reference; the same
-        numbers to rounding, several times slower).
+        numbers to rounding, several times slower); ``fixed_errors`` (default False; True:
+        one IMU, the constant errors of run 0 in every run and only the noise redrawn, as
+        in a laboratory that repeats the alignment with one unit).
+
+        The simulated world is ``problem.world`` (the ``[truth]`` section, or the filter's
+        own model): its IMU errors, fixed biases and measurement disturbance. With
+        ``initial="coarse"`` the fine alignment starts as ``filter.first_stage`` says
+        (:func:`schedopt.validity.needs_heading_free`): analytic coarse alignment, or the
+        heading-free stage of :mod:`schedopt.headingfree`.
 
     Returns
     -------
@@ -790,9 +1058,18 @@ def _nees_summary(values, dof, runs):
 
 
 def _assemble(ctx, parts, runs, seed, record, wall):
+    from .. import covariance
     errors = _cat(parts, "errors")
     j_last = ctx.plan.n_intervals - 1
-    if ctx.filt is not None:
+    stage_only = ctx.stage is not None and ctx.handover is None
+    if stage_only:
+        p_end = parts[0]["stage_covariance"]
+        att = p_end[0:3, 0:3]
+        sigma = np.sqrt(np.maximum(np.diagonal(ctx.jac @ att @ ctx.jac.T), 0.0)) if ctx.stage.predictable \
+            else np.full(3, np.nan)
+        dof_all = kalman.nees(np.zeros((len(p_end), 1)), p_end)[1]
+        dof_att = 3
+    elif ctx.filt is not None:
         p_end = ctx.filt.covariance(j_last)
         sigma = _attitude_sigma(ctx, p_end)
         dof_all = kalman.nees(np.zeros((len(p_end), 1)), p_end)[1]
@@ -811,11 +1088,12 @@ def _assemble(ctx, parts, runs, seed, record, wall):
     history = None
     if record:
         he = _cat(parts, "hist_err")
-        if ctx.filt is not None:
-            hs = np.stack([_attitude_sigma(ctx, ctx.filt.covariance(i)) for i in range(-1, j_last + 1)])
+        if "hist_sigma" in parts[0]:
+            hs = parts[0]["hist_sigma"]
         else:
             hs = np.sqrt(np.mean(_cat(parts, "hist_sigma_sq"), axis=0))
-        history = {"times": ctx.plan.times.astype(float), "error_mean": he.mean(0),
+        times = ctx.plan.times.astype(float)
+        history = {"times": times[len(times) - he.shape[1]:], "error_mean": he.mean(0),
                    "error_std": he.std(0, ddof=1) if runs > 1 else np.zeros(he.shape[1:]),
                    "predicted_sigma": hs, "errors": he}
         nees["per_time"] = _cat(parts, "hist_nees").reshape(runs, -1).mean(0)
@@ -824,11 +1102,35 @@ def _assemble(ctx, parts, runs, seed, record, wall):
     assumptions = list(ASSUMPTIONS)
     if opts["filter_model"] == "per_run":
         assumptions[3] = "filter model on each run's navigated C_s^n; one covariance and gain per run"
+    w = ctx.world
+    if w.measurement == "none":
+        assumptions[2] = "zero-velocity measurement = computed velocity (a quiet base: no added disturbance)"
+    elif w.measurement == "white":
+        assumptions[2] = (f"zero-velocity measurement = computed velocity + white noise of "
+                          f"{w.measurement_noise:g} m/s per update (the filter assumes "
+                          f"{ctx.problem.alignment.velocity_noise:g} m/s)")
+    if opts["fixed_errors"]:
+        assumptions.append("one IMU: the constant errors of run 0 in every run, only the noise redrawn")
+    first = {"mode": opts["initial"]}
+    if ctx.stage is not None:
+        first["mode"] = "heading_free"
+        hand = ctx.handover
+        first["handover_s"] = None if hand is None else float(ctx.plan.times[hand + 1])
+        gj = len(ctx.stage.heading_sigma) - 1 if hand is None else hand + ctx.n_coarse_intervals + 1
+        first["stage_heading_sigma_rad"] = float(ctx.stage.heading_sigma[gj])
+        assumptions[3] = ("heading-free first stage (body-frame Earth rate and gravity, any heading) until its "
+                          "heading 1-sigma is below the small-angle limit, then " + assumptions[3])
+    linear = covariance.predict(ctx.problem, ctx.schedule).attitude_sigma[-1]
+    from .. import validity
+    world = {"differs": bool(ctx.problem.world_differs),
+             "differences": [x["message"] for x in validity.check(ctx.problem) if x["code"] == "world_differs"]}
     return SimulationResult(
         runs=runs, seed=seed, errors=errors, predicted_sigma=sigma, nees=nees, wall_s=wall,
         history=history,
         truth={k: np.concatenate([p["truth"][k] for p in parts]) for k in parts[0]["truth"]},
         estimates={k: np.concatenate([p["estimates"][k] for p in parts]) for k in parts[0]["estimates"]},
-        covariance=p_end, states=em.constants(ctx.problem).states,
+        covariance=p_end, states=ctx.c.states if not stage_only else (),
         problem=ctx.problem.name, schedule=ctx.schedule.to_dict(), options=opts,
-        assumptions=tuple(assumptions))
+        assumptions=tuple(assumptions), converged=not stage_only or ctx.stage.predictable, first_stage=first,
+        linear_prediction=linear,
+        world=world)
