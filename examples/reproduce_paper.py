@@ -9,6 +9,16 @@ runs the two plans of ``problems/paper_two_position.toml`` and
 results side by side with the assumptions the paper does not state (noise densities,
 latitude, turntable limits: see the problem files).
 
+Like with like. The paper aligns one IMU ten times: its tables hold a repeatable offset
+(the table mean about the prism, set by that unit's constant drift and bias) and a
+scatter (the noise). The 1-sigma about the truth mixes the two. The script therefore also
+simulates single IMUs (``fixed_errors``: one unit's constant errors, only the noise
+redrawn) and compares offset with offset and scatter with scatter.
+
+The noise densities are assumptions, chosen so that the predictions fall near the
+experiment: the paper gives none, and over plausible values for its laser INS the 0/180 deg
+prediction spans a wide range, which the script prints.
+
 Usage::
 
     python examples/reproduce_paper.py [RUNS]        # default 100 runs per plan
@@ -81,7 +91,40 @@ def main(runs):
               f"{stats['predicted_sigma_arcsec']['roll']:.3f}; NEES {stats['nees']['mean']:.2f} "
               f"[{stats['nees']['lower']:.2f}, {stats['nees']['upper']:.2f}]")
     print()
+    units_per_plan = 3 if QUICK else 20
+    per_unit = 4 if QUICK else 10
+    print(f"One IMU aligned {per_unit} times (as in the paper), {units_per_plan} simulated units per plan [arcsec]:")
+    print(f"{'plan':26s} {'paper offset':>12s} {'paper scatter':>13s} {'sim offsets rms':>15s} "
+          f"{'sim scatter':>11s}")
+    for key, problem, schedule, table_sigma, res, stats in rows:
+        table = TABLE_1_TWO_POSITION if key == "two" else TABLE_2_SINGLE_POSITION
+        truth_deg = TRUTH_TWO_POSITION if key == "two" else TRUTH_SINGLE_POSITION
+        e = (table[:, 2] - truth_deg) * 3600.0
+        offsets, scatters = [], []
+        for unit in range(units_per_plan):
+            one = simulate(problem, schedule, runs=per_unit, seed=1000 + unit, fixed_errors=True, progress=False)
+            h = one.errors[:, 2] / units.ARCSEC
+            offsets.append(np.mean(h))
+            scatters.append(np.std(h, ddof=1))
+        name = "/".join(f"{a / units.DEG:g}" for a in schedule.angles) + " deg"
+        print(f"{name:26s} {np.mean(e):+12.2f} {np.std(e, ddof=1):13.2f} {np.sqrt(np.mean(np.square(offsets))):15.2f} "
+              f"{np.sqrt(np.mean(np.square(scatters))):11.2f}")
+    print("  (one unit's offset is one draw of the 'sim offsets rms' spread; the scatters compare directly)")
+    print()
     problem, schedule = two[1], two[2]
+    print("The noise densities are assumed (the paper states none); the 0/180 deg prediction over plausible values:")
+    from schedopt.covariance import predict
+    from schedopt.problem import with_values
+    span = []
+    for arw in (0.0005, 0.002):
+        for vrw in (2.0, 10.0):
+            for vn in (0.0001, 0.001):
+                q = with_values(problem, {"imu.gyro.arw_dpsh": arw, "imu.accel.vrw_ugpshz": vrw,
+                                          "filter.velocity_noise_mps": vn})
+                span.append(predict(q, schedule).attitude_sigma[-1, 2] / units.ARCSEC)
+    print(f"  ARW 0.0005-0.002 deg/sqrt(h), VRW 2-10 ug/sqrt(Hz), zero-velocity noise 0.1-1 mm/s: "
+          f"{min(span):.1f} to {max(span):.1f} arcsec; the problem files take the low corner, near the experiment")
+    print()
     g, a, al = problem.imu.gyro, problem.imu.accel, problem.alignment
     print("Assumptions (the paper states only the drift, the bias and the timing):")
     print(f"  gyro: constant drift {g.bias[0] / units.DPH:g} deg/h (1-sigma per axis), "

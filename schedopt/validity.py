@@ -197,6 +197,9 @@ def consistency(result):
         One ``nees_inconsistent`` warning per state group (or for the whole state when the
         result has no groups) whose mean NEES lies outside its 95 % chi-square bounds.
     """
+    if (getattr(result, "options", None) or {}).get("fixed_errors"):
+        # One IMU's constant errors are not a sample of the filter's prior: NEES tests nothing.
+        return []
     nees = result.nees
     groups = nees.get("groups") or {"all states": nees}
     out = []

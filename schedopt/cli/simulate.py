@@ -23,6 +23,10 @@ def register(sub):
                    help="start of the fine alignment: analytic coarse alignment (default) or errors drawn from P0")
     p.add_argument("--filter-model", choices=OPTIONS["filter_model"], default="nominal",
                    help="filter model on the nominal C_s^n, shared by all runs (default), or per run")
+    p.add_argument("--fixed-errors", action="store_true",
+                   help="one IMU: the constant errors drawn once (run 0's, or the [truth] section's fixed biases) "
+                        "for every run, only the noise redrawn; the mean is then the unit's repeatable offset and "
+                        "the std its scatter")
     p.add_argument("--record", action="store_true", help="keep time histories (written with --json / --out)")
     p.add_argument("--per-run", action="store_true", help="include every run's errors and drawn constants in the JSON")
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON result to this file (atomically)")
@@ -48,7 +52,8 @@ def run(args):
     problem, schedule = load(args)
     budget.enforce(budget.simulate(problem, schedule, args.runs, args.workers), args.force)
     res = simulate(problem, schedule, runs=args.runs, seed=args.seed, record=args.record, progress=args.progress,
-                   workers=args.workers, initial=args.initial, filter_model=args.filter_model)
+                   workers=args.workers, initial=args.initial, filter_model=args.filter_model,
+                   fixed_errors=args.fixed_errors)
     out = res.to_dict(per_run=args.per_run)
     out["warnings"] = validity.check(problem, schedule) + validity.consistency(res)
     if args.out:
@@ -57,20 +62,43 @@ def run(args):
     if args.json:
         print_json(out)
         return 0
-    a = problem.imu
+    w = problem.world
     print(f"schedule: {schedule!r}")
-    print(f"{res.runs} runs, seed {res.seed}, {res.wall_s:.2f} s; IMU: gyro bias {a.gyro.bias.max() / units.DPH:g} deg/h, "
-          f"ARW {a.gyro.noise / units.DPSH:g} deg/sqrt(h), accel bias {a.accel.bias.max() / units.UG:g} ug, "
-          f"VRW {a.accel.noise / units.UGPSHZ:g} ug/sqrt(Hz)")
-    print(f"{'error [arcsec]':16s} {'mean':>10s} {'std':>10s} {'rms':>10s} {'1-sigma':>10s} {'predicted':>10s}")
+    print(f"{res.runs} runs, seed {res.seed}, {res.wall_s:.2f} s; simulated IMU: gyro bias "
+          f"{w.gyro.bias.max() / units.DPH:g} deg/h, ARW {w.gyro.noise / units.DPSH:g} deg/sqrt(h), accel bias "
+          f"{w.accel.bias.max() / units.UG:g} ug, VRW {w.accel.noise / units.UGPSHZ:g} ug/sqrt(Hz)"
+          + ("; one IMU (constant errors fixed, noise redrawn)" if args.fixed_errors else ""))
+    if res.world.get("differs"):
+        print("the simulated world differs from the filter's model: " + "; ".join(
+            validity.world_differences(problem)))
+    fs = out["first_stage"]
+    if fs.get("mode") == "heading_free":
+        hand = fs.get("handover_s")
+        print("first stage: heading-free until " + (f"{hand:g} s into the fine alignment (its heading 1-sigma then "
+                                                     f"{fs['stage_heading_sigma_deg']:.3g} deg), then the linear filter"
+                                                     if hand is not None else
+                                                     f"the end (heading 1-sigma {fs['stage_heading_sigma_deg']:.3g} "
+                                                     "deg: the linear filter never took over)"))
+    mean_label, std_label = ("offset", "scatter") if args.fixed_errors else ("mean", "std")
+    print("achieved (Monte Carlo errors) against predicted (the filter's 1-sigma; linear: the analysis core's):")
+    print(f"{'error [arcsec]':16s} {mean_label:>10s} {std_label:>10s} {'rms':>10s} {'1-sigma':>10s} "
+          f"{'predicted':>10s} {'linear':>10s}")
+    lin = out.get("linear_prediction_arcsec", {})
     for name in ("heading", "pitch", "roll"):
         s = out[f"{name}_error_arcsec"]
-        row = [s["mean"], s["std"], s["rms"], s["one_sigma"], out["predicted_sigma_arcsec"][name]]
+        row = [s["mean"], s["std"], s["rms"], s["one_sigma"], out["predicted_sigma_arcsec"][name], lin.get(name)]
         print(f"{name:16s} " + " ".join("       n/a" if v is None else f"{v:10.3f}" for v in row))
+    if out.get("predicted_note"):
+        print(f"predicted: {out['predicted_note']}")
     for label, n in (("NEES (all states)", out["nees"]), ("NEES (attitude)", out["nees"]["attitude"])):
         verdict = "consistent" if n["consistent"] else "OUTSIDE the bounds"
         print(f"{label}: mean {n['mean']:.3f} for {n['dof']} states, 95 % bounds "
               f"[{n['lower']:.3f}, {n['upper']:.3f}]: {verdict}")
+    groups = out["nees"].get("groups", {})
+    if groups:
+        print("NEES by state group: " + ", ".join(
+            f"{g} {v['mean']:.3g} [{v['lower']:.3g}, {v['upper']:.3g}]{'' if v['consistent'] else ' OUTSIDE'}"
+            for g, v in groups.items()))
     print("assumptions: " + "; ".join(res.assumptions))
     for line in validity.format_warnings(out["warnings"]):
         print(line)
