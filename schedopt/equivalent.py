@@ -13,9 +13,26 @@ Time integrals are exact to rounding: dwells are constant, and every rotation
 phase is cut into pieces of at most a quarter turn integrated by 24-point
 Gauss-Legendre quadrature, which is exact to machine precision for integrands
 that are trigonometric in an angle changing by at most pi/2.
+
+Generalised drift residual
+--------------------------
+What a schedule leaves of the constant sensor errors after integration is one
+residual written once (:func:`generalised_drift_rate`, over the array namespace
+of :mod:`schedopt._xp`): per unit time, the horizontal (E, N) rows of ``C_s^n``
+(constant drift and bias, both multiplied by the same matrix) and, where the
+problem has scale-factor errors, the horizontal equivalent drift ``C_s^n
+diag(w_is^s) S_kg`` and bias ``C_s^n diag(f^s) S_ka`` of their 1-sigma values
+``S``, each in units of the rms constant bias (:func:`bias_normalisers`). Its time
+integral ``v`` over a schedule gives ``r_g = ||v|| / (T sqrt 2)``
+(:func:`generalised_drift_residual`); without scale-factor errors ``r_g`` is the
+horizontal drift residual ``r``. The NumPy analysis, the convex allocations and
+the CasADi designer all integrate this one expression.
 """
 
 import numpy as np
+
+from . import _xp
+from ._xp import NP
 
 
 _GL_N = 24
@@ -199,3 +216,117 @@ def drift_summary(schedule, problem):
         "integrated_drift_en_rad": dg[:2].tolist(),
         "integrated_bias_en_mps": da[:2].tolist(),
     }
+
+
+# -- generalised drift residual -------------------------------------------------------
+def bias_normalisers(problem):
+    """``(b_g, b_a)``: rms constant gyro drift [rad/s] and accelerometer bias [m/s^2].
+
+    Where a bias is zero, the rms scale factor times the Earth rate or gravity
+    takes its place (the size of the scale-factor error on the static base).
+
+    Parameters
+    ----------
+    problem : Problem
+    """
+    site = problem.site
+    g, a = problem.imu.gyro, problem.imu.accel
+    bg = float(np.sqrt(np.mean(g.bias ** 2))) or float(np.sqrt(np.mean(g.scale_factor ** 2))
+                                                       * np.linalg.norm(site.rate_n))
+    ba = float(np.sqrt(np.mean(a.bias ** 2))) or float(np.sqrt(np.mean(a.scale_factor ** 2)) * site.gravity)
+    return bg, ba
+
+
+def drift_rows(problem):
+    """Number of rows of the generalised drift vector of a problem [-]: 6, 12 or 18."""
+    g, a = problem.imu.gyro, problem.imu.accel
+    return 6 + 6 * bool(np.any(g.scale_factor > 0)) + 6 * bool(np.any(a.scale_factor > 0))
+
+
+def generalised_drift_rate(problem, mat_ns, rate_bs_s=None, xp=NP):
+    """Integrand of the generalised drift vector at IMU orientation ``C_s^n`` [-].
+
+    Parameters
+    ----------
+    problem : Problem
+    mat_ns : array_like (..., 3, 3) or CasADi (3, 3)
+        ``C_s^n``.
+    rate_bs_s : array_like (..., 3) or CasADi (3, 1), optional
+        Gimbal rate resolved in s [rad/s] (0 on a dwell); it enters the gyro scale factor.
+    xp : namespace
+        :data:`schedopt._xp.NP` (batched) or the CasADi namespace.
+
+    Returns
+    -------
+    ndarray (..., R) or CasADi (R, 1)
+        ``R = drift_rows(problem)``: the E, N rows of ``C_s^n`` (row-major), then
+        ``P C diag(w_is^s) S_kg / b_g`` and ``P C diag(f^s) S_ka / b_a`` (row-major)
+        where the problem has gyro or accelerometer scale-factor errors. Its time
+        integral over a schedule is in [s].
+    """
+    g, a = problem.imu.gyro, problem.imu.accel
+    site = problem.site
+    bg, ba = bias_normalisers(problem)
+    if xp is NP:
+        c = np.asarray(mat_ns, dtype=float)
+        parts = [c[..., :2, :].reshape(c.shape[:-2] + (6,))]
+        if np.any(g.scale_factor > 0):
+            w = np.einsum("...ji,j->...i", c, site.rate_n)
+            if rate_bs_s is not None:
+                w = w + np.asarray(rate_bs_s, dtype=float)
+            k = c[..., :2, :] * (w * g.scale_factor / bg)[..., None, :]
+            parts.append(k.reshape(c.shape[:-2] + (6,)))
+        if np.any(a.scale_factor > 0):
+            f = np.einsum("...ji,j->...i", c, -site.gravity_n)
+            k = c[..., :2, :] * (f * a.scale_factor / ba)[..., None, :]
+            parts.append(k.reshape(c.shape[:-2] + (6,)))
+        return np.concatenate(parts, -1)
+    c = mat_ns
+    rows = [xp.entry(c, i, j) for i in range(2) for j in range(3)]
+    c_t = xp.transpose(c)
+    if np.any(g.scale_factor > 0):
+        w = c_t @ xp.matrix([[v] for v in site.rate_n])
+        if rate_bs_s is not None:
+            w = w + rate_bs_s
+        rows += [xp.entry(c, i, j) * xp.entry(w, j, 0) * (g.scale_factor[j] / bg) for i in range(2) for j in range(3)]
+    if np.any(a.scale_factor > 0):
+        f = c_t @ xp.matrix([[v] for v in -site.gravity_n])
+        rows += [xp.entry(c, i, j) * xp.entry(f, j, 0) * (a.scale_factor[j] / ba) for i in range(2) for j in range(3)]
+    return xp.matrix([[r] for r in rows])
+
+
+def generalised_drift_vector(problem, schedule, rotations_only=False):
+    """Time integral of :func:`generalised_drift_rate` over a schedule [s], shape (R,).
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    rotations_only : bool
+        Integrate over the rotations only (the dwells' part, ``sum_k tau_k
+        rate(C_k)``, is affine in the dwells and is left to the caller).
+    """
+    mat_nb = problem.attitude.mat_nb
+    t, w = time_nodes(schedule)
+    total = np.einsum("k,kr->r", w, generalised_drift_rate(problem, mat_ns(schedule, mat_nb, t),
+                                                           schedule.rate_bs_s(t)))
+    if not rotations_only:
+        return total
+    static = generalised_drift_rate(problem, mat_nb @ _xp.mat_bs(schedule.gimbal_angles.T))
+    # Dwells are constant: subtracting their exact contribution leaves the rotations'.
+    return total - schedule.dwells @ static
+
+
+def generalised_drift_residual(problem, schedule):
+    """``r_g = ||v|| / (T sqrt 2)`` of the generalised drift vector ``v`` [-].
+
+    Equal to :func:`horizontal_drift_residual` when the problem has no scale-factor
+    errors; 1 for one level position held for the whole time ``T``.
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    """
+    v = generalised_drift_vector(problem, schedule)
+    return float(np.linalg.norm(v) / (schedule.total * np.sqrt(2.0)))

@@ -14,8 +14,10 @@ from .rotation import mat_from_euler
 
 #: Gimbal axes in order outer to inner (see the package docstring).
 GIMBAL_AXES = ("z", "x", "y")
-#: Objectives the designer knows.
-OBJECTIVES = ("drift", "observability", "heading", "weighted")
+#: Objectives the designer knows (:mod:`schedopt.design`).
+OBJECTIVES = ("drift", "observability", "heading", "drift_estimation", "weighted")
+#: Terms of the ``weighted`` objective.
+OBJECTIVE_TERMS = ("drift", "observability", "heading", "drift_estimation")
 #: Longest coarse or fine alignment accepted [s].
 MAX_ALIGNMENT_TIME = 86400.0
 #: Error-state models.
@@ -358,8 +360,9 @@ class Objective(_Frozen):
     kind : str
         One of :data:`OBJECTIVES`.
     weights : tuple of (str, float)
-        Weights of the terms of the ``weighted`` objective: keys ``drift``,
-        ``observability``, ``heading`` [-].
+        Weights of the terms of the ``weighted`` objective: keys of
+        :data:`OBJECTIVE_TERMS` (``drift``, ``observability``, ``heading``,
+        ``drift_estimation``) [-].
     heading_sigma_max : float or None
         Epsilon constraint on the predicted heading 1-sigma [rad].
     drift_residual_max : float or None
@@ -376,8 +379,8 @@ class Objective(_Frozen):
             raise SpecError("kind", f"must be one of {list(OBJECTIVES)}")
         w = tuple(sorted(dict(self.weights).items()))
         for k, v in w:
-            if k not in ("drift", "observability", "heading"):
-                raise SpecError("weights", "keys must be drift, observability or heading")
+            if k not in OBJECTIVE_TERMS:
+                raise SpecError("weights", f"keys must be among {', '.join(OBJECTIVE_TERMS)}")
             if not np.isfinite(v) or v < 0:
                 raise SpecError("weights", "weights must be >= 0")
         object.__setattr__(self, "weights", w)

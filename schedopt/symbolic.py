@@ -2,8 +2,12 @@
 
 Everything here is a smooth function of the decision variables of a schedule
 family (index angle and dwell of every position, for a fixed sequence of gimbal
-axes), written with CasADi ``SX`` symbols and checked against the NumPy analysis
-core (:mod:`schedopt.equivalent`, :mod:`schedopt.covariance`) in the tests.
+axes), written with CasADi symbols and checked against the NumPy analysis core
+(:mod:`schedopt.equivalent`, :mod:`schedopt.quasistatic`,
+:mod:`schedopt.covariance`) in the tests. The physics itself (gimbal kinematics,
+the generalised drift residual, the quasi-static information, the error model) is
+the core's, evaluated on symbols through the array namespace of
+:mod:`schedopt._xp`; this module only adds what a smooth programme needs.
 
 Rotations
 ---------
@@ -18,75 +22,62 @@ For a real turn (``|d| >> SMOOTH_ABS_EPS``) the duration error is
 ``2 sqrt(SMOOTH_ABS_EPS / a)`` instead of 0 (a few hundredths of a second), which
 the designer removes from the dwells when it builds the exact schedule.
 
-Time integrals over a rotation use fixed-node Gauss-Legendre quadrature on each
-of the acceleration, cruise and deceleration phases, with enough nodes for the
-largest sweep the angle bounds allow (:func:`gauss_nodes_for_sweep`).
+Time integrals over a rotation use fixed-node Gauss-Legendre quadrature on the
+acceleration phase, ``cruise_substeps`` equal pieces of the cruise and the
+deceleration phase, with enough nodes for the largest sweep the angle bounds
+allow (:func:`gauss_nodes_for_sweep`).
 
-Riccati recursion
------------------
-The filter of :mod:`schedopt.covariance` updates at ``alignment.measurement_rate``
-``f``; the number of updates in a dwell is not a smooth function of the dwell. The
-designer's recursion takes a fixed number ``K`` of steps per dwell, of length
-``h = tau / K``, each followed by one update whose noise carries the information of
-the ``f h`` measurements it stands for: ``R_step = R / (f h)``, written in
-information form ``P+ = P - P H^T (f h) (f h H P H^T + R)^-1 H P`` so that a step of
-zero length is no update at all. Summed over a dwell the information is ``f tau
-R^-1``, as in the discrete filter; the two differ only by how the information is
-spread over the dwell (checked in the tests: with ``K = tau f`` the recursion *is*
-the discrete filter). Rotations are a few sub-steps, one per acceleration and
-deceleration phase and ``cruise_substeps`` for the cruise, each with the system
-matrix at its midpoint.
+Riccati model
+-------------
+The filter of :mod:`schedopt.covariance` measures the velocity at
+``alignment.measurement_rate`` ``f``. The designer's model of it works in
+*navigation-frame sensor coordinates*: the constant sensor errors reach the
+velocity and attitude equations only through ``z_a = nabla + diag(f^s) ka + dM_a
+f^s`` and ``z_g = eps + diag(w_is^s) kg + dM_g w_is^s`` resolved in ``n``, so with
+``xi_a = C_s^n z_a``, ``xi_g = C_s^n z_g`` (and the scale-factor and misalignment
+states themselves) the system matrix of a dwell, ``[[A, B0], [0, 0]]``, and its
+noise are the same at every orientation (``C_s^n C_s^n^T = I``). Hence:
 
-The transition matrices exploit the structure of :func:`schedopt.errormodel.system_matrix`:
-``F = [[A, B(C_s^n)], [0, 0]]`` with ``A`` (velocity and attitude, 6 x 6) the same at
-every IMU orientation and ``B`` the coupling of the sensor states. Hence
-``Phi(h) = [[exp(A h), Gamma(h) B], [0, I]]`` with ``Gamma(h) = int_0^h exp(A s) ds``
-and ``Qd(h) = blockdiag(int_0^h exp(A s) Qy exp(A s)^T ds, 0)`` where ``Qy`` is the
-noise intensity of :func:`schedopt.errormodel.noise_matrix`, independent of the
-orientation because ``C_s^n C_s^n^T = I``. The three functions of ``h`` are power
-series with numeric matrix coefficients; their terms decay like
-``(omega_s h)^k / k!`` (Schuler rate ``omega_s``), so a series truncated at the
-first negligible term is exact to rounding for every step up to the alignment time.
+* a dwell of ``tau`` is ``u = f tau`` filter steps (propagate ``1/f``, update) of
+  one orientation-independent step: the steps' composition ``T^m`` (a Riccati
+  map ``P -> H + A (P^-1 + G)^-1 A^T``, composed by the structure-preserving
+  doubling formulas) is tabulated numerically once per problem for ``m = 0, 1,
+  ...`` and interpolated between integers by C1 cubic Hermite polynomials
+  (:class:`DwellTable`). At integer ``u`` the model *is* the discrete filter;
+* a rotation is one update-and-propagation sub-step per acceleration and
+  deceleration phase and ``cruise_substeps`` sub-steps of the cruise, each with the
+  coupling averaged exactly over its Gauss-Legendre nodes (``h B`` is the exact
+  integral of the coupling; the rest of ``int exp(A (h - s)) B(s) ds`` is of order
+  ``A h``) and an update carrying the information of ``f h`` measurements;
+* between positions the coordinates change by ``xi' = C_{k+1} C_k^T xi + ...``
+  (:meth:`RiccatiModel.transform`).
 
-Quasi-static information model
-------------------------------
-The observability objective uses the Fisher information of the static IMU
-outputs, the classic analytic-alignment model: at orientation ``C = C_s^n`` the
-accelerometers give ``[f^n x] phi + C nabla`` and the gyros ``[w_ie^n x] phi + C eps``
-(resolved in ``n``), in white noise of root PSD VRW and ARW, so that a dwell of
-``tau`` at ``C`` adds ``tau (A^T A / VRW^2 + B^T B / ARW^2)`` with
-``A = [[f^n x], 0, C]``, ``B = [[w_ie^n x], C, 0]`` over ``x = [phi, eps, nabla]``.
-Rotations contribute in the same way along their path. With the prior of
-:func:`schedopt.errormodel.initial_covariance` and coordinates scaled by the prior
-sigma, the criterion is the D-optimal (``D_s``) measure of the states of interest
-(default: the three misalignment angles): ``(1 / n_s) log det`` of their posterior
-covariance in prior units. The information is linear in the dwells, so for fixed
-angles the allocation is a convex problem (:mod:`schedopt.design.convex`).
+States are scaled by their prior 1-sigma so that the covariance starts near the
+identity. Zero-prior states are known exactly and stay out (their rows would be
+zero next to huge scaled entries); a drift or bias whose own prior is zero stays in
+(with zero variance) only while a scale-factor or misalignment state of the same
+axis needs it as the coordinate of ``z``.
 """
 
+from functools import lru_cache
 from math import factorial
 
 import casadi as ca
 import numpy as np
 
+from . import equivalent as eq
 from . import errormodel as em
+from . import quasistatic as qs
 from ._xp import casadi_namespace, mat_bs, rate_bs_s
 from .spec import GIMBAL_AXES
 
 #: Smoothing of ``|d|`` in the rotation duration [rad].
 SMOOTH_ABS_EPS = 1e-3
-#: Default doublings of the designer's Riccati recursion: ``2^d + 1`` steps per dwell.
-DOUBLINGS = 5
-#: Default sub-steps of a rotation's cruise phase in the Riccati recursion.
+#: Default sub-steps of a rotation's cruise phase.
 CRUISE_SUBSTEPS = 2
-#: Default states of interest of the observability criterion (indices into
-#: ``[phi_E, phi_N, phi_U, eps_x, eps_y, eps_z, nabla_x, nabla_y, nabla_z]``).
-ATTITUDE = (0, 1, 2)
-#: Noise densities below this floor are raised to it in the information model
-#: (a noise-free sensor would carry infinite information) [SI].
-NOISE_FLOOR = 1e-12
 
 _AXIS_INDEX = {a: i for i, a in enumerate(GIMBAL_AXES)}
+_GROUP = {"eps": "g", "kg": "g", "mg": "g", "nabla": "a", "ka": "a", "ma": "a"}
 
 
 # -- rotations ----------------------------------------------------------------------
@@ -133,36 +124,43 @@ def rotation_duration(d, mechanism, eps=SMOOTH_ABS_EPS):
     return rotation_profile(d, mechanism, eps)["duration"]
 
 
-def gauss_nodes_for_sweep(sweep, tol=1e-14):
-    """Gauss-Legendre nodes that integrate a phase sweeping ``sweep`` [rad] to ``tol``.
+@lru_cache(maxsize=1)
+def _reference_nodes():
+    return np.polynomial.legendre.leggauss(96)
 
-    Tested on ``cos`` of a linear and of a quadratic phase (cruise and
-    acceleration) at several offsets; two nodes are added as a margin.
-    """
-    sweep = float(abs(sweep))
-    ref_x, ref_w = np.polynomial.legendre.leggauss(200)
+
+@lru_cache(maxsize=256)
+def _gauss_nodes(sweep, tol):
+    ref_x, ref_w = _reference_nodes()
     offsets = np.linspace(0.0, np.pi, 5)
+    shapes = (lambda u: 0.5 * sweep * (u + 1.0), lambda u: 0.25 * sweep * (u + 1.0) ** 2)
+    exact = [[ref_w @ np.cos(c + shape(ref_x)) for c in offsets] for shape in shapes]
     for n in range(3, 120):
         x, w = np.polynomial.legendre.leggauss(n)
-        ok = True
-        for shape in (lambda u: 0.5 * sweep * (u + 1.0), lambda u: 0.25 * sweep * (u + 1.0) ** 2):
-            for c in offsets:
-                exact = ref_w @ np.cos(c + shape(ref_x))
-                if abs(w @ np.cos(c + shape(x)) - exact) > tol:
-                    ok = False
-                    break
-            if not ok:
-                break
-        if ok:
+        if all(abs(w @ np.cos(c + shape(x)) - e) <= tol
+               for shape, row in zip(shapes, exact) for c, e in zip(offsets, row)):
             return n + 2
     raise ValueError(f"sweep {sweep} rad needs more than 120 Gauss-Legendre nodes")
 
 
-def node_counts(mechanism, max_change):
-    """Gauss nodes ``(accel/decel phase, cruise phase)`` for rotations up to ``max_change`` [rad]."""
+def gauss_nodes_for_sweep(sweep, tol=1e-14):
+    """Gauss-Legendre nodes that integrate a phase sweeping ``sweep`` [rad] to ``tol``.
+
+    Tested on ``cos`` of a linear and of a quadratic phase (cruise and
+    acceleration) at several offsets against a 96-node reference (exact to
+    rounding for sweeps up to several turns); two nodes are added as a margin.
+    """
+    return _gauss_nodes(float(abs(sweep)), float(tol))
+
+
+def node_counts(mechanism, max_change, cruise_pieces=1):
+    """Gauss nodes ``(accel/decel phase, cruise piece)`` for rotations up to ``max_change`` [rad].
+
+    ``cruise_pieces`` equal pieces share the cruise.
+    """
     w, a = mechanism.max_rate, mechanism.max_accel
     accel_sweep = min(0.5 * max_change, 0.5 * w * w / a) + SMOOTH_ABS_EPS
-    cruise_sweep = max(max_change - w * w / a, 0.0) + SMOOTH_ABS_EPS
+    cruise_sweep = max(max_change - w * w / a, 0.0) / cruise_pieces + SMOOTH_ABS_EPS
     return gauss_nodes_for_sweep(accel_sweep), gauss_nodes_for_sweep(cruise_sweep)
 
 
@@ -174,26 +172,88 @@ def _phase_pieces(profile, theta0, n_accel, n_cruise, cruise_pieces=1):
 
     Returns
     -------
-    list of ``(duration [s], [(weight [s], angle [rad], rate [rad/s]), ...])``
+    list of ``(duration [s], [(weight [s], angle [rad], rate [rad/s], time from the
+    start of the piece [s]), ...])``
     """
     s, a = profile["direction"], profile["accel"]
     ta, tc, wp, size = profile["accel_time"], profile["cruise_time"], profile["peak_rate"], profile["size"]
     ramp = wp * wp / (2.0 * a)
-    xa, wa = np.polynomial.legendre.leggauss(n_accel)
-    xc, wc = np.polynomial.legendre.leggauss(n_cruise)
-    acc = [(0.5 * ta * wt, theta0 + s * 0.5 * a * tau * tau, s * a * tau)
+    # Python floats: NumPy scalars on the left of an SX product go through NumPy's
+    # broadcasting machinery, a hundred times slower.
+    xa, wa = (v.tolist() for v in np.polynomial.legendre.leggauss(n_accel))
+    xc, wc = (v.tolist() for v in np.polynomial.legendre.leggauss(n_cruise))
+    acc = [(0.5 * ta * wt, theta0 + s * 0.5 * a * tau * tau, s * a * tau, tau)
            for tau, wt in ((0.5 * ta * (x + 1.0), wt) for x, wt in zip(xa, wa))]
     pieces = [(ta, acc)]
     h = tc / cruise_pieces
     for j in range(cruise_pieces):
-        pts = [(0.5 * h * wt, theta0 + s * (ramp + wp * tau), s * wp)
-               for tau, wt in ((h * (j + 0.5 * (x + 1.0)), wt) for x, wt in zip(xc, wc))]
+        pts = [(0.5 * h * wt, theta0 + s * (ramp + wp * (h * j + tau)), s * wp, tau)
+               for tau, wt in ((0.5 * h * (x + 1.0), wt) for x, wt in zip(xc, wc))]
         pieces.append((h, pts))
     # Deceleration, timed back from the end of the rotation.
-    dec = [(0.5 * ta * wt, theta0 + s * (size - 0.5 * a * tau * tau), s * a * tau)
+    dec = [(0.5 * ta * wt, theta0 + s * (size - 0.5 * a * tau * tau), s * a * tau, ta - tau)
            for tau, wt in ((0.5 * ta * (x + 1.0), wt) for x, wt in reversed(list(zip(xa, wa))))]
     pieces.append((ta, dec))
     return pieces
+
+
+@lru_cache(maxsize=8)
+def _orient_function(axis):
+    """Function ``(gimbal (3), angle, rate) -> (C_s^b (3 x 3), rate_bs_s (3 x 1))`` with
+    gimbal ``axis`` at ``angle`` [rad] turning at ``rate`` [rad/s]."""
+    xp = casadi_namespace()
+    g = ca.SX.sym("g", 3)
+    th = ca.SX.sym("th")
+    rate = ca.SX.sym("rate")
+    i = _AXIS_INDEX[axis]
+    gg = [g[0], g[1], g[2]]
+    gg[i] = th
+    rr = [0.0, 0.0, 0.0]
+    rr[i] = rate
+    return ca.Function(f"orient_{axis}", [g, th, rate], [mat_bs(gg, xp), rate_bs_s(gg, rr, xp)])
+
+
+@lru_cache(maxsize=64)
+def _rotation_function(axis, max_rate, max_accel, n_accel, n_cruise, cruise_pieces, eps):
+    """CasADi Function ``(start gimbal (3), change) -> duration, then per piece: duration,
+    node weights (K x 1), node C_s^b (3 x 3K), node rate_bs_s (3 x K), node times from the
+    start of the piece (K x 1)``."""
+    from .spec import Mechanism
+
+    mech = Mechanism(axes=(axis,), max_rate=max_rate, max_accel=max_accel)
+    g = ca.SX.sym("g", 3)
+    d = ca.SX.sym("d")
+    i = _AXIS_INDEX[axis]
+    prof = rotation_profile(d, mech, eps)
+    outs = [prof["duration"]]
+    for dur, pts in _phase_pieces(prof, g[i], n_accel, n_cruise, cruise_pieces):
+        orient = _orient_function(axis).map(len(pts))
+        c, r = orient(g, ca.horzcat(*[q[1] for q in pts]), ca.horzcat(*[q[2] for q in pts]))
+        outs += [dur, ca.vertcat(*[q[0] for q in pts]), c, r, ca.vertcat(*[q[3] for q in pts])]
+    return ca.Function(f"rotation_{axis}", [g, d], outs)
+
+
+def node_sum(fn, weights, *mapped, extra=()):
+    """``sum_q w_q fn(mapped_q..., extra...)`` over quadrature nodes with one mapped call.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Its first ``len(mapped)`` inputs are given per node (``mapped``: horizontally
+        stacked), the rest (``extra``) are shared.
+    weights : SX (K, w)
+        Node weights; each column gives one sum.
+
+    Returns
+    -------
+    list of SX
+        One weighted sum (shaped as ``fn``'s output) per column of ``weights``.
+    """
+    k = weights.shape[0]
+    out = fn.map(k)(*mapped, *extra)
+    r, c = fn.size_out(0)
+    flat = ca.reshape(out, r * c, k)
+    return [ca.reshape(flat @ weights[:, j], r, c) for j in range(weights.shape[1])]
 
 
 class SymbolicSchedule:
@@ -215,27 +275,34 @@ class SymbolicSchedule:
         Gimbal angles (z, x, y) before position 1 [rad].
     eps : float
         Smoothing of ``|d|`` [rad] (:func:`rotation_profile`).
+    cruise_substeps : int
+        Pieces of every cruise phase (quadrature and Riccati sub-steps).
 
     Attributes
     ----------
     positions : list of dict
         ``gimbal`` (3 expressions), ``mat_bs`` (3 x 3), ``dwell``.
     rotations : list of dict
-        ``axis``, ``change`` (signed [rad]), ``profile`` (:func:`rotation_profile`),
-        ``start_gimbal``, ``quadrature``: list of ``(weight [s], mat_bs, rate_bs_s)``.
+        ``axis``, ``change`` (signed [rad]), ``duration`` [s], ``start_gimbal``,
+        ``pieces``: the acceleration, cruise pieces and deceleration, each a dict of
+        ``duration`` [s] and of its Gauss-Legendre nodes: ``weights`` (K, 1) [s],
+        ``mat_bs`` (3, 3K), ``rate_bs_s`` (3, K) [rad/s] and ``times`` (K, 1) from the
+        start of the piece [s].
     rotation_time, total : SX
         Time spent rotating and schedule duration [s].
     """
 
     def __init__(self, angles, dwells, axes, mechanism, max_change, initial_gimbal=(0.0, 0.0, 0.0),
-                 eps=SMOOTH_ABS_EPS):
+                 eps=SMOOTH_ABS_EPS, cruise_substeps=CRUISE_SUBSTEPS):
         xp = casadi_namespace()
         self.mechanism = mechanism
         self.axes = tuple(axes)
         if not (len(angles) == len(dwells) == len(self.axes)):
             raise ValueError("angles, dwells and axes need the same length")
         self.max_change = float(max_change)
-        self.nodes = node_counts(mechanism, max_change) if not mechanism.ideal else (0, 0)
+        self.cruise_substeps = int(cruise_substeps)
+        self.nodes = (node_counts(mechanism, max_change, self.cruise_substeps) if not mechanism.ideal
+                      else (0, 0))
         g = [ca.SX(v) for v in initial_gimbal]
         self.positions = []
         self.rotations = []
@@ -243,103 +310,66 @@ class SymbolicSchedule:
             i = _AXIS_INDEX[axis]
             if k > 0:
                 change = angle - g[i]
-                prof = rotation_profile(change, mechanism, eps)
-                quad = []
-                if not mechanism.ideal:
-                    for _, pts in _phase_pieces(prof, g[i], *self.nodes):
-                        quad += _orient(pts, g, i, xp)
-                self.rotations.append({"axis": axis, "change": change, "profile": prof,
-                                       "start_gimbal": list(g), "quadrature": quad})
+                rot = {"axis": axis, "change": change, "start_gimbal": list(g), "pieces": []}
+                if mechanism.ideal:
+                    rot["duration"] = ca.SX(0)
+                else:
+                    fn = _rotation_function(axis, mechanism.max_rate, mechanism.max_accel, *self.nodes,
+                                            self.cruise_substeps, eps)
+                    out = fn(ca.vertcat(*g), change)
+                    rot["duration"] = out[0]
+                    for j in range(len(out) // 5):
+                        dur, ws, cs, rs, ts = out[1 + 5 * j: 6 + 5 * j]
+                        rot["pieces"].append({"duration": dur, "weights": ws, "mat_bs": cs, "rate_bs_s": rs,
+                                              "times": ts})
+                self.rotations.append(rot)
             g = list(g)
             g[i] = angle
             self.positions.append({"gimbal": g, "mat_bs": mat_bs(g, xp), "dwell": dwell})
-        self.rotation_time = sum((r["profile"]["duration"] for r in self.rotations), ca.SX(0))
+        self.rotation_time = sum((r["duration"] for r in self.rotations), ca.SX(0))
         self.total = sum((p["dwell"] for p in self.positions), ca.SX(0)) + self.rotation_time
 
-    def substeps(self, cruise_substeps=CRUISE_SUBSTEPS):
-        """Rotation sub-steps for the Riccati recursion.
+    def integral(self, fn, mat_nb):
+        """``int fn(C_s^n, rate_bs_s) dt`` over the schedule (dwells and rotation nodes).
 
-        Returns
-        -------
-        list (one per rotation) of list of ``(duration [s], [(weight [s], mat_bs,
-        rate_bs_s), ...])``: the acceleration and deceleration phases and
-        ``cruise_substeps`` equal pieces of the cruise, each with its own
-        Gauss-Legendre nodes (time averages over a sub-step are exact).
+        Parameters
+        ----------
+        fn : casadi.Function
+            ``(C_s^n (3, 3), rate_bs_s (3, 1)) -> matrix``.
+        mat_nb : ndarray (3, 3)
+            Attitude ``C_b^n``.
         """
-        xp = casadi_namespace()
-        out = []
-        if self.mechanism.ideal:
-            return [[] for _ in self.rotations]
-        n_accel, _ = self.nodes
-        n_cruise = node_counts(self.mechanism, self.max_change / cruise_substeps)[1]
+        c_nb = ca.DM(np.asarray(mat_nb))
+        zero = ca.DM.zeros(3, 1)
+        acc = 0
+        for p in self.positions:
+            acc = acc + p["dwell"] * fn(c_nb @ p["mat_bs"], zero)
         for r in self.rotations:
-            i = _AXIS_INDEX[r["axis"]]
-            pieces = _phase_pieces(r["profile"], r["start_gimbal"][i], n_accel, n_cruise, cruise_substeps)
-            out.append([(dur, [q[:3] for q in _orient(pts, r["start_gimbal"], i, xp)]) for dur, pts in pieces])
-        return out
+            for pc in r["pieces"]:
+                acc = acc + node_sum(fn, pc["weights"], c_nb @ pc["mat_bs"], pc["rate_bs_s"])[0]
+        return acc
 
 
-def _orient(points, gimbal, i, xp):
-    """``(weight, mat_bs, rate_bs_s, gimbal, gimbal_rate)`` at rotation nodes of gimbal ``i``."""
-    out = []
-    for wt, th, rate in points:
-        gg = list(gimbal)
-        gg[i] = th
-        rr = [0.0, 0.0, 0.0]
-        rr[i] = rate
-        out.append((wt, mat_bs(gg, xp), rate_bs_s(gg, rr, xp or casadi_namespace()), gg, rr))
-    return out
-
-
-# -- drift --------------------------------------------------------------------------
+# -- drift ----------------------------------------------------------------------------
 def drift_matrix(ss, mat_nb):
     """``M = int C_s^n dt`` over the schedule (3 x 3) [s], rows E, N, U; columns IMU x, y, z.
 
     Same quantity as :func:`schedopt.equivalent.drift_integral_matrix`.
     """
-    acc = ca.SX.zeros(3, 3)
-    for p in ss.positions:
-        acc = acc + p["dwell"] * p["mat_bs"]
-    for r in ss.rotations:
-        for wt, cbs, *_ in r["quadrature"]:
-            acc = acc + wt * cbs
-    return ca.DM(np.asarray(mat_nb)) @ acc
+    c = ca.SX.sym("c", 3, 3)
+    w = ca.SX.sym("w", 3)
+    return ss.integral(ca.Function("c_ns", [c, w], [c]), mat_nb)
 
 
-def horizontal_residual_sq(m, total):
-    """``r^2 = ||M[E,N rows, :]||_F^2 / (2 T^2)`` [-] (see :func:`schedopt.equivalent.horizontal_drift_residual`)."""
-    h = m[0:2, :]
-    return ca.sumsqr(h) / (2.0 * total * total)
+def _drift_rate_function(problem):
+    c = ca.SX.sym("c", 3, 3)
+    w = ca.SX.sym("w", 3)
+    return ca.Function("drift_rate", [c, w], [eq.generalised_drift_rate(problem, c, w, casadi_namespace())])
 
 
-def sensor_coupling(ss, mat_nb, rate_ie_n, force_n):
-    """Integrated scale-factor coupling matrices (3 x 3 each).
-
-    ``K_g = int C_s^n diag(w_is^s) dt`` [rad] and ``K_a = int C_s^n diag(f^s) dt``
-    [m/s]: ``K_g kg`` and ``K_a ka`` are the integrated equivalent gyro drift and
-    accelerometer bias of scale-factor errors ``kg``, ``ka`` (rotation rate
-    included, as in :func:`schedopt.equivalent.integrated_gyro_drift`).
-    """
-    c_nb = ca.DM(np.asarray(mat_nb))
-    w_n = ca.DM(np.asarray(rate_ie_n, dtype=float).reshape(3, 1))
-    f_n = ca.DM(np.asarray(force_n, dtype=float).reshape(3, 1))
-
-    def term(cbs, rate_s):
-        c_ns = c_nb @ cbs
-        w_s = c_ns.T @ w_n + rate_s
-        f_s = c_ns.T @ f_n
-        return c_ns @ ca.diag(w_s), c_ns @ ca.diag(f_s)
-
-    kg = ca.SX.zeros(3, 3)
-    ka = ca.SX.zeros(3, 3)
-    for p in ss.positions:
-        g_, a_ = term(p["mat_bs"], ca.SX.zeros(3, 1))
-        kg, ka = kg + p["dwell"] * g_, ka + p["dwell"] * a_
-    for r in ss.rotations:
-        for wt, cbs, rate_s, *_ in r["quadrature"]:
-            g_, a_ = term(cbs, rate_s)
-            kg, ka = kg + wt * g_, ka + wt * a_
-    return kg, ka
+def drift_vector(ss, problem):
+    """Generalised drift vector ``v`` [s] (:func:`schedopt.equivalent.generalised_drift_vector`)."""
+    return ss.integral(_drift_rate_function(problem), problem.attitude.mat_nb)
 
 
 def drift_objective_terms(ss, problem):
@@ -348,47 +378,13 @@ def drift_objective_terms(ss, problem):
     Returns
     -------
     dict of SX
-        ``r2``: the squared horizontal drift residual ``r^2`` [-];
-        ``r2_general``: ``r^2`` plus the squared integrated horizontal equivalent
-        drift and bias of the problem's 1-sigma scale-factor errors, each in units of
-        what the rms constant bias gives unmodulated over the alignment::
-
-            r_g^2 = r^2 + ||P K_g S_kg||^2 / (2 T^2 b_g^2) + ||P K_a S_ka||^2 / (2 T^2 b_a^2)
-
-        (``P``: E, N rows; ``S``: diagonal 1-sigma; ``b``: rms bias, or the
-        scale-factor magnitude times Earth rate / gravity where the bias is zero).
-        Equal to ``r^2`` when the problem has no scale-factor errors.
+        ``r2``: the squared horizontal drift residual ``r^2`` [-]; ``r2_general``:
+        the squared generalised residual ``r_g^2 = ||v||^2 / (2 T^2)``
+        (:mod:`schedopt.equivalent`), equal to ``r^2`` without scale-factor errors.
     """
-    m = drift_matrix(ss, problem.attitude.mat_nb)
-    total = ss.total
-    r2 = horizontal_residual_sq(m, total)
-    g, a = problem.imu.gyro, problem.imu.accel
-    out = {"r2": r2, "r2_general": r2, "drift_matrix": m}
-    if np.any(g.scale_factor > 0) or np.any(a.scale_factor > 0):
-        site = problem.site
-        kg, ka = sensor_coupling(ss, problem.attitude.mat_nb, site.rate_n, -site.gravity_n)
-        extra = 0.0
-        bg, ba = bias_normalisers(problem)
-        if np.any(g.scale_factor > 0):
-            extra = extra + ca.sumsqr(kg[0:2, :] @ ca.DM(np.diag(g.scale_factor))) / (2.0 * bg * bg)
-        if np.any(a.scale_factor > 0):
-            extra = extra + ca.sumsqr(ka[0:2, :] @ ca.DM(np.diag(a.scale_factor))) / (2.0 * ba * ba)
-        out["r2_general"] = r2 + extra / (total * total)
-    return out
-
-
-def bias_normalisers(problem):
-    """``(b_g, b_a)``: rms constant gyro drift [rad/s] and accelerometer bias [m/s^2].
-
-    Where a bias is zero, the rms scale factor times the Earth rate or gravity
-    takes its place (the size of the scale-factor error on the static base).
-    """
-    site = problem.site
-    g, a = problem.imu.gyro, problem.imu.accel
-    bg = float(np.sqrt(np.mean(g.bias ** 2))) or float(np.sqrt(np.mean(g.scale_factor ** 2))
-                                                       * np.linalg.norm(site.rate_n))
-    ba = float(np.sqrt(np.mean(a.bias ** 2))) or float(np.sqrt(np.mean(a.scale_factor ** 2)) * site.gravity)
-    return bg, ba
+    v = drift_vector(ss, problem)
+    tt = 2.0 * ss.total * ss.total
+    return {"r2": ca.sumsqr(v[0:6]) / tt, "r2_general": ca.sumsqr(v) / tt}
 
 
 def drift_lower_bound(problem, axes):
@@ -410,101 +406,25 @@ def drift_lower_bound(problem, axes):
     return float(np.linalg.norm(col[:2]) / np.sqrt(2.0))
 
 
-# -- quasi-static information -------------------------------------------------------
-def _info_rate_blocks(problem):
-    """Numeric pieces of the per-unit-time information: ``(Fx, Wx, vrw, arw)``."""
-    site = problem.site
-    f_n = -np.asarray(site.gravity_n, dtype=float)
-    w_n = np.asarray(site.rate_n, dtype=float)
-    fx = np.array([[0, -f_n[2], f_n[1]], [f_n[2], 0, -f_n[0]], [-f_n[1], f_n[0], 0]])
-    wx = np.array([[0, -w_n[2], w_n[1]], [w_n[2], 0, -w_n[0]], [-w_n[1], w_n[0], 0]])
-    vrw = max(problem.imu.accel.noise, NOISE_FLOOR)
-    arw = max(problem.imu.gyro.noise, NOISE_FLOOR)
-    return fx, wx, vrw, arw
-
-
-def quasi_static_prior_scale(problem):
-    """Prior 1-sigma of ``[phi (3), eps (3), nabla (3)]`` [rad, rad/s, m/s^2], shape (9,)."""
-    p0 = em.initial_covariance(problem, em.constants(problem, "basic"))
-    return np.sqrt(np.diag(p0)[3:12])
-
-
-def information_rate(problem, c_ns, xp=None):
-    """Scaled information per unit time at IMU orientation ``c_ns`` (9 x 9) [1/s].
-
-    ``D (A^T A / VRW^2 + B^T B / ARW^2) D`` with ``A = [[f x], 0, C]``,
-    ``B = [[w x], C, 0]`` and ``D`` the prior sigma (module docstring). ``c_ns`` may
-    be a NumPy array or a CasADi matrix.
-    """
-    fx, wx, vrw, arw = _info_rate_blocks(problem)
-    d = quasi_static_prior_scale(problem)
-    if isinstance(c_ns, (ca.SX, ca.MX)):
-        z = ca.DM.zeros(3, 3)
-        a_ = ca.horzcat(ca.DM(fx), z, c_ns)
-        b_ = ca.horzcat(ca.DM(wx), c_ns, z)
-        dd = ca.DM(np.diag(d))
-        return dd @ (a_.T @ a_ / vrw ** 2 + b_.T @ b_ / arw ** 2) @ dd
-    c_ns = np.asarray(c_ns, dtype=float)
-    z = np.zeros(c_ns.shape[:-2] + (3, 3))
-    a_ = np.concatenate([np.broadcast_to(fx, c_ns.shape), z, c_ns], -1)
-    b_ = np.concatenate([np.broadcast_to(wx, c_ns.shape), c_ns, z], -1)
-    info = np.swapaxes(a_, -1, -2) @ a_ / vrw ** 2 + np.swapaxes(b_, -1, -2) @ b_ / arw ** 2
-    return info * np.outer(d, d)
+# -- quasi-static information ---------------------------------------------------------
+def _information_rate_function(problem):
+    c = ca.SX.sym("c", 3, 3)
+    w = ca.SX.sym("w", 3)
+    return ca.Function("information_rate", [c, w], [qs.information_rate(problem, c, casadi_namespace())])
 
 
 def quasi_static_information(ss, problem):
-    """Scaled posterior information ``I + sum tau_k I_rate(C_k)`` (9 x 9) over the schedule."""
-    c_nb = ca.DM(np.asarray(problem.attitude.mat_nb))
-    info = ca.SX(ca.DM.eye(9))
-    for p in ss.positions:
-        info = info + p["dwell"] * information_rate(problem, c_nb @ p["mat_bs"])
-    for r in ss.rotations:
-        for wt, cbs, *_ in r["quadrature"]:
-            info = info + wt * information_rate(problem, c_nb @ cbs)
-    return info
+    """Scaled posterior information ``I + int I_rate dt`` (9 x 9) over the schedule
+    (:func:`schedopt.quasistatic.information`)."""
+    return ca.DM.eye(9) + ss.integral(_information_rate_function(problem), problem.attitude.mat_nb)
 
 
-def _logdet_spd(m):
-    """log det of a symmetric positive definite SX matrix through a Cholesky factor."""
-    n = m.shape[0]
-    ell = [[None] * n for _ in range(n)]
-    out = 0
-    for j in range(n):
-        s = m[j, j] - sum((ell[j][k] * ell[j][k] for k in range(j)), ca.SX(0))
-        ell[j][j] = ca.sqrt(s)
-        out = out + ca.log(s)
-        for i in range(j + 1, n):
-            t = m[i, j] - sum((ell[i][k] * ell[j][k] for k in range(j)), ca.SX(0))
-            ell[i][j] = t / ell[j][j]
-    return out
+def observability_criterion(info, states=qs.ATTITUDE):
+    """D_s criterion of ``states`` for a symbolic information (:func:`schedopt.quasistatic.criterion`)."""
+    return qs.criterion(info, states, casadi_namespace())
 
 
-def observability_criterion(info, states=ATTITUDE):
-    """``(1 / n_s) log det`` of the posterior covariance of the states of interest [-].
-
-    Parameters
-    ----------
-    info : SX (9, 9)
-        Scaled posterior information (:func:`quasi_static_information`).
-    states : sequence of int
-        Indices of the states of interest.
-
-    Notes
-    -----
-    ``log det (I^-1)_ss = log det I_rr - log det I`` (``r``: the other states), so the
-    criterion needs no matrix inverse. It is 0 for the prior alone and negative once
-    the measurements add information; ``exp`` of it is the geometric mean of the
-    posterior-to-prior variance ratios of the states of interest.
-    """
-    states = list(states)
-    rest = [i for i in range(info.shape[0]) if i not in states]
-    val = -_logdet_spd(info)
-    if rest:
-        val = val + _logdet_spd(info[rest, rest])
-    return val / len(states)
-
-
-# -- Riccati ------------------------------------------------------------------------
+# -- Riccati --------------------------------------------------------------------------
 def _series_terms(mats, h_max, rtol=1e-17, max_order=80):
     """Truncation order of ``sum_k mats(k) h^k`` at ``h_max`` (relative to the largest term)."""
     norms = []
@@ -535,7 +455,6 @@ class TransitionSeries:
         pw = [np.eye(n)]
         for _ in range(80):
             pw.append(pw[-1] @ self.a)
-        self._pw = pw
         order = _series_terms(lambda k: pw[k] / factorial(k), h_max)
         self.order = order
         self.phi_coef = [pw[k] / factorial(k) for k in range(order)]
@@ -571,12 +490,178 @@ class TransitionSeries:
                 self._horner_np(self.q_coef, h))
 
 
-class RiccatiModel:
-    """Numeric pieces of the designer's Riccati recursion, in prior-scaled coordinates.
+def compose(t1, t2):
+    """The Riccati map ``t1`` followed by ``t2`` as one map (structure-preserving doubling).
 
-    States are scaled by the prior 1-sigma ``D`` (``x~ = D^-1 x``), so that the
-    covariance starts near the identity and the doubling steps stay well
-    conditioned.
+    A map ``t = (A, G, H)`` (NumPy, full n x n) takes ``P`` to ``H + A (P^-1 + G)^-1
+    A^T``: an update carrying the information ``G``, then the transition ``A`` with
+    process noise ``H``. With ``W = (I + H1 G2)^-1``: ``A = A2 W A1``, ``G = G1 +
+    A1^T G2 W A1``, ``H = H2 + A2 W H1 A2^T``. ``I + H1 G2`` has eigenvalues >= 1
+    (``H1, G2 >= 0``), so the composition is well conditioned however much
+    information it carries.
+    """
+    a1, g1, h1 = t1
+    a2, g2, h2 = t2
+    w = np.linalg.inv(np.eye(a1.shape[0]) + h1 @ g2)
+    a = a2 @ w @ a1
+    g = g1 + a1.T @ g2 @ w @ a1
+    h = h2 + a2 @ w @ h1 @ a2.T
+    return a, 0.5 * (g + g.T), 0.5 * (h + h.T)
+
+
+def apply(t, p):
+    """``H + A (P^-1 + G)^-1 A^T`` of a map ``t`` for a covariance ``p`` (NumPy)."""
+    a, g, h = t
+    x = np.linalg.solve(np.eye(p.shape[0]) + p @ g, p)
+    out = h + a @ x @ a.T
+    return 0.5 * (out + out.T)
+
+
+class DwellTable:
+    """Riccati maps ``T^m`` of ``m = 0 .. M`` orientation-independent filter steps, and
+    their C1 cubic Hermite interpolation in ``u = f tau``.
+
+    Parameters
+    ----------
+    step : tuple of ndarray
+        ``(A, G, H)`` of one step (:func:`compose`), scaled coordinates; the sensor
+        rows of ``A`` are ``[0, I]`` and ``H`` lives on the first 6 states.
+    count : int
+        ``M``, the largest number of steps.
+
+    Attributes
+    ----------
+    values : ndarray (M + 1, L)
+        Packed maps: the first 6 rows of ``A``, the upper triangles of ``G`` and of
+        the 6 x 6 block of ``H``.
+    cells : ndarray (M, 4 L)
+        Cubic coefficients ``c0, c1, c2, c3`` of the Hermite interpolant on ``[m, m +
+        1]`` (slopes: central differences in ``m``); ``v(m + s) = c0 + c1 s + c2 s^2
+        + c3 s^3`` equals ``values[m]`` at ``s = 0``.
+    """
+
+    def __init__(self, step, count):
+        a1, g1, h1 = step
+        n = a1.shape[0]
+        self.n = n
+        self.count = int(count)
+        self._iu = np.triu_indices(n)
+        self._iu6 = np.triu_indices(6)
+        t = (np.eye(n), np.zeros((n, n)), np.zeros((n, n)))
+        rows = [self._pack(t)]
+        for _ in range(self.count):
+            t = compose(t, step)
+            rows.append(self._pack(t))
+        v = np.array(rows)
+        d = np.empty_like(v)
+        d[1:-1] = 0.5 * (v[2:] - v[:-2])
+        d[0] = v[1] - v[0]
+        d[-1] = v[-1] - v[-2]
+        self.values = v
+        v0, v1, d0, d1 = v[:-1], v[1:], d[:-1], d[1:]
+        self.cells = np.concatenate([v0, d0, 3 * (v1 - v0) - 2 * d0 - d1, 2 * (v0 - v1) + d0 + d1], 1)
+        self._function = None
+
+    def _pack(self, t):
+        a, g, h = t
+        return np.concatenate([a[:6].ravel(), g[self._iu], h[:6, :6][self._iu6]])
+
+    def unpack(self, v, symbolic=False):
+        """``(A, G, H)`` from a packed vector: full n x n (NumPy) or ``(A_y (6 x n), G,
+        H_yy)`` (CasADi)."""
+        n = self.n
+        k = 6 * n
+        ng = len(self._iu[0])
+        idx_g = np.zeros((n, n), dtype=int)
+        idx_g[self._iu] = np.arange(ng)
+        idx_g = np.maximum(idx_g, idx_g.T)
+        idx_h = np.zeros((6, 6), dtype=int)
+        idx_h[self._iu6] = np.arange(len(self._iu6[0]))
+        idx_h = np.maximum(idx_h, idx_h.T)
+        if not symbolic:
+            v = np.asarray(v)
+            a = np.eye(n)
+            a[:6] = v[:k].reshape(6, n)
+            h = np.zeros((n, n))
+            h[:6, :6] = v[k + ng:][idx_h]
+            return a, v[k:k + ng][idx_g], h
+        ay = ca.reshape(v[0:k], n, 6).T
+        g = ca.reshape(v[(k + idx_g.T).ravel().tolist()], n, n)
+        h = ca.reshape(v[(k + ng + idx_h.T).ravel().tolist()], 6, 6)
+        return ay, g, h
+
+    def evaluate(self, u):
+        """Interpolated packed map at ``u`` steps (NumPy)."""
+        k = int(np.clip(np.floor(u), 0, self.count - 1))
+        s = u - k
+        c = self.cells[k].reshape(4, -1)
+        return c[0] + s * (c[1] + s * (c[2] + s * c[3]))
+
+    def function(self):
+        """MX Function ``u -> (A_y (6 x n), G (n x n), H_yy (6 x 6))``, C1 in ``u``.
+
+        The cell's coefficients come from a linear interpolant evaluated at the
+        integer ``floor(u)``, i.e. used as an exact lookup table (it keeps its data,
+        where a constant matrix would be copied at every evaluation).
+        """
+        if self._function is None:
+            lookup = ca.interpolant("dwell_cells", "linear", [np.arange(self.count, dtype=float)],
+                                    self.cells.ravel())
+            u = ca.MX.sym("u")
+            k = ca.floor(ca.fmin(ca.fmax(u, 0.0), self.count - 1.0))
+            s = u - k
+            c = lookup(k)
+            ll = self.values.shape[1]
+            v = c[0:ll] + s * (c[ll:2 * ll] + s * (c[2 * ll:3 * ll] + s * c[3 * ll:4 * ll]))
+            self._function = ca.Function("dwell_table", [u], list(self.unpack(v, symbolic=True)))
+        return self._function
+
+
+#: Functions and tables shared between models with the same numbers (content keys),
+#: so that repeated designs do not rebuild them and their derivatives.
+_SHARED = {}
+_SHARED_MAX = 64
+
+
+def _remember(key, value):
+    if len(_SHARED) >= _SHARED_MAX:
+        _SHARED.pop(next(iter(_SHARED)))
+    _SHARED[key] = value
+
+
+@lru_cache(maxsize=8)
+def _apply_function(n):
+    """SX Function ``(P~, A_y, G, H_yy) -> H + A (P^-1 + G)^-1 A^T`` (push-through form)."""
+    ps = ca.SX.sym("p", n, n)
+    ay = ca.SX.sym("ay", 6, n)
+    g = ca.SX.sym("g", n, n)
+    hy = ca.SX.sym("h", 6, 6)
+    a = ca.vertcat(ay, ca.horzcat(ca.SX(n - 6, 6), ca.SX.eye(n - 6)))
+    x = ca.solve(ca.SX.eye(n) + ps @ g, ps)
+    out = a @ x @ a.T
+    out[0:6, 0:6] = out[0:6, 0:6] + hy
+    return ca.Function("apply", [ps, ay, g, hy], [0.5 * (out + out.T)])
+
+
+@lru_cache(maxsize=8)
+def _transform_function(n):
+    p = ca.SX.sym("p", n, n)
+    t = ca.SX.sym("t", n - 6, n - 6)
+    full = ca.blockcat([[ca.SX.eye(6), ca.SX(6, n - 6)], [ca.SX(n - 6, 6), t]])
+    q = full @ p @ full.T
+    return ca.Function("transform", [p, t], [0.5 * (q + q.T)])
+
+
+def _update(q, beta, r):
+    """Update with the information of ``beta`` measurements (information form, scaled)."""
+    u = q[:, 0:3]
+    s_ = beta * q[0:3, 0:3] + ca.DM(r)
+    q = q - beta * (u @ ca.solve(s_, u.T))
+    return 0.5 * (q + q.T)
+
+
+class RiccatiModel:
+    """The designer's model of the alignment filter (module docstring).
 
     Parameters
     ----------
@@ -584,209 +669,374 @@ class RiccatiModel:
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     h_max : float, optional
-        Longest step [s] (default: the fine-alignment time).
+        Longest rotation sub-step [s] (default: the fine-alignment time).
 
     Attributes
     ----------
     constants : ModelConstants
-    series : TransitionSeries
-        Unscaled ``exp(A h)``, ``Gamma(h)``, ``Qy_d(h)``.
-    keep : ndarray (n,) of int
-        Indices of the model states the recursion carries: velocity, attitude and the
-        sensor states with a positive prior (:func:`schedopt.errormodel.estimated`).
-    states : tuple of str
-        Their names.
+    source : ndarray (n - 6,) of int
+        Indices (into the error-state vector) of the sensor states the model carries:
+        the drifts ``eps`` if any gyro error is estimated, the biases ``nabla`` if any
+        accelerometer error is, then every estimated scale-factor and misalignment
+        state.
+    n : int
+        Model states (6 velocity and attitude, then the sensor coordinates
+        ``xi_g``, ``xi_a`` and the scale-factor and misalignment states).
     scale : ndarray (n,)
-        ``D`` [SI].
-    p0 : ndarray (n, n)
-        Scaled initial covariance.
-    r : ndarray (3, 3)
-        Scaled measurement covariance ``D_v^-1 R D_v^-1``.
+        Prior 1-sigma of the model coordinates [SI].
     rate : float
         Measurement rate [Hz].
+    table : DwellTable
+        Maps of ``m`` dwell steps.
     """
 
     def __init__(self, problem, states=None, h_max=None):
         c = em.constants(problem, states)
+        self.problem = problem
+        self.constants = c
         f0 = em.system_matrix(c, np.eye(3))
         q0 = em.noise_matrix(c, np.eye(3))  # C C^T = I for every orientation
         h_max = problem.alignment.fine_time if h_max is None else h_max
-        self.constants = c
         self.series = TransitionSeries(f0[:6, :6], q0[:6, :6], h_max)
         p0 = em.initial_covariance(problem, c)
-        # States of zero prior are known exactly and leave the recursion: their columns of
-        # F never act, and keeping them would put zero next to huge scaled entries.
-        keep = em.estimated(p0)
-        keep[:6] = True
-        self.keep = np.flatnonzero(keep)
-        self.states = tuple(c.states[i] for i in self.keep)
-        p0 = p0[np.ix_(self.keep, self.keep)]
-        self.scale = np.sqrt(np.diag(p0))
-        self.p0 = p0 / np.outer(self.scale, self.scale)
+        est = em.estimated(p0)
+        names = c.states
+        group = [_GROUP[nm.split("_")[0]] for nm in names[6:]]
+        self.use_gyro = any(e and gr == "g" for e, gr in zip(est[6:], group))
+        self.use_accel = any(e and gr == "a" for e, gr in zip(est[6:], group))
+        piv = ([6, 7, 8] if self.use_gyro else []) + ([9, 10, 11] if self.use_accel else [])
+        comp = [i for i in range(12, len(names)) if est[i]]
+        self.source = np.array(piv + comp, dtype=int)
+        self.n_xi = len(piv)
+        self.n = 6 + len(self.source)
+        self._comp_terms = []  # (group, row, column in the model's sensor block, input component)
+        for j, i in enumerate(comp):
+            kind, ax = names[i].split("_")
+            col = self.n_xi + j
+            if kind in ("kg", "ka"):
+                r = "xyz".index(ax)
+                self._comp_terms.append((_GROUP[kind], r, col, r))
+            else:
+                self._comp_terms.append((_GROUP[kind], "xyz".index(ax[0]), col, "xyz".index(ax[1])))
+        self._p0_sensor = p0[np.ix_(self.source, self.source)]
+        self.rate = problem.alignment.measurement_rate
+        # Scale: prior sigma, a common one for each xi triad (the triad rotates with C).
+        ref = self.sensor_transform(problem.attitude.mat_nb)
+        d_s = np.sqrt(np.maximum(np.diag(ref @ self._p0_sensor @ ref.T), 0.0))
+        for k0 in range(0, self.n_xi, 3):
+            d_s[k0:k0 + 3] = np.sqrt(np.mean(d_s[k0:k0 + 3] ** 2))
+        self.scale = np.concatenate([np.sqrt(np.diag(p0)[:6]), d_s])
         dv = self.scale[:3]
         self.r = em.measurement_noise(problem) / np.outer(dv, dv)
-        self.rate = problem.alignment.measurement_rate
-        self.n = len(self.keep)
-        self._coupling = None
-        self._substep = None
-        self._dwell = {}
+        self._table = None
+        self._functions = {}
 
-    def coupling(self, c_ns, rate_s=(0.0, 0.0, 0.0)):
-        """Unscaled sensor coupling block ``B`` (6 x m) of :func:`schedopt.errormodel.system_matrix`."""
-        if self._coupling is None:
-            xp = casadi_namespace()
+    # -- coordinates -----------------------------------------------------------------
+    def _xi_blocks(self, c_ns, w_s, f_s, xp):
+        """``(L_g, L_a)`` (3 x (n - 6)): ``C z_g`` and ``C z_a`` in the model's sensor columns,
+        for inputs ``w_s``, ``f_s`` (lists of 3 scalars) at ``C = c_ns``."""
+        m = len(self.source)
+        lg = [[0.0] * m for _ in range(3)]
+        la = [[0.0] * m for _ in range(3)]
+        if self.use_gyro:
+            for r in range(3):
+                lg[r][r] = 1.0
+        if self.use_accel:
+            o = 3 if self.use_gyro else 0
+            for r in range(3):
+                la[r][o + r] = 1.0
+        for gr, r, col, inp in self._comp_terms:
+            if gr == "g":
+                lg[r][col] = w_s[inp]
+            else:
+                la[r][col] = f_s[inp]
+        return c_ns @ xp.matrix(lg), c_ns @ xp.matrix(la)
+
+    def _inputs(self, c_ns, rate_s, xp):
+        c = self.constants
+        ct = xp.transpose(c_ns)
+        w = ct @ xp.matrix([[v] for v in c.rate_ie_n])
+        f = ct @ xp.matrix([[v] for v in c.force_n])
+        w_s = [xp.entry(w, i, 0) + (0.0 if rate_s is None else rate_s[i]) for i in range(3)]
+        f_s = [xp.entry(f, i, 0) for i in range(3)]
+        return w_s, f_s
+
+    def sensor_transform(self, c_ns, xp=None):
+        """``M(C)`` ((n - 6) x (n - 6)): the model's sensor coordinates from the error states
+        (``self.source`` order) at a static orientation ``c_ns`` (NumPy or CasADi)."""
+        from ._xp import NP
+
+        xp = NP if xp is None else xp
+        w_s, f_s = self._inputs(c_ns, None, xp)
+        lg, la = self._xi_blocks(c_ns, w_s, f_s, xp)
+        m = len(self.source)
+        rows = []
+        if self.use_gyro:
+            rows.append(lg)
+        if self.use_accel:
+            rows.append(la)
+        comp = np.zeros((m - self.n_xi, m))
+        comp[:, self.n_xi:] = np.eye(m - self.n_xi)
+        if comp.shape[0]:
+            rows.append(comp if xp is NP else ca.DM(comp))
+        return xp.block([[r] for r in rows]) if xp is not NP else np.vstack(rows)
+
+    def coupling(self, c_ns, rate_s, c_ref, xp):
+        """Coupling ``B'`` (6 x (n - 6), unscaled) of the model's sensor coordinates of a
+        dwell at ``c_ref`` into velocity and attitude at orientation ``c_ns`` turning at
+        ``rate_s`` (CasADi 3-column)."""
+        w_s, f_s = self._inputs(c_ns, [rate_s[0], rate_s[1], rate_s[2]], xp)
+        w_r, f_r = self._inputs(c_ref, None, xp)
+        lg, la = self._xi_blocks(c_ns, w_s, f_s, xp)
+        lg_r, la_r = self._xi_blocks(c_ref, w_r, f_r, xp)
+        rel = c_ns @ xp.transpose(c_ref)
+        # C(t) z(t) in the coordinates of the reference dwell: the triads turn by C(t) C_ref^T,
+        # the scale-factor and misalignment columns carry the change of their inputs.
+        nx = self.n_xi
+        m = len(self.source)
+        vel = la - rel @ la_r
+        att = lg - rel @ lg_r
+        blocks_v, blocks_a = [], []
+        o = 0
+        if self.use_gyro:
+            blocks_v.append(xp.zeros(3, 3))
+            blocks_a.append(rel)
+            o = 3
+        if self.use_accel:
+            blocks_v.append(rel)
+            blocks_a.append(xp.zeros(3, 3))
+        if m > nx:
+            blocks_v.append(xp.sub(vel, slice(0, 3), slice(nx, m)))
+            blocks_a.append(xp.sub(att, slice(0, 3), slice(nx, m)))
+        del o
+        return xp.block([blocks_v, [-b for b in blocks_a]])
+
+    def transform(self, c_from, c_to, xp):
+        """Change of the sensor coordinates from a dwell at ``c_from`` to one at ``c_to``
+        ((n - 6) x (n - 6), unscaled)."""
+        w1, f1 = self._inputs(c_from, None, xp)
+        w2, f2 = self._inputs(c_to, None, xp)
+        lg1, la1 = self._xi_blocks(c_from, w1, f1, xp)
+        lg2, la2 = self._xi_blocks(c_to, w2, f2, xp)
+        rel = c_to @ xp.transpose(c_from)
+        m = len(self.source)
+        nx = self.n_xi
+        rows = []
+        if self.use_gyro:
+            d = lg2 - rel @ lg1
+            rows.append([rel if k == 0 else xp.zeros(3, 3) for k in range(nx // 3)]
+                        + ([xp.sub(d, slice(0, 3), slice(nx, m))] if m > nx else []))
+        if self.use_accel:
+            d = la2 - rel @ la1
+            rows.append([rel if (k == nx // 3 - 1) else xp.zeros(3, 3) for k in range(nx // 3)]
+                        + ([xp.sub(d, slice(0, 3), slice(nx, m))] if m > nx else []))
+        if m > nx:
+            rows.append([xp.zeros(m - nx, 3) for _ in range(nx // 3)] + [xp.eye(m - nx)])
+        return xp.block(rows)
+
+    def initial(self, c_ns, xp):
+        """Scaled prior (n x n) in the model's coordinates of a first dwell at ``c_ns``."""
+        msn = self.sensor_transform(c_ns, xp)
+        d = 1.0 / self.scale[6:]
+        if xp.name == "numpy":
+            ps = (msn @ self._p0_sensor @ msn.T) * np.outer(d, d)
+            out = np.eye(self.n)
+            out[6:, 6:] = ps
+            return out
+        ps = ca.DM(np.diag(d)) @ msn @ ca.DM(self._p0_sensor) @ msn.T @ ca.DM(np.diag(d))
+        return ca.blockcat([[ca.DM.eye(6), ca.DM(6, self.n - 6)], [ca.DM(self.n - 6, 6), ps]])
+
+    def drift_jacobian(self, c_ns, xp):
+        """Rows (3 x n) of ``eps`` (unscaled, s frame) in the scaled model coordinates of a
+        dwell at ``c_ns``: ``eps = C^T xi_g - (scale-factor and misalignment terms)``."""
+        if not self.use_gyro:
+            raise ValueError("the problem estimates no gyro error")
+        w_s, f_s = self._inputs(c_ns, None, xp)
+        lg, _ = self._xi_blocks(c_ns, w_s, f_s, xp)
+        m = len(self.source)
+        ct = xp.transpose(c_ns)
+        blocks = [xp.zeros(3, 6), ct]
+        if self.use_accel:
+            blocks.append(xp.zeros(3, 3))
+        if m > self.n_xi:
+            blocks.append(-(ct @ xp.sub(lg, slice(0, 3), slice(self.n_xi, m))))
+        return xp.block([blocks]) @ xp.diag(list(self.scale))
+
+    # -- the filter pieces -------------------------------------------------------------
+    def _dwell_step(self):
+        """One dwell step (propagate ``1/f``, then update) as a scaled Riccati map."""
+        n = self.n
+        h = 1.0 / self.rate
+        phi, gam, qyd = self.series(h)
+        b0 = np.zeros((6, n - 6))
+        if self.use_gyro:
+            b0[3:6, 0:3] = -np.eye(3)
+        if self.use_accel:
+            o = 3 if self.use_gyro else 0
+            b0[0:3, o:o + 3] = np.eye(3)
+        dy, ds = self.scale[:6], self.scale[6:]
+        a = np.eye(n)
+        a[:6, :6] = phi * np.outer(1.0 / dy, dy)
+        a[:6, 6:] = (gam @ b0) * np.outer(1.0 / dy, ds)
+        hq = np.zeros((n, n))
+        hq[:6, :6] = qyd * np.outer(1.0 / dy, 1.0 / dy)
+        g = np.zeros((n, n))
+        g[:3, :3] = np.linalg.inv(self.r)
+        return compose((a, np.zeros((n, n)), 0.5 * (hq + hq.T)), (np.eye(n), g, np.zeros((n, n))))
+
+
+    def _key(self, *extra):
+        """Content key of the model's numbers (Functions built from them are shared)."""
+        parts = [self.series.a, self.series.qy, self.scale, self.r,
+                 np.array([self.rate, self.n, self.use_gyro, self.use_accel])]
+        return (b"".join(np.ascontiguousarray(v, dtype=float).tobytes() for v in parts),) + extra
+
+    def dwell_function(self):
+        """MX Function ``(P~, tau) -> P~`` of a dwell of ``tau`` [s] (scaled covariance)."""
+        if "dwell" not in self._functions:
+            key = self._key("dwell", self.table.count)
+            if key not in _SHARED:
+                pm = ca.MX.sym("p", self.n, self.n)
+                tau = ca.MX.sym("tau")
+                ay_, g_, h_ = self.table.function()(self.rate * tau)
+                _remember(key, ca.Function("dwell", [pm, tau], [_apply_function(self.n)(pm, ay_, g_, h_)]))
+            self._functions["dwell"] = _SHARED[key]
+        return self._functions["dwell"]
+
+    @property
+    def table(self):
+        """The :class:`DwellTable` (built on first use, ``f T + 2`` steps)."""
+        if self._table is None:
+            m = int(np.ceil(self.problem.alignment.fine_time * self.rate)) + 2
+            key = self._key("table", m)
+            if key not in _SHARED:
+                _remember(key, DwellTable(self._dwell_step(), m))
+            self._table = _SHARED[key]
+        return self._table
+
+    def substep_function(self, h_max):
+        """SX Function ``(P~, h, M0, M1, M2) -> P~`` of a rotation sub-step of ``h <= h_max`` [s].
+
+        Propagation with ``Phi_yb = int_0^h exp(A (h - s)) B(s) ds``, whose first three
+        terms ``sum_j A^j / j! M_j`` use the exact moments ``M_j = int (h - s)^j B~(s) ds``
+        of the scaled coupling (:meth:`scaled_coupling`) and the rest the mean coupling
+        ``M0 / h``; then an update with the information of ``f h`` measurements.
+        """
+        key = self._key("substep", float(h_max))
+        if key not in _SHARED:
+            n = self.n
+            p = ca.SX.sym("p", n, n)
+            h = ca.SX.sym("h")
+            m0, m1, m2 = (ca.SX.sym(f"m{j}", 6, n - 6) for j in range(3))
+            dy = self.scale[:6]
+            series = TransitionSeries(self.series.a, self.series.qy, h_max)
+            phi, gam, qyd = series(h)
+            sc = np.outer(1.0 / dy, dy)
+            a = ca.DM(self.series.a * sc)
+            ayy = phi * ca.DM(sc)
+            gam = gam * ca.DM(sc)
+            hyy = qyd * ca.DM(np.outer(1.0 / dy, 1.0 / dy))
+            mean = m0 / ca.fmax(h, 1e-300)
+            ayb = gam @ mean + a @ (m1 - 0.5 * h * m0) + 0.5 * (a @ a) @ (m2 - h * h / 3.0 * m0)
+            pyy, pyb, pbb = p[0:6, 0:6], p[0:6, 6:], p[6:, 6:]
+            xx = ayy @ pyy + ayb @ pyb.T
+            yy = ayy @ pyb + ayb @ pbb
+            pyy_n = xx @ ayy.T + yy @ ayb.T + 0.5 * (hyy + hyy.T)
+            q = ca.blockcat([[0.5 * (pyy_n + pyy_n.T), yy], [yy.T, pbb]])
+            q = _update(q, self.rate * h, self.r)
+            _remember(key, ca.Function("substep", [p, h, m0, m1, m2], [q]))
+        return _SHARED[key]
+
+    def transform_function(self):
+        """SX Function ``(P~, T~) -> P~`` changing the sensor coordinates (scaled ``T~``)."""
+        return _transform_function(self.n)
+
+    def scaled_transform(self, c_from, c_to, xp=None):
+        """:meth:`transform` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP)."""
+        if xp is not None and xp.name == "numpy":
+            ds = self.scale[6:]
+            return self.transform(c_from, c_to, xp) * np.outer(1.0 / ds, ds)
+        if "scaled_transform" not in self._functions:
+            a = ca.SX.sym("a", 3, 3)
+            b = ca.SX.sym("b", 3, 3)
+            ds = self.scale[6:]
+            t = ca.DM(np.diag(1.0 / ds)) @ self.transform(a, b, casadi_namespace()) @ ca.DM(np.diag(ds))
+            self._functions["scaled_transform"] = ca.Function("scaled_transform", [a, b], [t])
+        return self._functions["scaled_transform"](c_from, c_to)
+
+    def scaled_coupling(self, c_ns, rate_s, c_ref, xp=None):
+        """:meth:`coupling` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP)."""
+        if xp is not None and xp.name == "numpy":
+            return self.coupling(c_ns, rate_s, c_ref, xp) * np.outer(1.0 / self.scale[:6], self.scale[6:])
+        return self.scaled_coupling_function()(c_ns, rate_s, c_ref)
+
+    def scaled_coupling_function(self):
+        """SX Function ``(C_s^n, rate_bs_s, C_ref) -> B~`` of :meth:`scaled_coupling`."""
+        if "scaled_coupling" not in self._functions:
             c = ca.SX.sym("c", 3, 3)
             w = ca.SX.sym("w", 3)
-            b = em.system_matrix(self.constants, c, [w[0], w[1], w[2]], xp=xp)[0:6, list(self.keep[6:])]
-            self._coupling = ca.Function("coupling", [c, w], [b])
-        return self._coupling(c_ns, ca.vertcat(rate_s[0], rate_s[1], rate_s[2]))
-
-    def dwell_function(self, doublings=None):
-        """CasADi Function ``(P~, tau, B) -> P~`` of one dwell of ``tau`` [s] (scaled covariance).
-
-        ``K = 2^doublings + 1`` steps (see :func:`riccati`); one Function shared by
-        all dwells keeps the derivative graphs small.
-        """
-        doublings = DOUBLINGS if doublings is None else doublings
-        if doublings not in self._dwell:
-            p = ca.SX.sym("p", self.n, self.n)
-            tau = ca.SX.sym("tau")
-            b = ca.SX.sym("b", 6, self.n - 6)
-            h = tau / (2 ** doublings + 1)
-            q = _propagate(self, p, h, b)
-            t = self.triple(h, b)
-            for _ in range(doublings):
-                t = _compose(t, t)
-            q = _update(self, _apply(t, q), self.rate * h)
-            self._dwell[doublings] = ca.Function(f"dwell{doublings}", [p, tau, b], [q])
-        return self._dwell[doublings]
-
-    def substep_function(self):
-        """CasADi Function ``(P~, h, B) -> P~``: one propagation over ``h`` [s] and its update."""
-        if self._substep is None:
-            p = ca.SX.sym("p", self.n, self.n)
-            h = ca.SX.sym("h")
-            b = ca.SX.sym("b", 6, self.n - 6)
-            self._substep = ca.Function("substep", [p, h, b], [_update(self, _propagate(self, p, h, b),
-                                                                        self.rate * h)])
-        return self._substep
-
-    def triple(self, h, b):
-        """One filter step ``(A, G, H)`` over ``h`` [s] with coupling ``b`` (scaled).
-
-        The step is ``P -> H + A (P^-1 + G)^-1 A^T``: an update carrying the
-        information ``G`` of ``rate h`` measurements, then the transition ``A`` with
-        process noise ``H``. Returned as a dict of blocks: ``ayy``, ``ayb`` (the
-        rows of the sensor states are ``[0, I]``), ``g`` (n x n), ``hyy`` (6 x 6;
-        the sensor states carry no noise).
-        """
-        dy, db = self.scale[:6], self.scale[6:]
-        phi, gam, qyd = self.series(h)
-        ayy = ca.DM(np.diag(1.0 / dy)) @ phi @ ca.DM(np.diag(dy))
-        ayb = ca.DM(np.diag(1.0 / dy)) @ (gam @ b) @ ca.DM(np.diag(db))
-        hyy = ca.DM(np.diag(1.0 / dy)) @ qyd @ ca.DM(np.diag(1.0 / dy))
-        g = ca.SX(self.n, self.n)
-        g[0:3, 0:3] = (self.rate * h) * ca.DM(np.linalg.inv(self.r))
-        return {"ayy": ayy, "ayb": ayb, "g": g, "hyy": 0.5 * (hyy + hyy.T)}
+            r = ca.SX.sym("r", 3, 3)
+            b = ca.DM(np.diag(1.0 / self.scale[:6])) @ self.coupling(c, w, r, casadi_namespace()) \
+                @ ca.DM(np.diag(self.scale[6:]))
+            self._functions["scaled_coupling"] = ca.Function("scaled_coupling", [c, w, r], [b])
+        return self._functions["scaled_coupling"]
 
 
-def _compose(t1, t2):
-    """The step ``t1`` followed by ``t2`` as one step (structure-preserving doubling).
+def riccati_segments(ss, problem, model):
+    """The schedule as Riccati pieces.
 
-    With ``W = (I + H1 G2)^-1``: ``A = A2 W A1``, ``G = G1 + A1^T G2 W A1``,
-    ``H = H2 + A2 W H1 A2^T``. ``I + H1 G2`` has eigenvalues >= 1 (``H1, G2 >= 0``),
-    so the composition is well conditioned however much information it carries.
-    Because ``H`` lives on the velocity/attitude block only, ``W`` needs a 6 x 6
-    inverse.
-    """
-    m = t1["ayb"].shape[1]
-    g2 = t2["g"]
-    g2yy, g2yb = g2[0:6, 0:6], g2[0:6, 6:]
-    mm = ca.SX.eye(6) + t1["hyy"] @ g2yy
-    minv = ca.inv(mm)
-    wyb = -(minv @ (t1["hyy"] @ g2yb))
-    w = ca.blockcat([[minv, wyb], [ca.SX(m, 6), ca.SX.eye(m)]])
-    a1 = ca.blockcat([[t1["ayy"], t1["ayb"]], [ca.SX(m, 6), ca.SX.eye(m)]])
-    a2 = ca.blockcat([[t2["ayy"], t2["ayb"]], [ca.SX(m, 6), ca.SX.eye(m)]])
-    a = a2 @ (w @ a1)
-    g = t1["g"] + a1.T @ ((g2 @ w) @ a1)
-    wh = minv @ t1["hyy"]
-    hyy = t2["hyy"] + t2["ayy"] @ wh @ t2["ayy"].T
-    return {"ayy": a[0:6, 0:6], "ayb": a[0:6, 6:], "g": 0.5 * (g + g.T), "hyy": 0.5 * (hyy + hyy.T)}
-
-
-def _apply(t, p):
-    """``H + A (P^-1 + G)^-1 A^T`` for a step ``t`` and covariance ``p`` (push-through form)."""
-    n = p.shape[0]
-    m = t["ayb"].shape[1]
-    a = ca.blockcat([[t["ayy"], t["ayb"]], [ca.SX(m, 6), ca.SX.eye(m)]])
-    x = ca.solve(ca.SX.eye(n) + p @ t["g"], p)  # (I + P G)^-1 P = (P^-1 + G)^-1
-    out = a @ x @ a.T
-    out[0:6, 0:6] = out[0:6, 0:6] + t["hyy"]
-    return 0.5 * (out + out.T)
-
-
-def _propagate(model, p, h, b):
-    """Propagate the scaled covariance over ``h`` [s] with coupling ``b`` (no update)."""
-    t = model.triple(h, b)
-    pyy, pyb, pbb = p[0:6, 0:6], p[0:6, 6:], p[6:, 6:]
-    x = t["ayy"] @ pyy + t["ayb"] @ pyb.T
-    y = t["ayy"] @ pyb + t["ayb"] @ pbb
-    pyy_n = x @ t["ayy"].T + y @ t["ayb"].T + t["hyy"]
-    pyy_n = 0.5 * (pyy_n + pyy_n.T)
-    return ca.blockcat([[pyy_n, y], [y.T, pbb]])
-
-
-def _update(model, p, beta):
-    """Update with the information of ``beta`` measurements (information form, scaled)."""
-    u = p[:, 0:3]
-    s = beta * p[0:3, 0:3] + ca.DM(model.r)
-    k = ca.solve(s, u.T)  # (3, n)
-    p = p - beta * (u @ k)
-    return 0.5 * (p + p.T)
-
-
-def riccati_segments(ss, problem, model, cruise_substeps=CRUISE_SUBSTEPS):
-    """The schedule as Riccati segments ``[(kind, duration [s], B (6 x m)), ...]``.
-
-    ``kind`` is ``"dwell"`` (``B`` at the dwell's orientation) or ``"substep"`` (a
-    rotation sub-step; ``B`` averaged over it with Gauss-Legendre nodes, so that
-    ``h B`` is the exact integral of the coupling, the first term of ``int exp(A (h -
-    s)) B(s) ds``; the rest is of order ``A h``).
+    Returns
+    -------
+    p0 : SX (n, n)
+        Scaled prior in the coordinates of the first dwell.
+    segments : list
+        ``("dwell", tau [s])``, ``("substep", h [s], M0, M1, M2, h_max [s])`` (the
+        moments of the scaled coupling over the sub-step, :meth:`RiccatiModel.substep_function`)
+        and ``("transform", T~)``, in time order.
+    c_last : SX (3, 3)
+        ``C_s^n`` of the last dwell.
     """
     c_nb = ca.DM(np.asarray(problem.attitude.mat_nb))
-    subs = ss.substeps(cruise_substeps)
+    c_pos = [c_nb @ p["mat_bs"] for p in ss.positions]
+    mech = ss.mechanism
+    if not mech.ideal:
+        w, a = mech.max_rate, mech.max_accel
+        h_accel = w / a
+        h_cruise = max(ss.max_change / w - w / a, 0.0) / ss.cruise_substeps + 1.0
     out = []
+    coupling = model.scaled_coupling_function()
     for k, pos in enumerate(ss.positions):
-        out.append(("dwell", pos["dwell"], model.coupling(c_nb @ pos["mat_bs"])))
-        if k < len(subs):
-            for dur, nodes in subs[k]:
-                b_int = 0
-                for wt, cbs, rate_s in nodes:
-                    b_int = b_int + wt * model.coupling(c_nb @ cbs, rate_s)
-                out.append(("substep", dur, b_int / ca.fmax(dur, 1e-300)))
-    return out
+        out.append(("dwell", pos["dwell"]))
+        if k < len(ss.rotations):
+            pieces = ss.rotations[k]["pieces"]
+            for j, pc in enumerate(pieces):
+                lag = pc["duration"] - pc["times"]
+                w = pc["weights"]
+                m = node_sum(coupling, ca.horzcat(w, w * lag, w * lag * lag), c_nb @ pc["mat_bs"],
+                             pc["rate_bs_s"], extra=(c_pos[k],))
+                hm = h_accel if j in (0, len(pieces) - 1) else h_cruise
+                out.append(("substep", pc["duration"], m[0], m[1], m[2], hm))
+            out.append(("transform", model.scaled_transform(c_pos[k], c_pos[k + 1])))
+    return model.initial(c_pos[0], casadi_namespace()), out, c_pos[-1]
 
 
-def riccati_from_segments(model, segments, doublings=DOUBLINGS):
-    """Final covariance (SI) over ``model.states`` after the segments; SX or MX inputs."""
-    dwell = model.dwell_function(doublings)
-    sub = model.substep_function()
-    first = segments[0][1]
-    sym = ca.MX if isinstance(first, ca.MX) else ca.SX
-    p = sym(ca.DM(model.p0))
-    for kind, dur, b in segments:
-        p = dwell(p, dur, b) if kind == "dwell" else sub(p, dur, b)
-    d = ca.DM(np.diag(model.scale))
-    return d @ p @ d
+def riccati_from_segments(model, p0, segments):
+    """Final scaled covariance (model coordinates) after the segments; SX or MX inputs."""
+    dwell = model.dwell_function()
+    tr = model.transform_function()
+    p = p0
+    for seg in segments:
+        if seg[0] == "dwell":
+            p = dwell(p, seg[1])
+        elif seg[0] == "substep":
+            p = model.substep_function(seg[5])(p, *seg[1:5])
+        else:
+            p = tr(p, seg[1])
+    return p
 
 
-def riccati(ss, problem, states=None, doublings=DOUBLINGS, cruise_substeps=CRUISE_SUBSTEPS, model=None):
-    """Final filter covariance along a symbolic schedule (SX, SI units) over ``model.states``.
-
-    Every dwell takes ``K = 2^doublings + 1`` filter steps of ``tau / K`` (module
-    docstring): a propagation, then ``2^doublings`` (update, propagation) pairs
-    composed by ``doublings`` structure-preserving doubling steps, then an update.
+def riccati(ss, problem, states=None, model=None):
+    """Final filter covariance along a symbolic schedule (MX, scaled model coordinates).
 
     Parameters
     ----------
@@ -794,19 +1044,73 @@ def riccati(ss, problem, states=None, doublings=DOUBLINGS, cruise_substeps=CRUIS
     problem : Problem
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
-    doublings : int
-        ``K = 2^doublings + 1`` steps per dwell.
-    cruise_substeps : int
-        Sub-steps of the cruise phase of every rotation.
     model : RiccatiModel, optional
         To share the numeric pieces between calls.
+
+    Returns
+    -------
+    p : MX (n, n)
+        Scaled covariance in the model coordinates of the last dwell.
+    model : RiccatiModel
+    c_last : SX (3, 3)
+        ``C_s^n`` of the last dwell (for :meth:`RiccatiModel.drift_jacobian`).
     """
     model = model or RiccatiModel(problem, states)
-    return riccati_from_segments(model, riccati_segments(ss, problem, model, cruise_substeps), doublings)
+    p0, segs, c_last = riccati_segments(ss, problem, model)
+    return riccati_from_segments(model, p0, segs), model, c_last
 
 
-def attitude_variance(p, mat_nb):
-    """Variances of (pitch, roll, heading) errors [rad^2] (3 SX) from the covariance ``p``."""
-    jac = ca.DM(em.euler_error_jacobian(np.asarray(mat_nb)))
-    att = jac @ p[3:6, 3:6] @ jac.T
+def attitude_variance(p, model, mat_nb):
+    """Variances of (pitch, roll, heading) errors [rad^2] from a scaled model covariance."""
+    jac = em.euler_error_jacobian(np.asarray(mat_nb)) * model.scale[3:6][None, :]
+    att = ca.DM(jac) @ p[3:6, 3:6] @ ca.DM(jac).T
     return att[0, 0], att[1, 1], att[2, 2]
+
+
+def drift_criterion(p, model, c_last):
+    """D-optimal criterion of the estimated gyro drifts [-]: ``(1 / n) log det`` of their
+    covariance over their prior (0 for the prior, negative once learned).
+
+    Parameters
+    ----------
+    p : MX or SX (n, n)
+        Scaled model covariance at the end (:func:`riccati`).
+    model : RiccatiModel
+    c_last : SX or DM (3, 3)
+        ``C_s^n`` of the last dwell.
+    """
+    idx = drift_states(model.problem, model.constants)
+    jac = model.drift_jacobian(c_last, casadi_namespace())[idx, :]
+    sig = np.sqrt(np.diag(em.initial_covariance(model.problem, model.constants))[6:9])[idx]
+    jac = ca.DM(np.diag(1.0 / sig)) @ jac
+    cov = jac @ p @ jac.T
+    return qs._logdet_spd(0.5 * (cov + cov.T), _MXNamespace()) * (1.0 / len(idx))
+
+
+def drift_states(problem, constants=None):
+    """Indices (0, 1, 2 for x, y, z) of the gyro drifts with a positive prior."""
+    c = constants or em.constants(problem)
+    p0 = em.initial_covariance(problem, c)
+    idx = [i for i in range(3) if p0[6 + i, 6 + i] > 0]
+    if not idx:
+        raise ValueError("the problem declares every gyro drift zero: there is no drift to estimate")
+    return idx
+
+
+class _MXNamespace:
+    """The entries of the array namespace that :func:`schedopt.quasistatic._logdet_spd` uses,
+    for MX or SX matrices."""
+
+    name = "casadi"
+
+    @staticmethod
+    def entry(a, i, j):
+        return a[i, j]
+
+    @staticmethod
+    def sqrt(x):
+        return ca.sqrt(x)
+
+    @staticmethod
+    def log(x):
+        return ca.log(x)

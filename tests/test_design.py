@@ -5,11 +5,11 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import fsolve
 
-from schedopt import covariance, equivalent as eq, metrics, symbolic as sy, units
+from schedopt import covariance, equivalent as eq, metrics, quasistatic as qs, symbolic as sy, units
 from schedopt.cli import main
 from schedopt.design import DesignResult, axis_sequences, design, design_pareto
 from schedopt.design import convex
-from schedopt.design.designer import exact_schedule
+from schedopt.design.evaluation import exact_schedule
 from schedopt.problem import load_problem, reference_schedule
 from schedopt.schedule import Schedule
 from schedopt.spec import SpecError
@@ -177,16 +177,15 @@ def test_observability_design_attains_the_moment_bound():
         s = Schedule.from_angles(np.concatenate([[0.0], rng.uniform(-6, 6, 3)]), rng.uniform(10, 55, 4),
                                  p.mechanism)
         s = Schedule.from_angles(s.angles, s.dwells * (240.0 - s.rotation_time) / s.dwells.sum(), p.mechanism)
-        info = np.eye(9) + convex._rotation_information(p, s) + np.einsum(
-            "j,jab->ab", s.dwells, convex.information_matrices(p, convex.schedule_mats(s)))
-        assert convex.criterion_value(info) >= bound - 1e-6 * abs(bound)
+        assert qs.criterion(qs.information(p, s)) >= bound - 1e-6 * abs(bound)
     chk = res.solver["dwell_check"]
     assert chk["status"] in ("optimal", "optimal_inaccurate")
     assert chk["schedule_value"] <= chk["value"] + 1e-6
-    ref = reference_schedule(p)
-    info = np.eye(9) + convex._rotation_information(p, ref) + np.einsum(
-        "j,jab->ab", ref.dwells, convex.information_matrices(p, convex.schedule_mats(ref)))
-    assert res.objective["value"] <= convex.criterion_value(info)
+    assert res.objective["value"] <= qs.criterion(qs.information(p, reference_schedule(p)))
+    # equally optimal schedules are told apart by the predicted heading
+    assert res.solver["tie_break"]["applied"]
+    h = res.solver["tie_break"]["heading_range_arcsec"]
+    assert_allclose(res.metrics["predicted_sigma_arcsec"]["heading"], h[0], rtol=1e-12)
 
 
 def test_weighted_objective_is_the_weighted_sum_of_core_terms():
@@ -222,6 +221,15 @@ def test_result_serialises_and_loads_as_a_schedule(tmp_path):
     back = Schedule.load(path)
     assert back == res.schedule
     assert_allclose(back.total, 240.0, rtol=1e-12)
+    # the result itself round-trips losslessly through its dictionary and the file
+    again = DesignResult.from_dict(d, problem=res.problem)
+    assert again.to_dict() == d
+    assert again.schedule == res.schedule and again.success
+    loaded = DesignResult.from_dict(json.loads(path.read_text()))
+    assert loaded.to_dict() == d and loaded.problem == d["problem"]
+    # the solver record reads like the JSON dictionary
+    assert res.solver["starts"] == d["solver"]["starts"] and "certificate" in res.solver
+    assert dict(res.solver) == d["solver"]
 
 
 def test_seeded_design_is_reproducible_and_bad_input_is_rejected():
@@ -291,3 +299,114 @@ def test_heading_epsilon_constraint_holds_in_the_analysis_core():
     h = covariance.predict(res.problem, res.schedule).attitude_sigma[-1][2]
     assert h <= limit * (1 + 1e-9)
     assert res.metrics["horizontal_drift_residual"] > sy.drift_lower_bound(p, ("z",)) * 1.01
+
+
+def test_duplicate_positions_are_reported_as_distinct_orientations():
+    # Three positions for the heading of the paper problem: the optimum turns over and
+    # comes back, its third position is physically its first.
+    p = load_problem(PAPER)
+    res = design(p, positions=3, objective="heading", starts=2)
+    groups = res.distinct_orientations
+    assert len(groups) == 2
+    assert groups[0]["positions"] == [1, 3] and groups[1]["positions"] == [2]
+    assert_allclose(groups[0]["dwell_s"], res.schedule.dwells[0] + res.schedule.dwells[2], rtol=1e-12)
+    assert "2 distinct orientations" in res.message and "1 and 3" in res.message
+    assert res.to_dict()["distinct_orientations"] == groups
+    # the two-position optimum needs both of its orientations
+    two = design(p, ideal_rotations=True, starts=1)
+    assert len(two.distinct_orientations) == 2 and "distinct orientation" not in two.message
+
+
+def test_distinct_orientations_compare_imu_attitudes_not_angles():
+    from schedopt.design.orientations import ORIENTATION_TOLERANCE, distinct_orientations, rotation_angle
+    mech = load_problem(PAPER).mechanism.replace(axes=("z", "x"), ideal=True)
+    s = Schedule.from_angles(np.radians([0.0, 180.0, 360.0, 181.0, 90.0]), [10, 20, 30, 40, 50], mech,
+                             ["z", "z", "z", "z", "x"])
+    g = distinct_orientations(s)
+    assert [x["positions"] for x in g] == [[1, 3], [2, 4], [5]]
+    assert_allclose([x["dwell_s"] for x in g], [40.0, 60.0, 50.0], rtol=1e-15)
+    assert_allclose(g[1]["spread_deg"], 1.0, rtol=1e-9)
+    # z 180 then x 90 differs from z 180 by 90 deg (the x gimbal tilts the IMU)
+    assert_allclose(rotation_angle(np.eye(3), np.diag([-1.0, -1.0, 1.0])), np.pi, rtol=1e-15)
+    near = Schedule.from_angles([0.0, 0.999 * ORIENTATION_TOLERANCE], [10, 10], mech)
+    far = Schedule.from_angles([0.0, 1.001 * ORIENTATION_TOLERANCE], [10, 10], mech)
+    assert len(distinct_orientations(near)) == 1 and len(distinct_orientations(far)) == 2
+
+
+def test_interrupt_during_the_search_raises_and_returns_no_status(monkeypatch):
+    # CasADi turns Ctrl-C during a solve into a status and carries on; the designer
+    # checks for a recorded signal after every IPOPT run.
+    import signal
+
+    from schedopt import _interrupt
+    from schedopt.design import nlp as nlp_mod
+
+    p = load_problem(PAPER)
+    calls = []
+    solve = nlp_mod.FamilyNLP.solve
+
+    def interrupted_solve(self, *a, **k):
+        calls.append(1)
+        out = solve(self, *a, **k)
+        monkeypatch.setattr(_interrupt, "_received", signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(nlp_mod.FamilyNLP, "solve", interrupted_solve)
+    with pytest.raises(_interrupt.Interrupted) as err:
+        design(p, starts=3)
+    assert err.value.signum == signal.SIGINT and len(calls) == 1
+
+
+def test_progress_counts_one_step_per_start(capsys):
+    p = load_problem(PAPER)
+    res = design(p, ideal_rotations=True, starts=2, progress=True)
+    err = capsys.readouterr().err
+    n = res.solver["starts"]
+    assert f"design: {n}/{n} start" in err
+    design(p, ideal_rotations=True, starts=2, progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_zero_bias_is_known_and_designs_like_a_tiny_bias():
+    # A bias declared 0 is not estimated (its state leaves the filter); the design
+    # must predict what a bias too small to matter predicts.
+    kw = dict(fine=120.0, positions=2, pitch=2.0, roll=-1.0, heading=30.0, vrw=2.0, vel_noise=1e-4)
+    zero = make_problem(accel_bias=0.0, **kw)
+    tiny = make_problem(accel_bias=1e-6, **kw)
+    zero = zero.replace(objective=zero.objective.replace(kind="heading"))
+    tiny = tiny.replace(objective=tiny.objective.replace(kind="heading"))
+    a, b = design(zero, starts=2), design(tiny, starts=2)
+    assert a.success and b.success
+    ha, hb = (r.metrics["predicted_sigma_arcsec"]["heading"] for r in (a, b))
+    assert_allclose(ha, hb, rtol=1e-6)
+    # the zero biases left the designer's model (the tiny ones are carried)
+    assert not sy.RiccatiModel(zero).use_accel and sy.RiccatiModel(tiny).use_accel
+
+
+def test_drift_estimation_objective_modulates_the_rotation_axis_drift():
+    # Single-axis plans leave eps_z at its prior; the dual-axis problem's drift design
+    # does too (98 %). The D-optimal drift criterion of the Riccati model tilts the
+    # IMU about x and brings eps_z well below its prior, at least as low as the
+    # hand-made z0/x90/z180/x0 plan.
+    p = load_problem(PROBLEMS / "three_position_dual_axis.toml")
+    i = covariance.predict(p, reference_schedule(p)).states.index("eps_z")
+    prior = p.imu.gyro.bias[2]
+    hand = Schedule.from_angles(np.radians([0.0, 90.0, 180.0, 0.0]), np.zeros(4), p.mechanism, ["z", "x", "z", "x"])
+    hand = Schedule.from_angles(hand.angles, np.full(4, (240.0 - hand.rotation_time) / 4), p.mechanism, hand.axes)
+    hand_sigma = covariance.predict(p, hand).sigma[-1][i]
+    res = design(p, objective="drift_estimation", starts=2)
+    assert res.success and "x" in res.schedule.axes
+    sigma = covariance.predict(res.problem, res.schedule).sigma[-1][i]
+    assert sigma <= 0.6 * prior
+    assert sigma <= hand_sigma
+    ratio = res.objective["terms"]["drift_sigma_ratio"]
+    assert_allclose(ratio[2], sigma / prior, rtol=1e-9)
+    drift = design(p, objective="drift", starts=2)
+    assert covariance.predict(drift.problem, drift.schedule).sigma[-1][i] > 0.9 * prior
+
+
+def test_cli_prints_the_distinct_orientations(capsys):
+    code = main(["design", str(PAPER), "--positions", "3", "--objective", "heading", "--starts", "1"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "distinct orientations: 2 of 3 positions" in out

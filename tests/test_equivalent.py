@@ -147,3 +147,50 @@ def test_integrated_drift_with_misalignment_matches_quadrature():
                              a, b, epsabs=1e-16, epsrel=1e-13, limit=200)[0] for a, b in _pieces(s))
                     for i in range(3)])
     assert_allclose(got, ref, rtol=1e-11, atol=1e-16)
+
+
+def _sf_problem():
+    from conftest import make_problem
+    return make_problem(gyro_sf=50.0, accel_sf=100.0, pitch=4.0, roll=-3.0, heading=20.0, positions=3)
+
+
+def test_generalised_drift_vector_is_the_integrated_equivalent_errors():
+    # The stacked vector is the horizontal integrated drift and bias of unit constant
+    # errors (M's E, N rows) and of the 1-sigma scale factors, the latter in units of
+    # the rms bias: each block against integrated_gyro_drift / integrated_accel_bias.
+    p = _sf_problem()
+    s = Schedule.from_angles([0.0, 3.5, -1.0], [50.0, 60.0, 70.0], p.mechanism)
+    v = eq.generalised_drift_vector(p, s)
+    mat_nb = p.attitude.mat_nb
+    assert_allclose(v[:6], eq.drift_integral_matrix(s, mat_nb)[:2].ravel(), rtol=1e-12, atol=1e-12)
+    bg, ba = eq.bias_normalisers(p)
+    g, a = p.imu.gyro, p.imu.accel
+    kg = np.array([eq.integrated_gyro_drift(s, mat_nb, p.site.rate_n, np.zeros(3), np.eye(3)[i] * g.scale_factor[i])
+                   for i in range(3)]).T
+    ka = np.array([eq.integrated_accel_bias(s, mat_nb, p.site.gravity_n, np.zeros(3), np.eye(3)[i] * a.scale_factor[i])
+                   for i in range(3)]).T
+    assert_allclose(v[6:12], kg[:2].ravel() / bg, rtol=1e-10, atol=1e-14)
+    assert_allclose(v[12:18], ka[:2].ravel() / ba, rtol=1e-10, atol=1e-14)
+    assert eq.drift_rows(p) == 18
+
+
+def test_generalised_drift_splits_into_dwells_and_rotations():
+    p = _sf_problem()
+    s = Schedule.from_angles([0.0, 2.0, 4.3], [60.0, 80.0, 70.0], p.mechanism)
+    rot = eq.generalised_drift_vector(p, s, rotations_only=True)
+    static = eq.generalised_drift_rate(p, p.attitude.mat_nb @ s.mat_bs(s.dwell_starts + 1.0))
+    assert_allclose(s.dwells @ static + rot, eq.generalised_drift_vector(p, s), rtol=1e-12, atol=1e-12)
+    # one level position for the whole time: r_g = 1 without scale factors
+    from conftest import make_problem
+    q = make_problem()
+    one = Schedule.from_angles([0.7], [240.0], q.mechanism)
+    assert_allclose(eq.generalised_drift_residual(q, one), 1.0, rtol=1e-12)
+    assert eq.drift_rows(q) == 6
+
+
+def test_bias_normalisers_fall_back_to_scale_factors():
+    from conftest import make_problem
+    p = make_problem(gyro_bias=0.0, accel_bias=0.0, gyro_sf=40.0, accel_sf=90.0)
+    bg, ba = eq.bias_normalisers(p)
+    assert_allclose(bg, 40e-6 * np.linalg.norm(p.site.rate_n), rtol=1e-12)
+    assert_allclose(ba, 90e-6 * p.site.gravity, rtol=1e-12)

@@ -4,8 +4,8 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.linalg import expm
 
-from schedopt import covariance, equivalent as eq, errormodel as em, symbolic as sy, units
-from schedopt.design import convex
+from schedopt import covariance, equivalent as eq, errormodel as em, quasistatic as qs, symbolic as sy, units
+from schedopt._xp import NP, casadi_namespace
 from schedopt.problem import load_problem, reference_schedule
 from schedopt.rotation import mat_from_euler
 from schedopt.schedule import Schedule
@@ -17,13 +17,13 @@ REAL = Mechanism(axes=("z", "x"), max_rate=20 * units.DPS, max_accel=15 * units.
 IDEAL = REAL.replace(ideal=True)
 
 
-def _function(axes, mech, outputs, eps=sy.SMOOTH_ABS_EPS, max_change=4 * np.pi):
+def _function(axes, mech, outputs, eps=sy.SMOOTH_ABS_EPS, max_change=4 * np.pi, cruise_substeps=sy.CRUISE_SUBSTEPS):
     """CasADi Function (angles, dwells) -> outputs(ss) for a symbolic schedule."""
     n = len(axes)
     a = ca.SX.sym("a", n)
     t = ca.SX.sym("t", n)
     ss = sy.SymbolicSchedule([a[i] for i in range(n)], [t[i] for i in range(n)], axes, mech,
-                             max_change=max_change, eps=eps)
+                             max_change=max_change, eps=eps, cruise_substeps=cruise_substeps)
     fn = ca.Function("f", [a, t], outputs(ss))
     return lambda ang, dw: [np.array(v) for v in fn.call([ang, dw])]
 
@@ -44,6 +44,16 @@ def test_smooth_duration_matches_trapezoid_and_is_c1():
         err = float(g(x)) - REAL.rotation_time(x)
         assert 0 < err <= sy.SMOOTH_ABS_EPS ** 2 / (2 * x * REAL.max_rate) * 1.01
     assert float(ca.Function("i", [d], [sy.rotation_duration(d, IDEAL)])(1.0)) == 0.0
+
+
+@pytest.mark.parametrize("sweep", [0.05, 1.0, np.pi, 4 * np.pi])
+def test_gauss_nodes_integrate_linear_and_quadratic_phases(sweep):
+    n = sy.gauss_nodes_for_sweep(sweep)
+    x, w = np.polynomial.legendre.leggauss(n)
+    for c in (0.0, 0.7, 2.0):
+        # int_{-1}^{1} cos(c + S (u + 1) / 2) du in closed form
+        exact = 2.0 / sweep * (np.sin(c + sweep) - np.sin(c))
+        assert_allclose(w @ np.cos(c + 0.5 * sweep * (x + 1.0)), exact, rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("mech", [REAL, IDEAL], ids=["real", "ideal"])
@@ -70,38 +80,22 @@ def test_largest_turn_allowed_by_the_bounds_is_integrated_exactly():
                         atol=1e-9 * s.total, rtol=0)
 
 
-def test_scale_factor_coupling_matches_equivalent_errors():
-    p = make_problem(gyro_sf=50.0, accel_sf=100.0, pitch=4.0, roll=-3.0, heading=20.0)
-    site = p.site
-    mat_nb = p.attitude.mat_nb
-    axes = ["z", "z", "z"]
-    mech = p.mechanism
-    f = _function(axes, mech, lambda ss: list(sy.sensor_coupling(ss, mat_nb, site.rate_n, -site.gravity_n)),
-                  eps=1e-12)
-    ang, dw = [0.0, 3.5, -1.0], [50.0, 60.0, 70.0]
-    s = Schedule.from_angles(ang, dw, mech, axes)
-    kg, ka = f(ang, dw)
-    for i in range(3):
-        e = np.eye(3)[i]
-        assert_allclose(kg[:, i], eq.integrated_gyro_drift(s, mat_nb, site.rate_n, np.zeros(3), e),
-                        rtol=1e-9, atol=1e-12)
-        assert_allclose(ka[:, i], eq.integrated_accel_bias(s, mat_nb, site.gravity_n, np.zeros(3), e),
-                        rtol=1e-9, atol=1e-9)
-
-
-def test_drift_terms_match_the_numpy_residuals():
+def test_symbolic_drift_vector_is_the_core_generalised_drift_vector():
+    # One expression (schedopt.equivalent.generalised_drift_rate) integrated twice: by
+    # the CasADi schedule's nodes and by the analysis core's quadrature.
     p = make_problem(gyro_sf=50.0, accel_sf=100.0, pitch=4.0, roll=-3.0, heading=20.0, positions=3)
     axes = ["z", "z", "z"]
-    f = _function(axes, p.mechanism, lambda ss: [sy.drift_objective_terms(ss, p)["r2"],
+    f = _function(axes, p.mechanism, lambda ss: [sy.drift_vector(ss, p), sy.drift_objective_terms(ss, p)["r2"],
                                                  sy.drift_objective_terms(ss, p)["r2_general"]], eps=1e-12)
     ang, dw = [0.0, 2.0, 4.3], [60.0, 80.0, 70.0]
     s = Schedule.from_angles(ang, dw, p.mechanism, axes)
-    r2, rg2 = (v.item() for v in f(ang, dw))
+    v, r2, rg2 = f(ang, dw)
+    ref = eq.generalised_drift_vector(p, s)
+    assert_allclose(v.ravel(), ref, rtol=1e-10, atol=1e-9 * np.abs(ref).max())
     m = eq.drift_integral_matrix(s, p.attitude.mat_nb)
-    assert_allclose(r2, eq.horizontal_drift_residual(m, s.total) ** 2, rtol=1e-10)
-    rows = convex._drift_rows(p, convex.schedule_mats(s)) @ s.dwells + convex._rotation_drift_rows(p, s)
-    assert_allclose(rg2, np.sum(rows ** 2) / (2 * s.total ** 2), rtol=1e-9)
-    assert rg2 > r2  # the scale factors add drift during the rotations
+    assert_allclose(r2.item(), eq.horizontal_drift_residual(m, s.total) ** 2, rtol=1e-10)
+    assert_allclose(np.sqrt(rg2.item()), eq.generalised_drift_residual(p, s), rtol=1e-10)
+    assert rg2.item() > r2.item()  # the scale factors add drift during the rotations
 
 
 def test_drift_lower_bound_is_the_rotation_axis_column():
@@ -122,6 +116,19 @@ def test_drift_lower_bound_is_the_rotation_axis_column():
     assert sy.drift_lower_bound(p, ("z", "x")) == 0.0
 
 
+def test_quasi_static_information_on_symbols_is_the_core_model():
+    p = load_problem(PROBLEMS / "paper_two_position.toml")
+    mech = p.mechanism
+    f = _function(["z", "z", "z"], mech, lambda ss: [sy.observability_criterion(sy.quasi_static_information(ss, p)),
+                                                     sy.quasi_static_information(ss, p)], eps=1e-12)
+    ang, dw = [0.0, 2.5, -1.0], [70.0, 80.0, 60.0]
+    s = Schedule.from_angles(ang, dw, mech)
+    crit, info = f(ang, dw)
+    ref = qs.information(p, s)
+    assert_allclose(info, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    assert_allclose(crit.item(), qs.criterion(ref), rtol=1e-10)
+
+
 def test_transition_series_matches_van_loan():
     p = load_problem(PROBLEMS / "tactical_fog.toml")
     model = sy.RiccatiModel(p)
@@ -140,79 +147,186 @@ def test_transition_series_matches_van_loan():
         assert_allclose(gam, expm(big * h)[:6, 6:], rtol=1e-10, atol=1e-12 * h)
 
 
-def test_doubling_equals_repeated_steps():
+def _step(p, t):
+    """Reference map: P -> H + A (P^-1 + G)^-1 A^T through explicit inverses."""
+    a, g, h = t
+    return h + a @ np.linalg.inv(np.linalg.inv(p) + g) @ a.T
+
+
+def test_composed_maps_equal_the_maps_in_sequence():
+    rng = np.random.default_rng(4)
+    n = 8
+    maps = []
+    for _ in range(3):
+        a = np.eye(n) + 0.3 * rng.standard_normal((n, n))
+        g = rng.standard_normal((n, n))
+        h = rng.standard_normal((n, n))
+        maps.append((a, g @ g.T, h @ h.T))
+    p0 = rng.standard_normal((n, n))
+    p0 = p0 @ p0.T + np.eye(n)
+    seq = p0
+    comp = maps[0]
+    for t in maps:
+        seq = _step(seq, t)
+    for t in maps[1:]:
+        comp = sy.compose(comp, t)
+    assert_allclose(sy.apply(comp, p0), seq, rtol=1e-10, atol=1e-10 * np.abs(seq).max())
+
+
+def test_dwell_table_is_exact_at_whole_steps_and_c1_between():
     p = load_problem(PROBLEMS / "paper_two_position.toml")
     model = sy.RiccatiModel(p)
-    b = np.array(model.coupling(ca.DM(p.attitude.mat_nb)))
-    h = 3.0
-    steps = 2 ** 4
-    t = model.triple(h, ca.DM(b))
-    one = {k: np.array(ca.evalf(v)) for k, v in t.items()}
-    comp = t
-    for _ in range(4):
-        comp = sy._compose(comp, comp)
-    comp = {k: np.array(ca.evalf(v)) for k, v in comp.items()}
-    n = model.n
-
-    def step(pm, tr):
-        a = np.zeros((n, n))
-        a[:6, :6], a[:6, 6:], a[6:, 6:] = tr["ayy"], tr["ayb"], np.eye(n - 6)
-        hh = np.zeros((n, n))
-        hh[:6, :6] = tr["hyy"]
-        return hh + a @ np.linalg.inv(np.linalg.inv(pm) + tr["g"]) @ a.T
-
-    p_seq = model.p0.copy()
-    for _ in range(steps):
-        p_seq = step(p_seq, one)
-    p_dbl = step(model.p0, comp)
-    assert_allclose(p_dbl, p_seq, rtol=1e-9, atol=1e-12)
+    tab = model.table
+    step = model._dwell_step()
+    t = step
+    for m in range(1, 6):
+        assert_allclose(tab.evaluate(float(m)), tab._pack(t), rtol=1e-12, atol=1e-12 * np.abs(tab.values).max())
+        t = sy.compose(t, step)
+    fn = tab.function()
+    # continuous value and slope across a whole step (cubic Hermite through the maps)
+    eps = 1e-7
+    v = [np.concatenate([np.array(o).ravel() for o in fn(u)]) for u in (10 - eps, 10 + eps, 10 - 2 * eps,
+                                                                         10 + 2 * eps)]
+    scale = np.abs(v[0]).max()
+    assert_allclose(v[0], v[1], rtol=0, atol=1e-6 * scale)
+    slope_left, slope_right = (v[0] - v[2]) / eps, (v[3] - v[1]) / eps
+    assert_allclose(slope_left, slope_right, rtol=0, atol=1e-4 * np.abs(slope_left).max())
 
 
-def _heading_fn(problem, axes, mech, doublings=sy.DOUBLINGS):
+def _riccati_sigma(problem, axes, mech, cruise_substeps=sy.CRUISE_SUBSTEPS):
+    """CasADi Function (angles, dwells) -> final (pitch, roll, heading) sigma [rad] of the model."""
     n = len(axes)
+    a = ca.SX.sym("a", n)
+    t = ca.SX.sym("t", n)
+    ss = sy.SymbolicSchedule([a[i] for i in range(n)], [t[i] for i in range(n)], axes, mech,
+                             max_change=problem.family.angle_max - problem.family.angle_min, eps=1e-12,
+                             cruise_substeps=cruise_substeps)
     model = sy.RiccatiModel(problem)
-    return _function(axes, mech, lambda ss: [ca.sqrt(ca.vertcat(*sy.attitude_variance(
-        sy.riccati(ss, problem, doublings=doublings, model=model), problem.attitude.mat_nb)))], eps=1e-12,
-        max_change=problem.family.angle_max - problem.family.angle_min) if n else None
+    p0, segs, c_last = sy.riccati_segments(ss, problem, model)
+    flat = [p0, c_last]
+    for seg in segs:
+        flat += list(seg[1:5] if seg[0] == "substep" else seg[1:])
+    seg_fn = ca.Function("segments", [a, t], flat)
+    am, tm = ca.MX.sym("a", n), ca.MX.sym("t", n)
+    vals = seg_fn(am, tm)
+    i = 2
+    segs_mx = []
+    for seg in segs:
+        k = 4 if seg[0] == "substep" else len(seg) - 1
+        segs_mx.append((seg[0],) + tuple(vals[i:i + k]) + ((seg[5],) if seg[0] == "substep" else ()))
+        i += k
+    pf = sy.riccati_from_segments(model, vals[0], segs_mx)
+    var = sy.attitude_variance(pf, model, problem.attitude.mat_nb)
+    drift = sy.drift_criterion(pf, model, vals[1]) if model.use_gyro else ca.MX(0)
+    fn = ca.Function("sigma", [am, tm], [ca.sqrt(ca.vertcat(*var)), drift])
+    return lambda ang, dw: [np.array(v).ravel() for v in fn(ang, dw)]
 
 
-def test_riccati_with_one_step_per_measurement_is_the_discrete_filter():
-    # K = 2^5 + 1 = 33 steps of 1 s per 33 s dwell at 1 Hz: the designer's recursion
-    # is then exactly the filter of schedopt.covariance (ideal rotations).
-    p = load_problem(PROBLEMS / "three_position_single_axis.toml")
+@pytest.mark.parametrize("name", ["paper_two_position", "three_position_dual_axis", "tactical_fog"])
+def test_riccati_model_on_the_measurement_grid_is_the_discrete_filter(name):
+    # Ideal rotations and dwells of whole measurement intervals: every dwell is u = f tau
+    # whole filter steps (exact table entries) and the orientation jumps between two
+    # updates, so the designer's model *is* the filter of schedopt.covariance.
+    p = load_problem(PROBLEMS / f"{name}.toml")
     mech = p.mechanism.replace(ideal=True)
-    f = _heading_fn(p, ["z", "z", "z"], mech, doublings=5)
-    ang, dw = [0.0, 2.1, 4.2], [33.0, 33.0, 33.0]
-    s = Schedule.from_angles(ang, dw, mech)
-    truth = covariance.predict(p, s).attitude_sigma[-1]
-    assert_allclose(f(ang, dw)[0].ravel(), truth, rtol=1e-7)  # rounding of two Riccati loops
+    s = reference_schedule(p)
+    n = s.n_positions
+    dw = np.full(n, np.floor(p.alignment.fine_time / n))
+    dw[-1] = p.alignment.fine_time - dw[:-1].sum()
+    sch = Schedule.from_angles(s.angles, dw, mech, s.axes)
+    f = _riccati_sigma(p, list(s.axes), mech)
+    sig, _ = f(sch.angles, sch.dwells)
+    truth = covariance.predict(p, sch).attitude_sigma[-1]
+    assert_allclose(sig, truth, rtol=1e-7)
 
 
 @pytest.mark.parametrize("name", ["paper_two_position", "three_position_single_axis", "tactical_fog"])
 def test_riccati_model_agrees_with_the_analysis_core(name):
     p = load_problem(PROBLEMS / f"{name}.toml")
     s = reference_schedule(p)
-    f = _heading_fn(p, list(s.axes), p.mechanism)
-    val = f(s.angles, s.dwells)[0].ravel()
-    truth = covariance.predict(p, s).attitude_sigma[-1]
-    # K = 33 steps per dwell and phase-averaged rotation sub-steps: 0.3 % class.
-    assert_allclose(val[2], truth[2], rtol=4e-3)
+    s0 = Schedule.from_angles(s.angles, np.zeros(s.n_positions), p.mechanism, s.axes)
+    sch = Schedule.from_angles(s.angles, np.full(s.n_positions, (p.alignment.fine_time - s0.rotation_time)
+                                                 / s.n_positions), p.mechanism, s.axes)
+    truth = covariance.predict(p, sch).attitude_sigma[-1]
+    # Rotations carry their measurements in f h lumps at the ends of their sub-steps
+    # (the filter has one per 1/f): the model converges to the filter as the cruise is
+    # cut finer, 0.1 % class with the default two pieces.
+    errs = []
+    for cs in (1, 2, 4):
+        sig, _ = _riccati_sigma(p, list(s.axes), p.mechanism, cs)(sch.angles, sch.dwells)
+        errs.append(abs(sig[2] / truth[2] - 1))
+    assert errs[1] <= 2e-3
+    assert errs[2] < errs[0]
 
 
-def test_quasi_static_information_observability_of_one_and_two_positions():
+def test_riccati_drift_criterion_is_the_filters():
+    p = load_problem(PROBLEMS / "three_position_dual_axis.toml")
+    mech = p.mechanism.replace(ideal=True)
+    ang = np.radians([0.0, 90.0, 180.0, 0.0])
+    axes = ["z", "x", "z", "x"]
+    sch = Schedule.from_angles(ang, [60.0, 60.0, 60.0, 60.0], mech, axes)
+    _, crit = _riccati_sigma(p, axes, mech)(sch.angles, sch.dwells)
+    hist = covariance.predict(p, sch)
+    d0 = np.sqrt(np.diag(em.initial_covariance(p))[6:9])
+    cov = hist.final[6:9, 6:9] / np.outer(d0, d0)
+    assert_allclose(crit.item(), np.linalg.slogdet(cov)[1] / 3, rtol=1e-7)
+
+
+def test_navigation_frame_coordinates_are_consistent():
+    # M(C) maps the error states to the model's sensor coordinates; the coupling of a
+    # dwell at C_ref seen from orientation C, the change between two dwells and the
+    # inverse map all follow from B(C) and M(C) (scale-factor and misalignment states
+    # included).
+    p = make_problem(gyro_sf=50.0, accel_sf=80.0, states="misalignment", pitch=3.0, roll=-2.0, heading=40.0)
+    p = p.replace(imu=p.imu.replace(gyro=p.imu.gyro.replace(misalignment=np.full(6, 1e-4)),
+                                    accel=p.imu.accel.replace(misalignment=np.full(6, 2e-4))))
+    model = sy.RiccatiModel(p)
+    c = model.constants
+    src = model.source
+    c1 = p.attitude.mat_nb @ mat_from_euler(0.3, 0.1, 0.7)
+    c2 = p.attitude.mat_nb @ mat_from_euler(-0.2, 0.4, 2.0)
+    rate = np.array([0.1, -0.3, 0.5])
+    m1, m2 = model.sensor_transform(c1), model.sensor_transform(c2)
+    b_true = em.system_matrix(c, c2, rate)[:6][:, src]
+    # coupling: B(C2, rate) x = B'(C2; C1) M(C1) x
+    assert_allclose(model.coupling(c2, rate, c1, NP) @ m1, b_true, rtol=1e-12, atol=1e-14)
+    # at rest in its own dwell the coupling is the orientation-independent B0
+    b0 = model.coupling(c1, np.zeros(3), c1, NP)
+    assert_allclose(b0 @ m1, em.system_matrix(c, c1)[:6][:, src], rtol=1e-12, atol=1e-14)
+    # (rounding of the g-sized specific force in the scale-factor columns: 1e-14)
+    assert_allclose(b0, model.coupling(c2, np.zeros(3), c2, NP), rtol=0, atol=1e-13)
+    # change of coordinates between dwells
+    assert_allclose(model.transform(c1, c2, NP) @ m1, m2, rtol=1e-12, atol=1e-14)
+    # eps from the model coordinates
+    jac = model.drift_jacobian(c1, NP) @ np.diag(1.0 / model.scale)
+    full = np.zeros((len(src), c.n_states - 6))
+    full[np.arange(len(src)), src - 6] = 1.0
+    assert_allclose(jac[:, 6:] @ m1, full[:3], rtol=1e-12, atol=1e-14)
+
+
+def test_zero_prior_states_leave_the_model_exactly():
+    base = make_problem(gyro_bias=0.005, states="scale_factor", gyro_sf=30.0)
+    zero = base.replace(imu=base.imu.replace(gyro=base.imu.gyro.replace(bias=[0.005 * units.DPH, 0.005 * units.DPH,
+                                                                             0.0])))
+    m = sy.RiccatiModel(zero)
+    # eps_z stays as the coordinate of z_g (kg_z is estimated), with zero prior variance
+    assert 8 in m.source and m.use_gyro
+    assert_allclose(m._p0_sensor[list(m.source).index(8), list(m.source).index(8)], 0.0, atol=0)
+    none = make_problem(states="basic")
+    none = none.replace(imu=none.imu.replace(accel=none.imu.accel.replace(bias=[0.0, 0.0, 0.0])))
+    m2 = sy.RiccatiModel(none)
+    assert not m2.use_accel and m2.n == 9
+    mech = none.mechanism.replace(ideal=True)
+    sch = Schedule.from_angles([0.0, np.pi], [120.0, 120.0], mech)
+    sig, _ = _riccati_sigma(none, ["z", "z"], mech)(sch.angles, sch.dwells)
+    assert_allclose(sig, covariance.predict(none, sch).attitude_sigma[-1], rtol=1e-7)
+
+
+def test_attitude_variance_of_the_prior():
     p = load_problem(PROBLEMS / "paper_two_position.toml")
-    one = convex.information_matrices(p, np.eye(3)[None])[0]
-    ev = np.linalg.eigvalsh(one)
-    # One position: 6 sensor outputs for 9 unknowns; the level tilts are not
-    # separable from the horizontal accelerometer biases nor phi_U from the east
-    # gyro drift: three null directions (paper, section 3.2).
-    assert np.sum(ev < 1e-10 * ev.max()) == 3
-    two = convex.information_matrices(p, np.stack([np.eye(3), np.diag([-1.0, -1.0, 1.0])])).sum(0)
-    ev2 = np.linalg.eigvalsh(two)
-    assert ev2.min() > 1e-8 * ev2.max()
-    # The CasADi criterion equals the NumPy one.
-    f = _function(["z", "z"], p.mechanism.replace(ideal=True), lambda ss: [sy.observability_criterion(
-        sy.quasi_static_information(ss, p))])
-    s = Schedule.from_angles([0.0, np.pi], [120.0, 120.0], p.mechanism.replace(ideal=True))
-    info = np.eye(9) + 120.0 * convex.information_matrices(p, convex.schedule_mats(s)).sum(0)
-    assert_allclose(f([0.0, np.pi], [120.0, 120.0])[0].item(), convex.criterion_value(info), rtol=1e-9)
+    model = sy.RiccatiModel(p)
+    var = sy.attitude_variance(ca.DM(model.initial(p.attitude.mat_nb, NP)), model, p.attitude.mat_nb)
+    jac = em.euler_error_jacobian(p.attitude.mat_nb)
+    ref = jac @ em.initial_covariance(p)[3:6, 3:6] @ jac.T
+    assert_allclose([float(v) for v in var], np.diag(ref), rtol=1e-12)
+    assert casadi_namespace().name == "casadi"

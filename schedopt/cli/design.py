@@ -46,6 +46,12 @@ def _print_result(res):
             t = s.transitions[k]
             rot = f"{(t.end_angle - t.start_angle) / units.DEG:+.4f} deg in {t.duration:.4f} s"
         print(f"  {k + 1:3d} {pos.axis:>4s} {pos.angle / units.DEG:12.4f} {pos.dwell:10.4f}   {rot}")
+    groups = res.distinct_orientations
+    if groups:
+        parts = "; ".join(
+            "+".join(str(i) for i in g["positions"]) + ": gimbal z/x/y "
+            + "/".join(f"{v:.2f}" for v in g["gimbal_deg"]) + f" deg, {g['dwell_s']:.4g} s" for g in groups)
+        print(f"distinct orientations: {len(groups)} of {s.n_positions} positions ({parts})")
     m = res.metrics
     ps = m["predicted_sigma_arcsec"]
     print(f"metrics: horizontal drift residual r = {m['horizontal_drift_residual']:.6g}; predicted 1-sigma "

@@ -22,20 +22,43 @@ Objective terms, all dimensionless and combinable with weights
     alignment.
 ``observability``
     The D_s-optimal criterion of the misalignment angles in the quasi-static
-    information model: ``(1/3) log det`` of their posterior covariance in prior
-    units (alone), or its exponential (inside a weighted sum).
+    information model (:mod:`schedopt.quasistatic`): ``(1/3) log det`` of their
+    posterior covariance in prior units (alone), or its exponential (inside a
+    weighted sum).
+``drift_estimation``
+    The D-optimal criterion of the gyro drifts in the designer's Riccati model:
+    ``(1/n) log det`` of their final covariance over their prior (alone), or its
+    exponential (inside a weighted sum), over the drifts with a positive prior. It
+    rewards schedules that let the filter learn the drifts, the one along the
+    rotation axis included: a single axis cannot modulate ``eps_z`` (every
+    single-axis plan leaves it at its prior), a second gimbal can, and this is the
+    term that asks for it. (The quasi-static model is no guide here: it treats the
+    gyro outputs as measurements of the Earth rate and credits every drift with
+    ``ARW / sqrt(T)`` whatever the schedule.)
 
 ``objective.drift_residual_max`` and ``objective.heading_sigma_max`` turn terms into
 epsilon constraints; :func:`design_pareto` sweeps them into a Pareto front.
 
 Global search: IPOPT from deterministic starts (equal spacing, back-and-forth half
 turns), from the convex allocations on the angle grid (:mod:`.convex`) and from
-``solver.starts`` seeded random starts; the best converged local solution wins.
-The reported values are the analysis core's (:func:`schedopt.metrics.evaluate`) for
-the returned schedule. Where the objective has a heading term the best local
-solutions are re-ranked with the core and refined by a short compass search on the
-core objective, because the designer's Riccati recursion takes a fixed number of
-filter steps per dwell (0.1 % class agreement, :mod:`schedopt.symbolic`).
+``solver.starts`` seeded random starts (:mod:`.starts`); the best converged local
+solution wins. With a Riccati term every start first takes a few screening
+iterations and stops early when it reaches a solution an earlier start found; the
+best distinct screened points then run to convergence. The reported values are the
+analysis core's (:func:`schedopt.metrics.evaluate`) for the returned schedule.
+Where the objective has a Riccati term (heading, drift estimation) the best local
+solutions are ranked with the core and refined on it (:func:`.evaluation.refine`):
+the designer's Riccati model is the discrete filter on dwells of whole measurement
+intervals but lumps a rotation's measurements into its sub-steps (0.1 % class
+agreement, :mod:`schedopt.symbolic`), and the refinement corrects the model's
+gradient with the core's until a step agrees with its prediction.
+
+Ties. From three positions on the drift optimum is a family, and so is the
+observability optimum (or several isolated optima of one value, mirror images
+turning the other way); among equally optimal schedules the designer returns the
+best predicted heading (:mod:`.tiebreak`, ``solver["tie_break"]``). A schedule that
+returns to an orientation it has held (0 and 360 deg, or within 3 deg) is reported
+in ``distinct_orientations`` and in the message (:mod:`.orientations`).
 
 Status: ``optimal`` only with a certificate, else ``locally_optimal``:
 
@@ -74,9 +97,15 @@ When the reduced Hessian at the optimum has flat directions the designer breaks
 the tie by the predicted heading: it minimises the heading variance on the
 drift-optimal set and returns the drift-optimal schedule with the best heading
 (``solver["tie_break"]``).
+
+Interrupts and progress: ``design(..., progress=None|True|False)`` shows one step
+per IPOPT start on stderr (:class:`schedopt._progress.Progress`); after every IPOPT
+run the designer calls :func:`schedopt._interrupt.check`, so an interrupted search
+raises :class:`schedopt._interrupt.Interrupted` instead of returning a status.
 """
 
-from .designer import axis_sequences, design, design_pareto
+from .designer import axis_sequences, design
+from .pareto import design_pareto
 from .result import DesignResult
 
 __all__ = ["design", "design_pareto", "DesignResult", "axis_sequences"]

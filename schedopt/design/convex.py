@@ -1,13 +1,13 @@
 """Convex sub-problems of the schedule design, solved to global optimality with cvxpy.
 
-For a fixed set of candidate IMU orientations, the drift matrix and the
-quasi-static information (:mod:`schedopt.symbolic`) are *affine* in the time spent
-at each orientation. Two convex problems follow:
+For a fixed set of candidate IMU orientations, the generalised drift vector
+(:func:`schedopt.equivalent.generalised_drift_rate`) and the quasi-static
+information (:mod:`schedopt.quasistatic`) are *affine* in the time spent at each
+orientation. Two convex problems follow:
 
-* **Drift allocation** (SOCP): ``min ||P C_b^n sum_j lambda_j C_j + m_0||`` over
-  ``lambda >= 0`` with a fixed sum, ``P`` the E, N rows. With the scale-factor terms
-  of ``r_g`` (:func:`schedopt.symbolic.drift_objective_terms`) stacked in, it is
-  still a norm of an affine map.
+* **Drift allocation** (SOCP): ``min ||sum_j lambda_j v_j + v_0||`` over ``lambda >=
+  0`` with a fixed sum, ``v_j`` the drift rate at orientation ``j`` and ``v_0`` the
+  rotations' part; it minimises the generalised residual ``r_g``.
 * **D_s-optimal allocation** (SDP with a log-det cone): ``max log det S`` subject
   to ``[[I_ss - S, I_sr], [I_rs, I_rr]] >= 0`` with ``I = I_0 + sum_j lambda_j I_j``,
   i.e. the Schur complement of the states of interest, the inverse of their
@@ -26,8 +26,8 @@ import cvxpy as cp
 import numpy as np
 
 from .. import equivalent as eq
-from .. import symbolic as sy
-from ..schedule import Position, Schedule, mat_bs_from_gimbal
+from .. import quasistatic as qs
+from ..schedule import mat_bs_from_gimbal
 
 _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
 
@@ -67,44 +67,9 @@ def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
     return angles, mat_bs_from_gimbal(g)
 
 
-def _drift_rows(problem, mats_bs):
-    """Per unit time, the stacked affine map of ``r_g`` (rows, J) and its normaliser."""
-    mat_nb = problem.attitude.mat_nb
-    site = problem.site
-    g, a = problem.imu.gyro, problem.imu.accel
-    c_ns = mat_nb @ mats_bs
-    rows = [c_ns[:, :2, :].reshape(len(mats_bs), -1).T]  # (6, J)
-    bg, ba = sy.bias_normalisers(problem)
-    if np.any(g.scale_factor > 0):
-        w_s = np.einsum("jki,k->ji", c_ns, site.rate_n)
-        kg = c_ns * w_s[:, None, :] * g.scale_factor[None, None, :]
-        rows.append(kg[:, :2, :].reshape(len(mats_bs), -1).T / bg)
-    if np.any(a.scale_factor > 0):
-        f_s = np.einsum("jki,k->ji", c_ns, -site.gravity_n)
-        ka = c_ns * f_s[:, None, :] * a.scale_factor[None, None, :]
-        rows.append(ka[:, :2, :].reshape(len(mats_bs), -1).T / ba)
-    return np.vstack(rows)
-
-
-def _rotation_drift_rows(problem, schedule):
-    """The rotations' constant contribution to the stacked map of :func:`_drift_rows`."""
-    mat_nb = problem.attitude.mat_nb
-    site = problem.site
-    g, a = problem.imu.gyro, problem.imu.accel
-    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
-    if zero.total <= 0:  # ideal rotations: nothing outside the dwells
-        return np.zeros(_drift_rows(problem, np.eye(3)[None]).shape[0])
-    out = [eq.drift_integral_matrix(zero, mat_nb)[:2, :].ravel()]
-    bg, ba = sy.bias_normalisers(problem)
-    if np.any(g.scale_factor > 0):
-        cols = [eq.integrated_gyro_drift(zero, mat_nb, site.rate_n, np.zeros(3), np.eye(3)[i] * g.scale_factor[i])
-                for i in range(3)]
-        out.append(np.array(cols).T[:2, :].ravel() / bg)
-    if np.any(a.scale_factor > 0):
-        cols = [eq.integrated_accel_bias(zero, mat_nb, site.gravity_n, np.zeros(3), np.eye(3)[i] * a.scale_factor[i])
-                for i in range(3)]
-        out.append(np.array(cols).T[:2, :].ravel() / ba)
-    return np.concatenate(out)
+def drift_rates(problem, mats_bs):
+    """Generalised drift rate (R, J) at every candidate ``C_s^b`` (J, 3, 3) [-]."""
+    return eq.generalised_drift_rate(problem, problem.attitude.mat_nb @ mats_bs).T
 
 
 def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
@@ -117,8 +82,8 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
         Candidate ``C_s^b``.
     budget : float
         Total time to allocate [s].
-    offset : ndarray, optional
-        Constant term of the stacked map (rotations), from :func:`_rotation_drift_rows`.
+    offset : ndarray (R,), optional
+        Constant term (the rotations' part, :func:`schedopt.equivalent.generalised_drift_vector`) [s].
     lower : ndarray (J,), optional
         Lower bounds of the allocations [s] (default 0).
 
@@ -129,7 +94,7 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
         the fine-alignment time as ``r``) [-], ``weights`` (J,) [s].
     """
     t = problem.alignment.fine_time
-    a_ = _drift_rows(problem, mats_bs)
+    a_ = drift_rates(problem, mats_bs)
     lam = cp.Variable(len(mats_bs))
     lo = np.zeros(len(mats_bs)) if lower is None else np.asarray(lower, dtype=float)
     expr = a_ @ lam + (0.0 if offset is None else offset)
@@ -144,19 +109,10 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
 
 def information_matrices(problem, mats_bs):
     """Scaled quasi-static information rates (J, 9, 9) [1/s] at ``C_s^b`` (J, 3, 3)."""
-    return sy.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
+    return qs.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
 
 
-def _rotation_information(problem, schedule):
-    """Information gathered during the rotations of a schedule (9, 9)."""
-    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
-    if zero.total <= 0:
-        return np.zeros((9, 9))
-    t, w = eq.time_nodes(zero)
-    return np.einsum("k,kij->ij", w, sy.information_rate(problem, problem.attitude.mat_nb @ zero.mat_bs(t)))
-
-
-def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, states=sy.ATTITUDE):
+def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, states=qs.ATTITUDE):
     """Time allocation maximising the quasi-static information of the states of interest.
 
     Parameters
@@ -177,7 +133,7 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
     -------
     dict
         ``status``, ``solver``, ``value`` (the criterion of
-        :func:`schedopt.symbolic.observability_criterion`, lower is better) [-],
+        :func:`schedopt.quasistatic.criterion`, lower is better) [-],
         ``weights`` (J,) [s].
     """
     rates = information_matrices(problem, mats_bs)
@@ -195,7 +151,7 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
         return {"status": prob.status, "solver": None, "value": None, "weights": None}
     w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
     full = base + np.einsum("j,jab->ab", w, rates)
-    return {"status": prob.status, "solver": name, "value": criterion_value(full, states), "weights": w}
+    return {"status": prob.status, "solver": name, "value": qs.criterion(full, states), "weights": w}
 
 
 def _balance(info):
@@ -218,14 +174,6 @@ def _schur_logdet(info, states, cons):
     lmi = cp.bmat([[info_p[:ns, :ns] - s, info_p[:ns, ns:]], [info_p[ns:, :ns], info_p[ns:, ns:]]])
     cons.append(0.5 * (lmi + lmi.T) >> 0)
     return cp.log_det(s)
-
-
-def criterion_value(info, states=sy.ATTITUDE):
-    """NumPy value of :func:`schedopt.symbolic.observability_criterion` for ``info`` (9, 9)."""
-    s_idx = list(states)
-    cov = np.linalg.inv(0.5 * (info + info.T))
-    sign, logdet = np.linalg.slogdet(cov[np.ix_(s_idx, s_idx)])
-    return float(logdet / len(s_idx)) if sign > 0 else float("inf")
 
 
 def schedule_mats(schedule):
@@ -256,20 +204,18 @@ def dwell_check(problem, schedule, kind):
     if budget < lower.sum():
         return {"status": "infeasible", "solver": None, "value": None, "schedule_value": None, "dwells_s": None}
     if kind == "drift":
-        off = _rotation_drift_rows(problem, schedule)
+        off = eq.generalised_drift_vector(problem, schedule, rotations_only=True)
         res = drift_allocation(problem, mats, budget, offset=off, lower=lower)
-        own = float(np.linalg.norm(_drift_rows(problem, mats) @ schedule.dwells + off)) / (
-            problem.alignment.fine_time * np.sqrt(2.0))
+        own = eq.generalised_drift_residual(problem, schedule)
     else:
-        off = _rotation_information(problem, schedule)
+        off = qs.information(problem, schedule, rotations_only=True)
         res = d_optimal_allocation(problem, mats, budget, offset=off, lower=lower)
-        own = criterion_value(np.eye(9) + off + np.einsum("j,jab->ab", schedule.dwells,
-                                                           information_matrices(problem, mats)))
+        own = qs.criterion(qs.information(problem, schedule))
     return {"status": res["status"], "solver": res["solver"], "value": res["value"], "schedule_value": own,
             "dwells_s": None if res["weights"] is None else res["weights"].tolist()}
 
 
-def observability_bound(problem, axis, states=sy.ATTITUDE):
+def observability_bound(problem, axis, states=qs.ATTITUDE):
     """Lower bound of the quasi-static criterion over *every* schedule turning one gimbal.
 
     With only gimbal ``axis`` turning (the others at zero), the information rate is a
@@ -310,5 +256,5 @@ def observability_bound(problem, axis, states=sy.ATTITUDE):
     mv1, mv2 = complex(x.value[0], x.value[1]), complex(x.value[2], x.value[3])
     full = np.eye(9) + t * (coef[0] + coef[1] * mv1.real + coef[2] * mv1.imag + coef[3] * mv2.real
                             + coef[4] * mv2.imag)
-    return {"status": prob.status, "solver": name, "value": criterion_value(full, states),
+    return {"status": prob.status, "solver": name, "value": qs.criterion(full, states),
             "moments": [[mv1.real, mv1.imag], [mv2.real, mv2.imag]]}

@@ -9,16 +9,23 @@ scaling the dwells keeps every variable of order one). Constraints:
 * ``tau_k >= min_dwell``; ``angle_min <= alpha_k <= angle_max``; ``alpha_1`` fixed
   when the family fixes the first position;
 * optional epsilon constraints ``r <= drift_residual_max`` and
-  ``sigma_heading <= heading_sigma_max`` (the designer's model of both).
+  ``sigma_heading <= heading_sigma_max`` (the designer's model of both), and
+  ``r_g <= drift_general_max`` (the drift tie-break).
 
 Objective terms (all dimensionless, see :mod:`schedopt.design`): ``drift`` = ``r_g^2``,
 ``heading`` = ``sigma_h^2 / sigma_1^2`` (``sigma_1``: one static position for the
-whole alignment), ``observability`` = ``exp`` of the quasi-static ``D_s`` criterion.
-A heading or observability term alone is minimised as its logarithm.
+whole alignment), ``observability`` = ``exp`` of the quasi-static ``D_s`` criterion of
+the misalignments, ``drift_estimation`` = ``exp`` of the Riccati ``D`` criterion of
+the gyro drifts. A single heading, observability or drift-estimation term is
+minimised as its logarithm. Two parameters shape the objective without a rebuild:
+a proximal term ``w ||x - anchor||^2`` and a linear term ``c . x`` (the correction
+that makes the model's gradient the analysis core's, :mod:`.evaluation`).
 
-Problems with a heading term are MX graphs of shared per-dwell Riccati Functions
-(small derivative graphs) solved with a limited-memory Hessian; the others are SX
-graphs with the exact Hessian.
+Programmes with a Riccati term (heading, drift estimation) are MX graphs of
+shared per-step Functions (:class:`schedopt.symbolic.RiccatiModel`) solved with a
+limited-memory Hessian; the others are SX graphs with the exact Hessian. One IPOPT
+solver serves every run; the iteration cap of a run (a screening run stops early)
+is applied through IPOPT's iteration callback.
 """
 
 import time
@@ -28,18 +35,24 @@ import casadi as ca
 import numpy as np
 
 from .. import symbolic as sy
+from .. import units
 
 #: Objective terms the programme knows.
-TERMS = ("drift", "heading", "observability")
-#: IPOPT tolerances and iteration cap of the limited-memory (heading) programmes.
+TERMS = ("drift", "heading", "observability", "drift_estimation")
+#: Terms that need the Riccati model.
+RICCATI_TERMS = ("heading", "drift_estimation")
+#: IPOPT tolerances and iteration cap of the limited-memory (Riccati) programmes.
 LBFGS_TOL = 1e-6
 LBFGS_ACCEPTABLE_TOL = 1e-4
 LBFGS_OBJ_CHANGE_TOL = 1e-7
 LBFGS_MAX_ITER = 150
 LBFGS_HISTORY = 30
-#: Iterations and tolerance of a screening run (first stage of a multi-start).
+#: Iterations of a screening run (first stage of a multi-start).
 SCREEN_ITER = 8
-SCREEN_TOL = 1e-4
+#: A run whose iterate comes this close (angles [rad], dwells [s]) to a known
+#: solution joins it and stops (multi-start).
+JOIN_ANGLE = 1.0 * units.DEG
+JOIN_DWELL = 1.0
 
 
 @dataclass(eq=False)
@@ -59,9 +72,10 @@ class LocalSolution:
         Model objective value [-].
     terms : dict
         Model values of every term computed: ``r2``, ``r2_general``, and where
-        present ``heading_var`` [rad^2], ``observability`` [-].
+        present ``heading_var`` [rad^2], ``observability``, ``drift_estimation`` [-].
     status : str
-        IPOPT's return status.
+        IPOPT's return status (``User_Requested_Stop`` for a screening run that
+        reached its iteration cap).
     success : bool
         IPOPT reports success (including ``Solved_To_Acceptable_Level``).
     iterations : int
@@ -70,7 +84,7 @@ class LocalSolution:
     violation : float
         Largest constraint violation at the returned point [-] (scaled rows).
     origin : str
-        Where the start came from.
+        Where the start came from (``:screen`` for a capped screening run).
     """
 
     axes: tuple
@@ -90,11 +104,60 @@ class LocalSolution:
 
     def to_dict(self):
         """JSON-ready statistics of this run."""
-        return {"axes": list(self.axes), "angles_deg": np.degrees(self.angles).tolist(),
-                "dwells_s": self.dwells.tolist(), "objective": float(self.objective),
+        return {"axes": list(self.axes), "angles_deg": (np.asarray(self.angles) / units.DEG).tolist(),
+                "dwells_s": np.asarray(self.dwells).tolist(), "objective": float(self.objective),
                 "terms": {k: float(v) for k, v in self.terms.items()}, "ipopt_status": self.status,
                 "success": bool(self.success), "iterations": int(self.iterations), "wall_s": float(self.wall_s),
                 "violation": float(self.violation), "origin": self.origin}
+
+
+class _IterationCap(ca.Callback):
+    """IPOPT iteration callback that halts a run after ``limit`` iterations, or once the
+    iterate is within ``radius`` (per coordinate) of one of the ``known`` points."""
+
+    def __init__(self, nx, ng):
+        ca.Callback.__init__(self)
+        self.nx, self.ng = nx, ng
+        self.limit = None
+        self.count = 0
+        self.known = None
+        self.radius = None
+        self.joined = None
+        self.construct("iteration_cap", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.count += 1
+        if self.limit is not None and self.count > self.limit:
+            return [1]
+        if self.known is not None and len(self.known) and self.count > 1:
+            x = np.array(arg[0]).ravel()
+            near = np.all(np.abs(self.known - x) <= self.radius, axis=1)
+            if near.any():
+                self.joined = int(np.argmax(near))
+                return [1]
+        return [0]
 
 
 class FamilyNLP:
@@ -114,77 +177,90 @@ class FamilyNLP:
         Epsilon constraint on the heading 1-sigma [rad] of the designer's model;
         :attr:`heading_limit` may be changed between solves (calibration against
         the analysis core).
+    heading_ref_var : float
+        ``sigma_1^2`` [rad^2] normalising the heading term.
     drift_general_max : float or None
         Constraint on the generalised residual ``r_g`` [-] (used to break ties
         between drift-optimal schedules).
+    observability_max : float or None
+        Constraint on the quasi-static criterion [-] (used to break ties between
+        observability-optimal schedules).
     proximal : float
-        Weight of ``||x - x_anchor||^2`` added to the objective, the anchor being
-        given to :meth:`solve` (0: none). Used to return to an optimal set at the
-        point nearest to the anchor.
-    heading_ref_var : float
-        ``sigma_1^2`` [rad^2] normalising the heading term.
-    doublings, cruise_substeps : int
-        Riccati resolution (:func:`schedopt.symbolic.riccati`).
+        Weight of ``||x - anchor||^2`` added to the objective, the anchor being
+        given to :meth:`solve` (0: none). With no objective term and a
+        ``drift_general_max`` constraint, the programme projects the anchor onto the
+        drift-optimal set.
+    cruise_substeps : int
+        Riccati sub-steps of every cruise phase (:mod:`schedopt.symbolic`).
+    model : RiccatiModel, optional
+        Shared between the programmes of one design.
     """
 
     def __init__(self, problem, axes, weights, drift_max=None, heading_max=None, heading_ref_var=1.0,
-                 doublings=sy.DOUBLINGS, cruise_substeps=sy.CRUISE_SUBSTEPS,
-                 drift_general_max=None, proximal=0.0):
+                 drift_general_max=None, proximal=0.0, cruise_substeps=sy.CRUISE_SUBSTEPS, model=None,
+                 observability_max=None):
+        t_build = time.perf_counter()
         self.problem = problem
         self.axes = tuple(axes)
         self.weights = {k: float(v) for k, v in weights.items() if v > 0}
         unknown = set(self.weights) - set(TERMS)
         if unknown:
             raise ValueError(f"unknown objective terms {sorted(unknown)}")
-        self.drift_max = drift_max
-        self.heading_max = heading_max
+        if not self.weights and proximal <= 0:
+            raise ValueError("the programme needs an objective term or a proximal term")
         self.heading_ref_var = float(heading_ref_var)
         n = len(self.axes)
         self.n = n
         fam = problem.family
-        self.total = problem.alignment.fine_time
-        t = self.total
+        self.total = t = problem.alignment.fine_time
         self.needs_heading = "heading" in self.weights or heading_max is not None
-        self.needs_obs = "observability" in self.weights
+        self.needs_riccati = self.needs_heading or "drift_estimation" in self.weights
 
         x = ca.SX.sym("x", 2 * n)
         angles = [x[i] for i in range(n)]
         dwells = [t * x[n + i] for i in range(n)]
         ss = sy.SymbolicSchedule(angles, dwells, self.axes, problem.mechanism,
-                                 max_change=fam.angle_max - fam.angle_min)
-        drift = sy.drift_objective_terms(ss, problem)
-        sx_terms = {"r2": drift["r2"], "r2_general": drift["r2_general"]}
-        if self.needs_obs:
-            info = sy.quasi_static_information(ss, problem)
-            sx_terms["observability"] = sy.observability_criterion(info)
+                                 max_change=fam.angle_max - fam.angle_min, cruise_substeps=cruise_substeps)
+        sx_terms = dict(sy.drift_objective_terms(ss, problem))
+        if "observability" in self.weights or observability_max is not None:
+            sx_terms["observability"] = sy.observability_criterion(sy.quasi_static_information(ss, problem))
         g_time = ss.total / t - 1.0
-        self._term_names = list(sx_terms)
+        names = list(sx_terms)
 
-        if self.needs_heading:
-            model = sy.RiccatiModel(problem)
-            segs = sy.riccati_segments(ss, problem, model, cruise_substeps)
-            flat = []
-            for _, dur, b in segs:
-                flat += [dur, b]
+        if self.needs_riccati:
+            self.model = model or sy.RiccatiModel(problem)
+            p0, segs, c_last = sy.riccati_segments(ss, problem, self.model)
+            flat = [p0, c_last]
+            for seg in segs:
+                flat += list(seg[1:5] if seg[0] == "substep" else seg[1:])
             seg_fn = ca.Function("segments", [x], flat)
-            base_fn = ca.Function("base", [x], [g_time] + [sx_terms[k] for k in self._term_names])
-            xm = ca.MX.sym("x", 2 * n)
-            vals = seg_fn(xm)
-            segs_mx = [(kind, vals[2 * i], vals[2 * i + 1]) for i, (kind, _, _) in enumerate(segs)]
-            p_fin = sy.riccati_from_segments(model, segs_mx, doublings)
-            var_h = sy.attitude_variance(p_fin, problem.attitude.mat_nb)[2]
-            base = base_fn(xm)
-            xv, g_time_v = xm, base[0]
-            terms = dict(zip(self._term_names, base[1:]))
-            terms["heading_var"] = var_h
-            sym = "mx"
+            base_fn = ca.Function("base", [x], [g_time] + [sx_terms[k] for k in names])
+            xv = ca.MX.sym("x", 2 * n)
+            vals = seg_fn(xv)
+            p0m, c_lastm = vals[0], vals[1]
+            i = 2
+            segs_mx = []
+            for seg in segs:
+                k = 4 if seg[0] == "substep" else len(seg) - 1
+                segs_mx.append((seg[0],) + tuple(vals[i:i + k]) + ((seg[5],) if seg[0] == "substep" else ()))
+                i += k
+            p_fin = sy.riccati_from_segments(self.model, p0m, segs_mx)
+            base = base_fn(xv)
+            g_time_v = base[0]
+            terms = dict(zip(names, base[1:]))
+            if self.needs_heading:
+                terms["heading_var"] = sy.attitude_variance(p_fin, self.model, problem.attitude.mat_nb)[2]
+            if "drift_estimation" in self.weights:
+                terms["drift_estimation"] = sy.drift_criterion(p_fin, self.model, c_lastm)
+            sym = ca.MX
         else:
-            xv, g_time_v, terms, sym = x, g_time, dict(sx_terms), "sx"
-        self.symbolic = sym
+            self.model = model
+            xv, g_time_v, terms, sym = x, g_time, dict(sx_terms), ca.SX
+        self.symbolic = "mx" if sym is ca.MX else "sx"
 
-        # A single heading or observability term is minimised in logarithmic form
-        # (scale-free: the heading variance ratio spans decades between problems);
-        # inside a weighted sum every term is a ratio of order one or below.
+        # A single heading, observability or drift-estimation term is minimised in
+        # logarithmic form (scale-free: the heading variance ratio spans decades
+        # between problems); inside a weighted sum every term is a ratio of order one.
         single = len(self.weights) == 1
         f = 0
         if "drift" in self.weights:
@@ -192,17 +268,18 @@ class FamilyNLP:
         if "heading" in self.weights:
             ratio = terms["heading_var"] / self.heading_ref_var
             f = f + self.weights["heading"] * (ca.log(ratio) if single else ratio)
-        if "observability" in self.weights:
-            o = terms["observability"]
-            f = f + self.weights["observability"] * (o if single else ca.exp(o))
-        self.proximal = float(proximal)
-        # Parameters: the anchor of the proximal term and the heading limit (so that
-        # the limit can be recalibrated against the analysis core without a rebuild).
-        par = (ca.MX if sym == "mx" else ca.SX).sym("p", 2 * n + 1)
-        anchor, hlim = par[:2 * n], par[2 * n]
+        for k in ("observability", "drift_estimation"):
+            if k in self.weights:
+                f = f + self.weights[k] * (terms[k] if single else ca.exp(terms[k]))
+        # Parameters: the anchor of the proximal term, the heading limit and the
+        # linear correction, so that none of them needs a rebuild.
+        par = sym.sym("p", 4 * n + 1)
+        anchor, hlim, lin = par[:2 * n], par[2 * n], par[2 * n + 1:]
         self.heading_limit = heading_max
+        self.proximal = float(proximal)
         if self.proximal > 0:
             f = f + self.proximal * ca.sumsqr(xv - anchor)
+        f = f + ca.dot(lin, xv)
         g = [g_time_v]
         lbg, ubg = [0.0], [0.0]
         self.constraint_names = ["time"]
@@ -216,6 +293,11 @@ class FamilyNLP:
             lbg.append(-np.inf)
             ubg.append(0.0)
             self.constraint_names.append("drift_general_max")
+        if observability_max is not None:
+            g.append(terms["observability"] - observability_max)
+            lbg.append(-np.inf)
+            ubg.append(0.0)
+            self.constraint_names.append("observability_max")
         if heading_max is not None:
             g.append(terms["heading_var"] / hlim ** 2 - 1.0)
             lbg.append(-np.inf)
@@ -227,12 +309,15 @@ class FamilyNLP:
         self.evaluate_fn = ca.Function("evaluate", [xv, par], [f, gg] + [terms[k] for k in self.term_keys])
         self._xv, self._f, self._g, self._par = xv, f, gg, par
         self._hessian_fn = None
+        self._time_jac = None
 
         sv = problem.solver
+        self._cap = _IterationCap(2 * n, gg.shape[0])
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(sv.max_iter), "ipopt.tol": float(sv.tol),
-                "ipopt.acceptable_tol": max(1e-8, float(sv.tol)), "ipopt.acceptable_iter": 10}
-        if sym == "mx":
+                "ipopt.acceptable_tol": max(1e-8, float(sv.tol)), "ipopt.acceptable_iter": 10,
+                "iteration_callback": self._cap}
+        if self.symbolic == "mx":
             # The Riccati model agrees with the analysis core to about 1e-3, and a
             # limited-memory Hessian converges linearly: a tighter tolerance only
             # buys iterations. The final answer is refined with the core anyway.
@@ -244,12 +329,8 @@ class FamilyNLP:
                          "ipopt.acceptable_tol": LBFGS_ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
                          "ipopt.acceptable_obj_change_tol": LBFGS_OBJ_CHANGE_TOL,
                          "ipopt.max_iter": int(min(sv.max_iter, LBFGS_MAX_ITER))})
-        t0 = time.perf_counter()
-        self._nlp = {"x": xv, "f": f, "g": gg, "p": par}
-        self._opts = opts
-        self.solver = ca.nlpsol("schedule", "ipopt", self._nlp, opts)
-        self._screen = None
-        self.build_s = time.perf_counter() - t0
+        self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f, "g": gg, "p": par}, opts)
+        self.build_s = time.perf_counter() - t_build
 
         lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
         hi = np.concatenate([np.full(n, fam.angle_max), np.ones(n)])
@@ -258,14 +339,15 @@ class FamilyNLP:
         self.lbx, self.ubx = lo, hi
 
     # -- evaluation ------------------------------------------------------------------
-    def _params(self, x, anchor):
+    def _params(self, x, anchor, lin):
         a = x if anchor is None else np.asarray(anchor, dtype=float)
-        return np.concatenate([a, [1.0 if self.heading_limit is None else self.heading_limit]])
+        c = np.zeros(2 * self.n) if lin is None else np.asarray(lin, dtype=float)
+        return np.concatenate([a, [1.0 if self.heading_limit is None else self.heading_limit], c])
 
-    def evaluate(self, x, anchor=None):
+    def evaluate(self, x, anchor=None, lin=None):
         """Model objective, constraint rows and terms at ``x`` (2N,)."""
         x = np.asarray(x, dtype=float)
-        out = self.evaluate_fn(x, self._params(x, anchor))
+        out = self.evaluate_fn(x, self._params(x, anchor, lin))
         f = float(out[0])
         g = np.array(out[1]).ravel()
         terms = {k: float(v) for k, v in zip(self.term_keys, out[2:])}
@@ -280,36 +362,41 @@ class FamilyNLP:
             out = max(out, float(xb.max()))
         return out
 
+    def time_gradient(self, x):
+        """Gradient (2N,) of the time row ``total / T - 1`` at ``x``."""
+        if self._time_jac is None:
+            self._time_jac = ca.Function("time_gradient", [self._xv], [ca.gradient(self._g[0], self._xv)])
+        return np.array(self._time_jac(np.asarray(x, dtype=float))).ravel()
+
     def x_of(self, angles, dwells):
         """Decision vector of the programme for angles [rad] and dwells [s]."""
         return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
 
     # -- solving ---------------------------------------------------------------------
-    def _screen_solver(self):
-        if self._screen is None:
-            opts = dict(self._opts)
-            opts.update({"ipopt.max_iter": SCREEN_ITER, "ipopt.tol": SCREEN_TOL,
-                         "ipopt.acceptable_tol": SCREEN_TOL, "ipopt.acceptable_obj_change_tol": SCREEN_TOL})
-            t0 = time.perf_counter()
-            self._screen = ca.nlpsol("screen", "ipopt", self._nlp, opts)
-            self.build_s += time.perf_counter() - t0
-        return self._screen
+    def join_radius(self, angle=JOIN_ANGLE, dwell=JOIN_DWELL):
+        """Per-coordinate radius (2N,) within which an iterate joins a known solution."""
+        return np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
 
-    def solve(self, x0, origin="", anchor=None, screen=False):
+    def solve(self, x0, origin="", anchor=None, max_iter=None, lin=None, known=None):
         """Run IPOPT from ``x0`` (clipped into the bounds) -> :class:`LocalSolution`.
 
-        ``anchor`` (2N,) is the point of the proximal term (default ``x0``).
-        ``screen`` runs at most :data:`SCREEN_ITER` iterations at a loose tolerance
-        (the first stage of a multi-start).
+        ``anchor`` (2N,) is the point of the proximal term (default ``x0``);
+        ``max_iter`` caps the iterations of this run (a screening run); ``lin`` (2N,)
+        is the linear term of the objective (default 0); ``known`` (K, 2N) are
+        solutions found already: the run stops when its iterate comes within
+        :meth:`join_radius` of one of them (status ``User_Requested_Stop``, ``joined``
+        in :attr:`LocalSolution.origin`).
         """
         x0 = np.clip(np.asarray(x0, dtype=float), self.lbx, self.ubx)
         anchor = x0 if anchor is None else np.asarray(anchor, dtype=float)
-        solver = self._screen_solver() if screen else self.solver
+        self._cap.limit, self._cap.count, self._cap.joined = max_iter, 0, None
+        self._cap.known = None if known is None or not len(known) else np.asarray(known, dtype=float)
+        self._cap.radius = self.join_radius()
         t0 = time.perf_counter()
         try:
-            res = solver(x0=x0, p=self._params(x0, anchor), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
-                         ubg=self.ubg)
-            st = solver.stats()
+            res = self.solver(x0=x0, p=self._params(x0, anchor, lin), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+                              ubg=self.ubg)
+            st = self.solver.stats()
             status = str(st.get("return_status", "unknown"))
             iters = int(st.get("iter_count", -1))
             success = bool(st.get("success", False))
@@ -319,7 +406,9 @@ class FamilyNLP:
             status, iters, success, x = f"error: {e}", -1, False, x0
             lam_g, lam_x = None, None
         wall = time.perf_counter() - t0
-        f, g, terms = self.evaluate(x, anchor)
+        if self._cap.joined is not None:
+            origin = f"{origin}:joined"
+        f, g, terms = self.evaluate(x, anchor, lin)
         n = self.n
         if not np.isfinite(f):
             success = False
@@ -343,7 +432,7 @@ class FamilyNLP:
             self._hessian_fn = ca.Function("lagrangian_hessian", [self._xv, self._par, lam],
                                            [ca.hessian(lag, self._xv)[0], ca.jacobian(self._g, self._xv)])
         x = np.concatenate([sol.angles, sol.dwells / self.total])
-        h, jg = self._hessian_fn(x, self._params(x, None), sol.lam_g)
+        h, jg = self._hessian_fn(x, self._params(x, None, None), sol.lam_g)
         h, jg = np.array(h), np.array(jg)
         _, g, _ = self.evaluate(x)
         rows = [jg[0]]

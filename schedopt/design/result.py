@@ -5,9 +5,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._io import atomic_write_text, jsonable
+from .stats import SolverStats
 
 #: Values of :attr:`DesignResult.status`.
 STATUSES = ("optimal", "locally_optimal", "infeasible", "failed")
+
+
+def problem_summary(problem):
+    """What the design JSON records of the problem (name, source, positions, objective
+    kind, ideal rotations, fine-alignment time)."""
+    if isinstance(problem, dict):
+        return dict(problem)
+    return {"name": problem.name, "source": problem.source, "positions": problem.family.positions,
+            "objective": problem.objective.kind, "ideal_rotations": problem.mechanism.ideal,
+            "fine_s": problem.alignment.fine_time}
 
 
 @dataclass
@@ -22,7 +33,8 @@ class DesignResult:
         ``"infeasible"`` (no schedule satisfies the constraints; ``message`` says
         why) or ``"failed"`` (the solver did not converge from any start).
     message : str
-        IPOPT's own reason, the certificate, or why the problem is infeasible.
+        IPOPT's own reason, the certificate, or why the problem is infeasible; it
+        says so when the schedule visits fewer distinct orientations than positions.
     schedule : Schedule or None
         The designed schedule (exact rotations, total equal to the fine-alignment
         time), None unless optimal or locally optimal.
@@ -32,12 +44,18 @@ class DesignResult:
         ``kind``, ``value`` (the objective evaluated with the analysis core on the
         returned schedule), ``terms`` (each term, core values), ``model_value``
         (the designer's own model at its optimum).
-    solver : dict
-        ``starts`` (IPOPT runs), ``iterations`` (total), ``wall_s`` (whole design),
-        per-start statistics ``runs``, IPOPT return statuses, convex results,
-        certificate and polishing details.
-    problem : Problem
-        The problem as designed (positions, objective and rotation model applied).
+    solver : SolverStats
+        ``starts``, ``iterations`` (total), ``wall_s`` (whole design), per-run
+        statistics ``runs``, IPOPT return statuses, convex results, certificate and
+        stage reports; reads like a dictionary.
+    problem : Problem or dict
+        The problem as designed (positions, objective and rotation model applied),
+        or its summary (:func:`problem_summary`) for a result read back with
+        :meth:`from_dict`.
+    distinct_orientations : list of dict
+        The schedule's positions grouped by physical orientation
+        (:func:`schedopt.design.orientations.distinct_orientations`); empty without
+        a schedule.
     """
 
     status: str
@@ -45,12 +63,15 @@ class DesignResult:
     schedule: object
     metrics: dict
     objective: dict
-    solver: dict
+    solver: SolverStats
     problem: object = field(repr=False)
+    distinct_orientations: list = field(default_factory=list)
 
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+        if isinstance(self.solver, dict):
+            self.solver = SolverStats.from_dict(self.solver)
 
     @property
     def success(self):
@@ -61,21 +82,39 @@ class DesignResult:
         """JSON-ready dictionary.
 
         Keys: ``status``, ``message``, ``schedule`` (:meth:`Schedule.to_dict` or
-        None), ``metrics``, ``objective``, ``solver`` and ``problem`` (name, source,
-        positions, objective kind, ideal rotations).
+        None), ``distinct_orientations``, ``metrics``, ``objective``, ``solver`` and
+        ``problem`` (:func:`problem_summary`).
         """
-        p = self.problem
         return jsonable({
             "status": self.status,
             "message": self.message,
             "schedule": None if self.schedule is None else self.schedule.to_dict(),
+            "distinct_orientations": self.distinct_orientations,
             "metrics": self.metrics,
             "objective": self.objective,
-            "solver": self.solver,
-            "problem": {"name": p.name, "source": p.source, "positions": p.family.positions,
-                        "objective": p.objective.kind, "ideal_rotations": p.mechanism.ideal,
-                        "fine_s": p.alignment.fine_time},
+            "solver": self.solver.to_dict(),
+            "problem": problem_summary(self.problem),
         })
+
+    @classmethod
+    def from_dict(cls, data, problem=None):
+        """Rebuild from :meth:`to_dict` output (``from_dict(d).to_dict() == d``).
+
+        Parameters
+        ----------
+        data : dict
+        problem : Problem, optional
+            The problem designed; without it :attr:`problem` is the stored summary.
+        """
+        from ..schedule import Schedule
+
+        sched = data.get("schedule")
+        return cls(status=data["status"], message=data["message"],
+                   schedule=None if sched is None else Schedule.from_dict(sched, source="design result"),
+                   metrics=dict(data.get("metrics") or {}), objective=dict(data.get("objective") or {}),
+                   solver=SolverStats.from_dict(data.get("solver") or {}),
+                   problem=problem if problem is not None else dict(data.get("problem") or {}),
+                   distinct_orientations=list(data.get("distinct_orientations") or []))
 
     def to_json(self, indent=2):
         """The result as JSON text (see :meth:`to_dict`)."""

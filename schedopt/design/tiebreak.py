@@ -1,0 +1,184 @@
+"""Breaking ties between equally optimal schedules by the predicted heading.
+
+Drift objective, three positions or more (:func:`tie_break`):
+
+From three positions on, the drift optimum is a family: the x, y columns of the
+drift matrix cancel on a manifold of angles and dwells (with ideal rotations
+``sum_k tau_k exp(i alpha_k) = 0``, every closed polygon of dwell-length sides)
+and the column along the rotation axis is a floor no single-axis schedule changes.
+When the reduced Hessian at the optimum has flat directions, a heading programme
+minimises the heading variance subject to ``r_g^2 <= r*^2 (1 + TIE_BREAK_SLACK)``,
+a projection returns from there to the optimal set, and the analysis core picks
+the best predicted heading among the drift-optimal points.
+
+The projection minimises ``r_g^2 / r*^2 + w ||x - x_h||^2`` from the heading point
+``x_h``. On the optimal set the gradient of ``r_g^2`` vanishes, so a constraint
+``r_g^2 <= r*^2 (1 + e)`` would be degenerate there; the scaled proximal form is
+well posed: along the set the proximal term picks the nearest point, across it the
+residual's curvature ``~1`` (in units of ``r*^2``) leaves an excess of order ``w^2``
+times the squared distance, about 1e-9 of ``r*^2`` for ``w = PROJECTION_WEIGHT``.
+"""
+
+import numpy as np
+
+from .. import covariance
+from .. import units
+from .._interrupt import check
+from .evaluation import exact_schedule, heading_reference_variance
+from .nlp import FamilyNLP
+
+#: Reduced-Hessian eigenvalues below this fraction of the largest count as flat.
+FLAT_RTOL = 1e-6
+#: Relative slack of the drift constraint of the tie-breaking heading programme.
+TIE_BREAK_SLACK = 1e-3
+#: Proximal weight of the projection onto the optimal set (drift term scaled to 1).
+PROJECTION_WEIGHT = 1e-3
+#: Drift-optimal local solutions (distinct) the core ranks besides the projected ones.
+TIE_BREAK_CANDIDATES = 6
+#: Starts of the tie-breaking heading programme (the best-rated drift-optimal points).
+TIE_BREAK_STARTS = 2
+#: Local solutions whose model objectives differ by less than this are equally
+#: optimal candidates of :func:`equal_optima` [-].
+EQUAL_OPTIMA_TOL = 1e-9
+
+
+def _core_heading(problem, sol):
+    sch, _ = exact_schedule(problem, sol.axes, sol.angles, sol.dwells)
+    return float(covariance.predict(problem, sch).attitude_sigma[-1][2])
+
+
+def equal_optima(problem, good, best, distinct, criterion, tol):
+    """Among local solutions that are equally optimal on the analysis core, the best heading.
+
+    Objectives whose model is the core's own expression (drift, observability) can
+    have several isolated optima of one value, e.g. the mirror images of a schedule
+    turning the other way. Every distinct local solution whose model objective is
+    within :data:`EQUAL_OPTIMA_TOL` of the best is evaluated with the core; of those
+    whose core ``criterion`` is within ``tol`` of the best, the one with the best
+    predicted heading is chosen.
+
+    Parameters
+    ----------
+    problem : Problem
+    good : list of LocalSolution
+    best : LocalSolution
+    distinct : callable
+        ``distinct(solutions, k)`` (see :func:`tie_break`).
+    criterion : callable
+        ``criterion(solution) -> float``, the core value of the objective.
+    tol : float
+        Core values within ``tol`` of the best are equal [-].
+
+    Returns
+    -------
+    chosen : LocalSolution
+    report : dict or None
+        ``candidates``, ``heading_arcsec`` and ``heading_range_arcsec`` when there was
+        more than one candidate.
+    """
+    ref = abs(best.objective) + 1.0
+    cands = distinct([s for s in good if s.objective <= best.objective + EQUAL_OPTIMA_TOL * ref],
+                     TIE_BREAK_CANDIDATES)
+    if len(cands) < 2:
+        return best, None
+    values = [(criterion(s), s) for s in cands]
+    top = min(v for v, _ in values)
+    equal = [s for v, s in values if v <= top + tol]
+    if len(equal) < 2:
+        return min(values, key=lambda c: c[0])[1], None
+    scored = [(_core_heading(problem, s), s) for s in equal]
+    h, chosen = min(scored, key=lambda c: c[0])
+    return chosen, {"candidates": len(scored), "heading_arcsec": h / units.ARCSEC,
+                    "heading_range_arcsec": [h / units.ARCSEC, max(c[0] for c in scored) / units.ARCSEC]}
+
+
+def flat_directions(nlp, sol):
+    """Number of flat directions of the reduced Hessian at a local solution (-1 if unknown)."""
+    try:
+        return nlp.flat_directions(sol, FLAT_RTOL)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return -1
+
+
+def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable, model=None, kind="drift"):
+    """Among optimal schedules of a family of optima, the one with the best predicted heading.
+
+    Parameters
+    ----------
+    problem : Problem
+    nlps : dict
+        ``{axes: FamilyNLP}`` of the search.
+    good : list of LocalSolution
+        Converged solutions.
+    best : LocalSolution
+        The best of them.
+    heading_ref_var : float
+        ``sigma_1^2`` [rad^2] (1.0: not computed yet).
+    runs : list
+        IPOPT runs of the design (extended in place).
+    distinct : callable
+        ``distinct(solutions, k)`` -> up to ``k`` distinct solutions, best first.
+    usable : callable
+        ``usable(solution)`` -> True for a finite, feasible solution.
+    model : RiccatiModel, optional
+        Shared Riccati model.
+    kind : str
+        ``"drift"`` (optimal set ``r_g = r*``) or ``"observability"`` (the
+        quasi-static criterion at its optimum).
+
+    Returns
+    -------
+    chosen : LocalSolution
+    report : dict
+        ``flat_directions``, ``applied`` and, when applied, ``candidates``,
+        ``heading_arcsec`` and ``heading_range_arcsec``.
+    """
+    nlp = nlps[best.axes]
+    flat = flat_directions(nlp, best)
+    rep = {"flat_directions": flat, "applied": False}
+    if flat <= 0:
+        return best, rep
+    if kind == "drift":
+        r2 = best.terms["r2_general"]
+        tol = r2 * 1e-6 + 1e-14
+        value = lambda s: s.terms["r2_general"]  # noqa: E731
+        limit = {"drift_general_max": np.sqrt(r2 * (1.0 + TIE_BREAK_SLACK) + 1e-12)}
+        proj_weights = {"drift": 1.0 / max(r2, 1e-12)}
+    else:
+        v0 = best.terms["observability"]
+        tol = 1e-6 * max(1.0, abs(v0))
+        value = lambda s: s.terms["observability"]  # noqa: E731
+        limit = {"observability_max": v0 + TIE_BREAK_SLACK * max(1.0, abs(v0))}
+        proj_weights = {"observability": 1.0}
+    top = value(best)
+    on = distinct([s for s in good if value(s) <= top + 10 * tol], TIE_BREAK_CANDIDATES)
+    # The heading programme starts from the optimal points the core rates best.
+    scored = [(_core_heading(problem, s), s) for s in on]
+    scored.sort(key=lambda c: c[0])
+    # A loose constraint keeps the heading programme well posed (the exact optimal
+    # set has no interior); the projection below returns to it.
+    href = heading_reference_variance(problem) if heading_ref_var == 1.0 else heading_ref_var
+    hn = FamilyNLP(problem, best.axes, {"heading": 1.0}, heading_ref_var=href, model=model, **limit)
+    proj = None
+    back = []
+    for _, s in [c for c in scored if c[1].axes == best.axes][:TIE_BREAK_STARTS]:
+        sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break")
+        check()
+        runs.append(sol)
+        if not usable(sol):
+            continue
+        if proj is None:
+            proj = FamilyNLP(problem, best.axes, proj_weights, proximal=PROJECTION_WEIGHT)
+        x = proj.x_of(sol.angles, sol.dwells)
+        back_sol = proj.solve(x, "tie_break_projection", anchor=x)
+        check()
+        runs.append(back_sol)
+        back.append(back_sol)
+    back = [s for s in back if usable(s) and s.success and value(s) <= top + 10 * tol]
+    scored += [(_core_heading(problem, s), s) for s in back]
+    h, chosen = min(scored, key=lambda c: c[0])
+    rep.update({"applied": True, "candidates": len(scored), "heading_arcsec": h / units.ARCSEC,
+                "heading_range_arcsec": [min(c[0] for c in scored) / units.ARCSEC,
+                                         max(c[0] for c in scored) / units.ARCSEC],
+                "build_s": hn.build_s + (proj.build_s if proj is not None else 0.0)})
+    return chosen, rep
