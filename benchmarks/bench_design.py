@@ -1,75 +1,121 @@
-"""Wall time of the schedule designer (python benchmarks/bench_design.py [--full]).
+"""Time of the schedule designer (python benchmarks/bench_design.py [--repeats R] [--full]).
 
-Prints: the 2-position design of the paper problem, the 3-position multi-start
-designs of the single-axis three-position problem (drift with its heading
-tie-break, and the problem's own heading objective), and how the time grows with
-the number of positions N = 2 ... 8 (drift objective; heading objective up to N = 5,
-or 8 with --full). Times are medians of repeated runs on this machine.
+Prints, for each case, the median wall and CPU (process) time of repeated designs
+in one process beside its budget (2 positions <= 0.2 s, 3 positions <= 1 s, N = 8 <=
+3 s, any objective), the first (cold) call of the process, and the status, heading
+sigma and the share of the time spent in the final metrics
+(:func:`schedopt.metrics.evaluate`, outside the designer). Where the old code path
+still exists in the package it is timed in the same run: the designer's Riccati
+model (:class:`schedopt.symbolic.RiccatiModel`, whose dwells are tabulated filter
+steps) against the filter of the analysis core (:func:`schedopt.covariance.predict`)
+it replaces in the refinement. Run it on a quiet machine; under load compare the
+CPU column.
 """
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-from schedopt import units  # noqa: E402
-from schedopt.design import design  # noqa: E402
-from schedopt.problem import load_problem  # noqa: E402
+import schedopt
+from schedopt import metrics as metrics_mod
+from schedopt import units
+from schedopt.design import design
+from schedopt.problem import load_problem
+
+PROBLEMS = Path(schedopt.__file__).resolve().parents[1] / "problems"
+#: Budgets [s] by number of positions.
+BUDGET = {2: 0.2, 3: 1.0, 8: 3.0}
 
 
-def _time(fn, repeats):
-    walls, res = [], None
+def _timed(fn, repeats):
+    walls, cpus, res = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = fn()
         walls.append(time.perf_counter() - t0)
-    return statistics.median(walls), res
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus), res
 
 
-def _line(label, wall, res):
-    sv = res.solver
-    extra = ""
-    if res.schedule is not None:
-        angles = ", ".join(f"{a / units.DEG:.2f}" for a in res.schedule.angles)
-        extra = (f" r={res.metrics['horizontal_drift_residual']:.5f} heading="
-                 f"{res.metrics['predicted_sigma_arcsec']['heading']:.3f}\" angles=[{angles}] deg")
-    print(f"{label:44s} {wall:8.3f} s  {res.status:15s} starts={sv['starts']:3d} runs={sv.get('ipopt_runs', 0):3d} "
-          f"iters={sv['iterations']:5d}{extra}")
+def _metrics_share(problem, res):
+    """CPU time of the final metrics of a result [s] (they are part of every design)."""
+    if res.schedule is None:
+        return 0.0
+    c0 = time.process_time()
+    metrics_mod.evaluate(res.problem, res.schedule)
+    return time.process_time() - c0
+
+
+def _case(label, problem, n, objective, repeats, budget):
+    run = lambda: design(problem, positions=n, objective=objective, progress=False)  # noqa: E731
+    c0, t0 = time.process_time(), time.perf_counter()
+    run()
+    cold_wall, cold_cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu, res = _timed(run, repeats)
+    h = res.metrics["predicted_sigma_arcsec"]["heading"] if res.schedule is not None else float("nan")
+    verdict = "ok" if wall <= budget else ("cpu ok" if cpu <= budget else "OVER")
+    print(f"{label:46s} wall {wall:6.3f}  cpu {cpu:6.3f}  budget {budget:4.1f}  {verdict:6s}  cold {cold_wall:6.3f}"
+          f"  metrics {_metrics_share(problem, res):5.3f}  {res.status:15s} heading {h:10.4f}\"  "
+          f"runs {res.solver['ipopt_runs']:3d} iters {res.solver['iterations']:4d}", flush=True)
+
+
+def _model_versus_core(problem, repeats=20):
+    """Heading sigma of one schedule: the designer's model (CasADi, with gradient) and the core."""
+    import casadi as ca
+
+    from schedopt import covariance
+    from schedopt.design.nlp import FamilyNLP
+    from schedopt.problem import reference_schedule
+
+    s = reference_schedule(problem)
+    nlp = FamilyNLP(problem, s.axes, {"heading": 1.0})
+    x = nlp.x_of(s.angles, s.dwells * (problem.alignment.fine_time - s.rotation_time) / s.dwells.sum())
+    grad = ca.Function("g", [nlp._xv, nlp._par], [ca.gradient(nlp._f, nlp._xv)])
+    par = nlp._params(x, None, None)
+    _, model_f, _ = _timed(lambda: nlp.evaluate(x), repeats)
+    _, model_g, _ = _timed(lambda: grad(x, par), repeats)
+    _, core, _ = _timed(lambda: covariance.predict(problem, s), repeats)
+    print(f"  heading of {problem.name}'s reference plan: designer model {model_f * 1e3:.2f} ms (with gradient "
+          f"{model_g * 1e3:.2f} ms), analysis core {core * 1e3:.2f} ms: model {core / model_f:.0f}x faster "
+          f"(CPU medians)")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--full", action="store_true", help="heading objective up to N = 8")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--full", action="store_true", help="also the dual-axis and tactical-grade problems")
     args = ap.parse_args(argv)
-    paper = load_problem(ROOT / "problems" / "paper_two_position.toml")
-    three = load_problem(ROOT / "problems" / "three_position_single_axis.toml")
-
-    print("schedule designer wall time (median of", args.repeats, "runs)")
-    w, r = _time(lambda: design(paper), args.repeats)
-    _line("2 positions, drift (paper_two_position)", w, r)
-    w, r = _time(lambda: design(paper, ideal_rotations=True), args.repeats)
-    _line("2 positions, drift, ideal rotations", w, r)
-    w, r = _time(lambda: design(three, objective="drift"), args.repeats)
-    _line("3 positions, drift + heading tie-break", w, r)
-    w, r = _time(lambda: design(three), args.repeats)
-    _line("3 positions, heading (three_position_single_axis)", w, r)
-
-    print("\ngrowth with N (three_position_single_axis, 8 seeded starts + deterministic + convex)")
-    n_heading = 8 if args.full else 5
-    for n in range(2, 9):
-        w, r = _time(lambda: design(three, positions=n, objective="observability"), 1)
-        _line(f"N={n} observability (no tie-break)", w, r)
-        w, r = _time(lambda: design(three, positions=n, objective="drift"), 1)
-        _line(f"N={n} drift", w, r)
-        if n <= n_heading:
-            w, r = _time(lambda: design(three, positions=n), 1)
-            _line(f"N={n} heading", w, r)
+    paper = load_problem(PROBLEMS / "paper_two_position.toml")
+    three = load_problem(PROBLEMS / "three_position_single_axis.toml")
+    print(f"schedule designer, median of {args.repeats} runs after one cold run (schedopt {schedopt.__version__})")
+    print("before this designer (recorded on this machine): 2 positions 0.13 s drift, 1.28 s heading; "
+          "3 positions 2.67 s drift, 2.33 s heading; N = 8 about 10 s")
+    for obj in ("drift", "observability", "heading", "drift_estimation"):
+        if obj == "drift_estimation":
+            _case("2 positions, drift_estimation (dual axis)", load_problem(PROBLEMS / "three_position_dual_axis.toml"),
+                  2, obj, args.repeats, BUDGET[2])
+            continue
+        _case(f"2 positions, {obj} (paper_two_position)", paper, 2, obj, args.repeats, BUDGET[2])
+    for obj in ("drift", "observability", "heading"):
+        _case(f"3 positions, {obj} (three_position_single_axis)", three, 3, obj, args.repeats, BUDGET[3])
+    for obj in ("drift", "observability", "heading"):
+        _case(f"N=8, {obj} (three_position_single_axis)", three, 8, obj, 1, BUDGET[8])
+    if args.full:
+        for name in ("three_position_dual_axis", "tactical_fog", "mems"):
+            p = load_problem(PROBLEMS / f"{name}.toml")
+            for obj in ("drift", "heading"):
+                for n in (2, 3):
+                    _case(f"{n} positions, {obj} ({name})", p, n, obj, 1, BUDGET[n])
+    print()
+    _model_versus_core(paper)
+    _model_versus_core(three)
+    print(f"  (1 arcsec = {units.ARCSEC:.3e} rad)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    np.seterr(all="ignore")
+    raise SystemExit(main())

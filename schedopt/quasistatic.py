@@ -18,7 +18,11 @@ variance ratios.
 
 The information is linear in the time spent at each orientation, which makes the
 dwell allocation for fixed angles a convex programme
-(:mod:`schedopt.design.convex`). Written once over the array namespace of
+(:mod:`schedopt.design.convex`). Because ``C^T C = I``, the only blocks of the rate
+that depend on the orientation are ``[w_ie^n x]^T C`` and ``[f^n x]^T C``: the rate is
+affine in ``C``, and a schedule's information depends on it only through the drift
+integral matrix ``M = int C_s^n dt`` and its duration
+(:func:`information_from_drift_matrix`). Written once over the array namespace of
 :mod:`schedopt._xp`; the designer evaluates the same expressions on CasADi symbols.
 
 The model treats the gyro outputs as measurements of the Earth rate. The Kalman
@@ -89,6 +93,45 @@ def information_rate(problem, mat_ns, xp=NP):
         b_ = xp.block([[wx, c, z]])
     info = xp.transpose(a_) @ a_ * (1.0 / vrw ** 2) + xp.transpose(b_) @ b_ * (1.0 / arw ** 2)
     return info * np.outer(d, d) if xp is NP else xp.diag(list(d)) @ info @ xp.diag(list(d))
+
+
+def information_from_drift_matrix(problem, m, total, xp=NP):
+    """Scaled posterior information ``I + int information_rate dt`` from ``M`` and ``T``.
+
+    Parameters
+    ----------
+    problem : Problem
+    m : (3, 3) array or CasADi matrix
+        ``M = int C_s^n dt`` over the schedule [s]
+        (:func:`schedopt.equivalent.drift_integral_matrix`).
+    total : float or CasADi scalar
+        Duration ``T`` of the schedule [s].
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    (9, 9)
+        Equal to :func:`information` of any schedule with that ``M`` and ``T``.
+    """
+    site = problem.site
+    fx = skew(-np.asarray(site.gravity_n, dtype=float))
+    wx = skew(np.asarray(site.rate_n, dtype=float))
+    vrw = max(problem.imu.accel.noise, NOISE_FLOOR)
+    arw = max(problem.imu.gyro.noise, NOISE_FLOOR)
+    d = prior_scale(problem)
+    ff = fx.T @ fx / vrw ** 2 + wx.T @ wx / arw ** 2
+    z = np.zeros((3, 3))
+    if xp is NP:
+        m = np.asarray(m, dtype=float)
+        wm, fm = wx.T @ m / arw ** 2, fx.T @ m / vrw ** 2
+        blocks = np.block([[total * ff, wm, fm], [wm.T, total * np.eye(3) / arw ** 2, z],
+                           [fm.T, z, total * np.eye(3) / vrw ** 2]])
+        return np.eye(9) + blocks * np.outer(d, d)
+    wm, fm = (wx.T * (1.0 / arw ** 2)) @ m, (fx.T * (1.0 / vrw ** 2)) @ m
+    blocks = xp.block([[total * ff, wm, fm], [xp.transpose(wm), total * np.eye(3) / arw ** 2, z],
+                       [xp.transpose(fm), z, total * np.eye(3) / vrw ** 2]])
+    return xp.eye(9) + xp.diag(list(d)) @ blocks @ xp.diag(list(d))
 
 
 def information(problem, schedule, rotations_only=False):

@@ -407,16 +407,12 @@ def drift_lower_bound(problem, axes):
 
 
 # -- quasi-static information ---------------------------------------------------------
-def _information_rate_function(problem):
-    c = ca.SX.sym("c", 3, 3)
-    w = ca.SX.sym("w", 3)
-    return ca.Function("information_rate", [c, w], [qs.information_rate(problem, c, casadi_namespace())])
-
-
-def quasi_static_information(ss, problem):
-    """Scaled posterior information ``I + int I_rate dt`` (9 x 9) over the schedule
-    (:func:`schedopt.quasistatic.information`)."""
-    return ca.DM.eye(9) + ss.integral(_information_rate_function(problem), problem.attitude.mat_nb)
+def quasi_static_information(ss, problem, m=None):
+    """Scaled posterior information (9 x 9) over the schedule (:func:`schedopt.quasistatic.information`),
+    from its drift matrix ``m`` (computed if not given) and duration
+    (:func:`schedopt.quasistatic.information_from_drift_matrix`)."""
+    m = drift_matrix(ss, problem.attitude.mat_nb) if m is None else m
+    return qs.information_from_drift_matrix(problem, m, ss.total, casadi_namespace())
 
 
 def observability_criterion(info, states=qs.ATTITUDE):

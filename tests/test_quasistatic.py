@@ -66,3 +66,22 @@ def test_criterion_identity_and_symbols():
         assert_allclose(float(fn(info)), qs.criterion(info, states), rtol=1e-12)
     assert qs.criterion(np.eye(9)) == 0.0
     assert qs.criterion(np.zeros((9, 9))) == float("inf")
+
+
+def test_information_depends_on_the_schedule_only_through_its_drift_matrix():
+    # The rate is affine in C_s^n (C^T C = I): quadrature of the rate along the
+    # schedule and the closed form from M = int C dt agree, for several gimbals.
+    from schedopt import equivalent as eq
+    from schedopt.spec import Mechanism
+    p = load_problem(PROBLEMS / "three_position_dual_axis.toml")
+    mech = Mechanism(axes=("z", "x", "y"), max_rate=0.3, max_accel=0.2)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        s = Schedule.from_angles(rng.uniform(-6, 6, 4), rng.uniform(10, 80, 4), mech, ["z", "x", "y", "z"])
+        ref = qs.information(p, s)
+        m = eq.drift_integral_matrix(s, p.attitude.mat_nb)
+        assert_allclose(qs.information_from_drift_matrix(p, m, s.total), ref, rtol=1e-12,
+                        atol=1e-12 * np.abs(ref).max())
+    ms = ca.SX.sym("m", 3, 3)
+    fn = ca.Function("i", [ms], [qs.information_from_drift_matrix(p, ms, s.total, casadi_namespace())])
+    assert_allclose(np.array(fn(m)), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())

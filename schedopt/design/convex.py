@@ -18,6 +18,11 @@ Two uses: on a *grid* of orientations (every gimbal angle on
 N-position design whose support gives starting points for IPOPT; for the *fixed
 angles* of a schedule (rotations included as a constant term) it is the globally
 optimal dwell allocation for those angles, which checks IPOPT's dwells.
+
+The problems are written with cvxpy parameters (disciplined parametrised
+programmes): each structure (grid size, states of interest) is compiled once per
+process and re-solved with new numbers, since compilation, not the solve, is most
+of the cost of such small cones.
 """
 
 import warnings
@@ -30,6 +35,16 @@ from .. import quasistatic as qs
 from ..schedule import mat_bs_from_gimbal
 
 _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
+
+
+_COMPILED = {}
+
+
+def _compiled(key, build):
+    """The parametrised problem of a structure, built by ``build()`` on first use."""
+    if key not in _COMPILED:
+        _COMPILED[key] = build()
+    return _COMPILED[key]
 
 
 def _solve(prob):
@@ -95,15 +110,27 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
     """
     t = problem.alignment.fine_time
     a_ = drift_rates(problem, mats_bs)
-    lam = cp.Variable(len(mats_bs))
-    lo = np.zeros(len(mats_bs)) if lower is None else np.asarray(lower, dtype=float)
-    expr = a_ @ lam + (0.0 if offset is None else offset)
-    prob = cp.Problem(cp.Minimize(cp.norm(expr, 2)), [lam >= lo, cp.sum(lam) == budget])
+    r, j = a_.shape
+    off = np.zeros(r) if offset is None else np.asarray(offset, dtype=float)
+    lo = np.zeros(j) if lower is None else np.asarray(lower, dtype=float)
+
+    def build():
+        lam = cp.Variable(j)
+        par = {"a": cp.Parameter((r, j)), "off": cp.Parameter(r), "lo": cp.Parameter(j), "budget": cp.Parameter()}
+        prob = cp.Problem(cp.Minimize(cp.norm(par["a"] @ lam + par["off"], 2)),
+                          [lam >= par["lo"], cp.sum(lam) == par["budget"]])
+        return prob, par, lam
+
+    prob, par, lam = _compiled(("drift", r, j), build)
+    # Scaled to order one: the solver's tolerances are absolute.
+    scale = 1.0 / max(budget, 1e-300)
+    par["a"].value, par["off"].value = a_, off * scale
+    par["lo"].value, par["budget"].value = lo * scale, 1.0
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "weights": None}
-    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
-    val = float(np.linalg.norm(a_ @ w + (0.0 if offset is None else offset))) / (t * np.sqrt(2.0))
+    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0) * budget
+    val = float(np.linalg.norm(a_ @ w + off)) / (t * np.sqrt(2.0))
     return {"status": prob.status, "solver": name, "value": val, "weights": w}
 
 
@@ -138,14 +165,22 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
     """
     rates = information_matrices(problem, mats_bs)
     j = len(mats_bs)
-    lam = cp.Variable(j)
     lo = np.zeros(j) if lower is None else np.asarray(lower, dtype=float)
     base = np.eye(9) + (0.0 if offset is None else offset)
     d = _balance(base + budget / j * rates.sum(0))
-    # sum_j lam_j I_j as one affine matrix expression (9 x 9), balanced by D.
-    info = base * np.outer(d, d) + cp.reshape((rates * np.outer(d, d)).reshape(j, 81).T @ lam, (9, 9), order="C")
-    cons = [lam >= lo, cp.sum(lam) == budget]
-    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+
+    def build():
+        lam = cp.Variable(j)
+        par = {"a": cp.Parameter((81, j)), "b": cp.Parameter(81), "lo": cp.Parameter(j), "budget": cp.Parameter()}
+        # sum_j lam_j I_j as one affine matrix expression (9 x 9), balanced by D.
+        info = cp.reshape(par["b"] + par["a"] @ lam, (9, 9), order="C")
+        cons = [lam >= par["lo"], cp.sum(lam) == par["budget"]]
+        return cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons), par, lam
+
+    prob, par, lam = _compiled(("d_optimal", j, tuple(states)), build)
+    par["a"].value = (rates * np.outer(d, d)).reshape(j, 81).T
+    par["b"].value = (base * np.outer(d, d)).ravel()
+    par["lo"].value, par["budget"].value = lo, budget
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "weights": None}
@@ -240,16 +275,23 @@ def observability_bound(problem, axis, states=qs.ATTITUDE):
     rates = information_matrices(problem, mat_bs_from_gimbal(g))  # (5, 9, 9)
     basis = np.stack([np.ones(5), np.cos(nodes), np.sin(nodes), np.cos(2 * nodes), np.sin(2 * nodes)], 1)
     coef = np.linalg.solve(basis, rates.reshape(5, 81)).reshape(5, 9, 9)
-    x = cp.Variable(4)  # Re m1, Im m1, Re m2, Im m2
-    re = cp.bmat([[1, x[0], x[2]], [x[0], 1, x[0]], [x[2], x[0], 1]])
-    im = cp.bmat([[0, x[1], x[3]], [-x[1], 0, x[1]], [-x[3], -x[1], 0]])
-    # A Hermitian matrix Re + i Im is PSD iff [[Re, -Im], [Im, Re]] is.
-    herm = cp.bmat([[re, -im], [im, re]])
-    cons = [0.5 * (herm + herm.T) >> 0]
     d = _balance(np.eye(9) + t * coef[0])
     cf = coef * np.outer(d, d)
-    info = np.diag(d * d) + t * (cf[0] + cf[1] * x[0] + cf[2] * x[1] + cf[3] * x[2] + cf[4] * x[3])
-    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+
+    def build():
+        x = cp.Variable(4)  # Re m1, Im m1, Re m2, Im m2
+        re = cp.bmat([[1, x[0], x[2]], [x[0], 1, x[0]], [x[2], x[0], 1]])
+        im = cp.bmat([[0, x[1], x[3]], [-x[1], 0, x[1]], [-x[3], -x[1], 0]])
+        # A Hermitian matrix Re + i Im is PSD iff [[Re, -Im], [Im, Re]] is.
+        herm = cp.bmat([[re, -im], [im, re]])
+        cons = [0.5 * (herm + herm.T) >> 0]
+        par = {"c0": cp.Parameter(81), "cx": cp.Parameter((81, 4))}
+        info = cp.reshape(par["c0"] + par["cx"] @ x, (9, 9), order="C")
+        return cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons), par, x
+
+    prob, par, x = _compiled(("moments", tuple(states)), build)
+    par["c0"].value = (np.diag(d * d) + t * cf[0]).ravel()
+    par["cx"].value = t * cf[1:].reshape(4, 81).T
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "moments": None}

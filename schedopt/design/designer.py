@@ -24,7 +24,7 @@ from .._progress import Progress
 from ..schedule import Schedule
 from ..spec import Objective, SpecError
 from . import convex, evaluation, orientations, starts as starts_mod, status as status_mod
-from .nlp import RICCATI_TERMS, SCREEN_ITER, FamilyNLP
+from .nlp import REFINE_RUN_ITER, RICCATI_TERMS, SCREEN_ITER, FamilyNLP
 from .result import DesignResult
 from .stats import SolverStats
 from .tiebreak import equal_optima, tie_break
@@ -145,6 +145,13 @@ def _usable(sol):
     return np.isfinite(sol.objective) and sol.violation <= FEASIBILITY_TOL
 
 
+def _solved(sol, capped_ok=False):
+    """A usable local solution: converged, or (``capped_ok``: a limited-memory run whose
+    result the core refinement continues) stopped at its iteration cap when feasible."""
+    capped = sol.status == "Maximum_Iterations_Exceeded" or sol.origin.endswith(":capped")
+    return _usable(sol) and (sol.status in status_mod.SUCCESS or (capped_ok and capped))
+
+
 def _run(nlp, x0, origin, runs, bar=None, **kw):
     sol = nlp.solve(x0, origin, **kw)
     # CasADi turns Ctrl-C during a solve into a status and carries on.
@@ -179,8 +186,8 @@ def _multistart(nlp, start_list, runs, bar):
     if not pool:
         pool = [s for s in screened if s not in done]
     refine = _distinct(pool, SCREEN_KEEP)
-    return done + [_run(nlp, nlp.x_of(s.angles, s.dwells), s.origin.replace(":screen", ":refine"), runs)
-                   for s in refine]
+    return done + [_run(nlp, nlp.x_of(s.angles, s.dwells), s.origin.replace(":screen", ":refine"), runs,
+                        max_iter=REFINE_RUN_ITER) for s in refine]
 
 
 # -- the heading epsilon constraint -------------------------------------------------------
@@ -338,7 +345,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
             if obj.heading_sigma_max is not None:
                 _calibrate_limit(prob, nlp, *start_list[0][:2])
             _multistart(nlp, start_list, runs, bar)
-    good = [s for s in runs if _usable(s) and s.status in status_mod.SUCCESS]
+    good = [s for s in runs if _solved(s, capped_ok=riccati)]
     if not good:
         st, msg = status_mod.unsolved(prob, runs, lambda term: _least(prob, term))
         return _result(prob, state, st, msg)
@@ -349,7 +356,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     if set(weights) == {"drift"} and n >= 3:
         best, details["tie_break"] = tie_break(prob, nlps, good, best, href, runs, _distinct, _usable, model)
         state["build_s"] += details["tie_break"].get("build_s", 0.0)
-    elif set(weights) == {"observability"}:
+    elif set(weights) == {"observability"} and n >= 3:
         best, details["tie_break"] = tie_break(prob, nlps, good, best, href, runs, _distinct, _usable, model,
                                                kind="observability")
         if not details["tie_break"]["applied"]:

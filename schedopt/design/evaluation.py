@@ -25,6 +25,7 @@ from .. import quasistatic as qs
 from .. import units
 from .._interrupt import check
 from ..schedule import Schedule
+from .nlp import REFINE_RUN_ITER
 from .starts import first_angle
 
 #: Model-corrected refinement iterations on the analysis core (at most).
@@ -266,11 +267,12 @@ def refine(nlp, x, evaluate, start=None, iterations=REFINE_ITERATIONS):
         # Any c with D^T c = delta corrects the gradient on the constraint manifold;
         # the least-norm one leaves the normal direction alone.
         lin = dirs @ np.linalg.solve(dirs.T @ dirs, delta)
-        sol = nlp.solve(x, "core_refinement", lin=lin)
+        sol = nlp.solve(x, "core_refinement", lin=lin, max_iter=REFINE_RUN_ITER if nlp.symbolic == "mx" else None)
         check()
         runs.append(sol)
         done += 1
-        if not (sol.status in _SUCCESS and np.isfinite(sol.objective)):
+        if not (np.isfinite(sol.objective) and (sol.status in _SUCCESS or sol.origin.endswith(":capped")
+                                                 or sol.status == "Maximum_Iterations_Exceeded")):
             break
         x1 = np.concatenate([sol.angles, sol.dwells / t])
         predicted = nlp.evaluate(x, lin=lin)[0] - sol.objective

@@ -46,6 +46,9 @@ LBFGS_TOL = 1e-6
 LBFGS_ACCEPTABLE_TOL = 1e-4
 LBFGS_OBJ_CHANGE_TOL = 1e-7
 LBFGS_MAX_ITER = 150
+#: Iteration cap of the limited-memory runs whose result the analysis-core refinement
+#: continues (multi-start refinement, corrected solves); reaching it is ``:capped``.
+REFINE_RUN_ITER = 60
 LBFGS_HISTORY = 30
 #: Iterations of a screening run (first stage of a multi-start).
 SCREEN_ITER = 8
@@ -316,6 +319,9 @@ class FamilyNLP:
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(sv.max_iter), "ipopt.tol": float(sv.tol),
                 "ipopt.acceptable_tol": max(1e-8, float(sv.tol)), "ipopt.acceptable_iter": 10,
+                # A fixed first angle removed as a parameter (IPOPT's default) costs
+                # about twice the gradient evaluations; relaxing its bound does not.
+                "ipopt.fixed_variable_treatment": "relax_bounds",
                 "iteration_callback": self._cap}
         if self.symbolic == "mx":
             # The Riccati model agrees with the analysis core to about 1e-3, and a
@@ -408,6 +414,8 @@ class FamilyNLP:
         wall = time.perf_counter() - t0
         if self._cap.joined is not None:
             origin = f"{origin}:joined"
+        elif max_iter is not None and self._cap.count > max_iter and not origin.endswith(":screen"):
+            origin = f"{origin}:capped"
         f, g, terms = self.evaluate(x, anchor, lin)
         n = self.n
         if not np.isfinite(f):

@@ -181,6 +181,9 @@ def convex_starts(problem, axes, weights):
             chosen.append(chosen[len(chosen) % max(1, len(order))])
         offsets = np.mod(grid[chosen] - a0, 2 * np.pi)
         fr = np.maximum(w[chosen], fam.min_dwell)
+        # The weights are exact to the cone solver's tolerance only; rounded, a start
+        # does not depend on how the solver got there (first or re-used compilation).
+        fr = np.round(fr, 6)
         for sense, name in ((1.0, "ccw"), (-1.0, "cw")):
             off = offsets if sense > 0 else np.mod(-offsets, 2 * np.pi)
             idx = [0] + sorted(range(1, n), key=lambda i: off[i])

@@ -12,6 +12,9 @@ CERTIFICATE_ATOL = 1e-7
 OBSERVABILITY_CERTIFICATE_TOL = 1e-6
 #: IPOPT statuses of a converged run.
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: Statuses of a run stopped at an iteration cap (IPOPT's own, or the designer's
+#: through the iteration callback, origin ``:capped``).
+CAPPED = ("Maximum_Iterations_Exceeded", "User_Requested_Stop")
 #: IPOPT statuses that point to an infeasible problem.
 INFEASIBLE = ("Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation")
 
@@ -36,8 +39,10 @@ def certify(problem, weights, terms, best, good, runs):
     good, runs : list of LocalSolution
         The converged runs and all runs.
     """
-    local = (f"best of {len(good)} converged local solutions from {len(runs)} IPOPT runs "
-             f"(IPOPT: {best.status}, start '{best.origin}')")
+    capped = sum(s.status in CAPPED for s in good)
+    local = (f"best of {len(good)} local solutions from {len(runs)} IPOPT runs "
+             + (f"({capped} stopped at the iteration cap, refined on the analysis core) " if capped else "")
+             + f"(IPOPT: {best.status}, start '{best.origin}')")
     if set(weights) == {"drift"}:
         lb = sy.drift_lower_bound(problem, problem.family.axes)
         r = terms["r_general"]

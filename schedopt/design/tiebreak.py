@@ -34,9 +34,11 @@ TIE_BREAK_SLACK = 1e-3
 #: Proximal weight of the projection onto the optimal set (drift term scaled to 1).
 PROJECTION_WEIGHT = 1e-3
 #: Drift-optimal local solutions (distinct) the core ranks besides the projected ones.
-TIE_BREAK_CANDIDATES = 6
-#: Starts of the tie-breaking heading programme (the best-rated drift-optimal points).
+TIE_BREAK_CANDIDATES = 8
+#: Starts of the tie-breaking heading programme (the best-rated optimal points).
 TIE_BREAK_STARTS = 2
+#: Optimal points the analysis core rates, shortlisted by the designer's model.
+TIE_BREAK_SHORTLIST = 4
 #: Local solutions whose model objectives differ by less than this are equally
 #: optimal candidates of :func:`equal_optima` [-].
 EQUAL_OPTIMA_TOL = 1e-9
@@ -152,16 +154,17 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
         proj_weights = {"observability": 1.0}
     top = value(best)
     on = distinct([s for s in good if value(s) <= top + 10 * tol], TIE_BREAK_CANDIDATES)
-    # The heading programme starts from the optimal points the core rates best.
-    scored = [(_core_heading(problem, s), s) for s in on]
-    scored.sort(key=lambda c: c[0])
     # A loose constraint keeps the heading programme well posed (the exact optimal
     # set has no interior); the projection below returns to it.
     href = heading_reference_variance(problem) if heading_ref_var == 1.0 else heading_ref_var
     hn = FamilyNLP(problem, best.axes, {"heading": 1.0}, heading_ref_var=href, model=model, **limit)
+    # The designer's model (1e-3 from the core) shortlists the optimal points, the core
+    # ranks the shortlist; the heading programme starts from the best of them.
+    model_ranked = sorted((hn.evaluate(hn.x_of(s.angles, s.dwells))[0], i, s) for i, s in enumerate(on))
+    ranked = sorted((_core_heading(problem, s), i, s) for _, i, s in model_ranked[:TIE_BREAK_SHORTLIST])
     proj = None
     back = []
-    for _, s in [c for c in scored if c[1].axes == best.axes][:TIE_BREAK_STARTS]:
+    for _, _, s in [c for c in ranked if c[2].axes == best.axes][:TIE_BREAK_STARTS]:
         sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break")
         check()
         runs.append(sol)
@@ -175,7 +178,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
         runs.append(back_sol)
         back.append(back_sol)
     back = [s for s in back if usable(s) and s.success and value(s) <= top + 10 * tol]
-    scored += [(_core_heading(problem, s), s) for s in back]
+    scored = [(h, s) for h, _, s in ranked] + [(_core_heading(problem, s), s) for s in back]
     h, chosen = min(scored, key=lambda c: c[0])
     rep.update({"applied": True, "candidates": len(scored), "heading_arcsec": h / units.ARCSEC,
                 "heading_range_arcsec": [min(c[0] for c in scored) / units.ARCSEC,
