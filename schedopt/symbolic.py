@@ -153,15 +153,21 @@ def gauss_nodes_for_sweep(sweep, tol=1e-14):
     return _gauss_nodes(float(abs(sweep)), float(tol))
 
 
-def node_counts(mechanism, max_change, cruise_pieces=1):
+#: Quadrature tolerance of the Riccati sub-steps' coupling moments [-]: far below the
+#: model's own 1e-3 class, far above the 1e-14 of the drift integrals.
+RICCATI_NODE_TOL = 1e-9
+
+
+def node_counts(mechanism, max_change, cruise_pieces=1, tol=1e-14):
     """Gauss nodes ``(accel/decel phase, cruise piece)`` for rotations up to ``max_change`` [rad].
 
-    ``cruise_pieces`` equal pieces share the cruise.
+    ``cruise_pieces`` equal pieces share the cruise; ``tol`` is the quadrature
+    tolerance (:func:`gauss_nodes_for_sweep`).
     """
     w, a = mechanism.max_rate, mechanism.max_accel
     accel_sweep = min(0.5 * max_change, 0.5 * w * w / a) + SMOOTH_ABS_EPS
     cruise_sweep = max(max_change - w * w / a, 0.0) / cruise_pieces + SMOOTH_ABS_EPS
-    return gauss_nodes_for_sweep(accel_sweep), gauss_nodes_for_sweep(cruise_sweep)
+    return gauss_nodes_for_sweep(accel_sweep, tol), gauss_nodes_for_sweep(cruise_sweep, tol)
 
 
 def _phase_pieces(profile, theta0, n_accel, n_cruise, cruise_pieces=1):
@@ -287,7 +293,8 @@ class SymbolicSchedule:
         ``pieces``: the acceleration, cruise pieces and deceleration, each a dict of
         ``duration`` [s] and of its Gauss-Legendre nodes: ``weights`` (K, 1) [s],
         ``mat_bs`` (3, 3K), ``rate_bs_s`` (3, K) [rad/s] and ``times`` (K, 1) from the
-        start of the piece [s].
+        start of the piece [s]; ``riccati_pieces``: the same with the nodes of
+        :data:`RICCATI_NODE_TOL`.
     rotation_time, total : SX
         Time spent rotating and schedule duration [s].
     """
@@ -303,6 +310,8 @@ class SymbolicSchedule:
         self.cruise_substeps = int(cruise_substeps)
         self.nodes = (node_counts(mechanism, max_change, self.cruise_substeps) if not mechanism.ideal
                       else (0, 0))
+        self.riccati_nodes = (node_counts(mechanism, max_change, self.cruise_substeps, RICCATI_NODE_TOL)
+                              if not mechanism.ideal else (0, 0))
         g = [ca.SX(v) for v in initial_gimbal]
         self.positions = []
         self.rotations = []
@@ -310,7 +319,7 @@ class SymbolicSchedule:
             i = _AXIS_INDEX[axis]
             if k > 0:
                 change = angle - g[i]
-                rot = {"axis": axis, "change": change, "start_gimbal": list(g), "pieces": []}
+                rot = {"axis": axis, "change": change, "start_gimbal": list(g), "pieces": [], "riccati_pieces": []}
                 if mechanism.ideal:
                     rot["duration"] = ca.SX(0)
                 else:
@@ -322,6 +331,12 @@ class SymbolicSchedule:
                         dur, ws, cs, rs, ts = out[1 + 5 * j: 6 + 5 * j]
                         rot["pieces"].append({"duration": dur, "weights": ws, "mat_bs": cs, "rate_bs_s": rs,
                                               "times": ts})
+                    # Coarser nodes for the Riccati sub-steps' coupling moments.
+                    fn = _rotation_function(axis, mechanism.max_rate, mechanism.max_accel, *self.riccati_nodes,
+                                            self.cruise_substeps, eps)
+                    out = fn(ca.vertcat(*g), change)
+                    rot["riccati_pieces"] = [dict(zip(("duration", "weights", "mat_bs", "rate_bs_s", "times"),
+                                                      out[1 + 5 * j: 6 + 5 * j])) for j in range(len(out) // 5)]
                 self.rotations.append(rot)
             g = list(g)
             g[i] = angle
@@ -910,6 +925,26 @@ class RiccatiModel:
             self._table = _SHARED[key]
         return self._table
 
+    def static_heading_variance(self, mat_ns, steps):
+        """Heading variance [rad^2] after ``steps`` whole filter steps at one orientation.
+
+        A table entry applied to the prior (NumPy): the discrete filter itself, to
+        rounding, for a single position held for ``steps / f`` seconds.
+
+        Parameters
+        ----------
+        mat_ns : ndarray (3, 3)
+            ``C_s^n`` of the position.
+        steps : int
+            Number of measurement intervals (at most :attr:`DwellTable.count`).
+        """
+        from ._xp import NP
+
+        t = self.table.unpack(self.table.values[int(steps)])
+        p = apply(t, self.initial(mat_ns, NP))
+        jac = em.euler_error_jacobian(self.problem.attitude.mat_nb) * self.scale[3:6][None, :]
+        return float((jac @ p[3:6, 3:6] @ jac.T)[2, 2])
+
     def substep_function(self, h_max):
         """SX Function ``(P~, h, M0, M1, M2) -> P~`` of a rotation sub-step of ``h <= h_max`` [s].
 
@@ -1004,7 +1039,7 @@ def riccati_segments(ss, problem, model):
     for k, pos in enumerate(ss.positions):
         out.append(("dwell", pos["dwell"]))
         if k < len(ss.rotations):
-            pieces = ss.rotations[k]["pieces"]
+            pieces = ss.rotations[k]["riccati_pieces"]
             for j, pc in enumerate(pieces):
                 lag = pc["duration"] - pc["times"]
                 w = pc["weights"]

@@ -330,3 +330,14 @@ def test_attitude_variance_of_the_prior():
     ref = jac @ em.initial_covariance(p)[3:6, 3:6] @ jac.T
     assert_allclose([float(v) for v in var], np.diag(ref), rtol=1e-12)
     assert casadi_namespace().name == "casadi"
+
+
+def test_static_heading_variance_is_the_filter_of_one_position():
+    for name in ("paper_two_position", "tactical_fog"):
+        p = load_problem(PROBLEMS / f"{name}.toml")
+        model = sy.RiccatiModel(p)
+        s = Schedule.from_angles([0.4], [p.alignment.fine_time], p.mechanism)
+        c = p.attitude.mat_nb @ s.mat_bs(0.0)
+        steps = round(p.alignment.fine_time * p.alignment.measurement_rate)
+        assert_allclose(model.static_heading_variance(c, steps), covariance.predict(p, s).attitude_sigma[-1][2] ** 2,
+                        rtol=1e-8)

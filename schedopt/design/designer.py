@@ -45,6 +45,9 @@ REFINE_CANDIDATES = 2
 SCREEN_KEEP = 3
 #: Largest constraint violation of a screened point worth refining [-].
 SCREEN_VIOLATION = 1e-2
+#: Axis sequences whose best screened point is within this fraction (of ``max(1,
+#: |f|)``) of the best of all are refined (2.5 % in heading sigma for the log form).
+SEQUENCE_MARGIN = 0.05
 
 
 # -- problem set-up -------------------------------------------------------------------
@@ -162,15 +165,19 @@ def _run(nlp, x0, origin, runs, bar=None, **kw):
     return sol
 
 
-def _multistart(nlp, start_list, runs, bar):
-    """Run IPOPT from every start.
+def _screen(nlp, start_list, runs, bar):
+    """First stage of the multi-start from every start.
 
     Exact-Hessian programmes converge in a few cheap iterations and run to the end
-    from every start. The limited-memory (Riccati) programmes first take
+    from every start. The limited-memory (Riccati) programmes take
     :data:`schedopt.design.nlp.SCREEN_ITER` iterations from every start; a screening
     run whose iterate comes within the join radius of a solution an earlier run
-    converged to stops there (it found a known basin); the :data:`SCREEN_KEEP` best
-    distinct screened points then run to convergence.
+    converged to stops there (it found a known basin).
+
+    Returns
+    -------
+    list of LocalSolution
+        The runs that did not join a known solution.
     """
     if nlp.symbolic != "mx" or len(start_list) <= SCREEN_KEEP:
         return [_run(nlp, nlp.x_of(a, d), o, runs, bar) for a, d, o in start_list]
@@ -180,7 +187,13 @@ def _multistart(nlp, start_list, runs, bar):
         screened.append(s)
         if s.status in status_mod.SUCCESS and _usable(s):
             known.append(nlp.x_of(s.angles, s.dwells))
-    screened = [s for s in screened if not s.origin.endswith(":joined")]
+    return [s for s in screened if not s.origin.endswith(":joined")]
+
+
+def _refine_screened(nlp, screened, runs):
+    """Second stage: the :data:`SCREEN_KEEP` best distinct screened points run to convergence."""
+    if not screened or not any(s.origin.endswith(":screen") for s in screened):
+        return screened
     done = [s for s in screened if s.status in status_mod.SUCCESS and _usable(s)]
     pool = [s for s in screened if s not in done and np.isfinite(s.objective) and s.violation <= SCREEN_VIOLATION]
     if not pool:
@@ -188,6 +201,31 @@ def _multistart(nlp, start_list, runs, bar):
     refine = _distinct(pool, SCREEN_KEEP)
     return done + [_run(nlp, nlp.x_of(s.angles, s.dwells), s.origin.replace(":screen", ":refine"), runs,
                         max_iter=REFINE_RUN_ITER) for s in refine]
+
+
+def _multistart(plan, make_nlp, runs, bar):
+    """The multi-start over every axis sequence.
+
+    All sequences are screened first; an axis sequence whose best screened point is
+    worse than the best of all by more than :data:`SEQUENCE_MARGIN` (of ``max(1,
+    |f|)``) is not refined further, the others are (:func:`_refine_screened`).
+
+    Returns
+    -------
+    nlps : dict
+        ``{axes: FamilyNLP}``.
+    """
+    nlps, screened = {}, {}
+    for seq, start_list in plan:
+        nlps[seq] = make_nlp(seq, start_list)
+        screened[seq] = _screen(nlps[seq], start_list, runs, bar)
+    values = {seq: min((s.objective for s in sc if np.isfinite(s.objective) and s.violation <= SCREEN_VIOLATION),
+                       default=np.inf) for seq, sc in screened.items()}
+    top = min(values.values())
+    for seq in nlps:
+        if len(nlps) == 1 or values[seq] <= top + SEQUENCE_MARGIN * max(1.0, abs(top)):
+            _refine_screened(nlps[seq], screened[seq], runs)
+    return nlps
 
 
 # -- the heading epsilon constraint -------------------------------------------------------
@@ -324,9 +362,9 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
         return _single_schedule(prob, weights, seqs[0], state)
     need = evaluation.needs(weights, prob)
     riccati = bool(set(weights) & set(RICCATI_TERMS)) or need["heading"]
-    href = evaluation.heading_reference_variance(prob) if need["heading"] else 1.0
-    rng = np.random.default_rng(prob.solver.seed)
     model = sy.RiccatiModel(prob) if riccati else None
+    href = evaluation.heading_reference_variance(prob, model) if need["heading"] else 1.0
+    rng = np.random.default_rng(prob.solver.seed)
     plan = []
     for seq in seqs:
         cs, rep = starts_mod.convex_starts(prob, seq, weights)
@@ -335,16 +373,17 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
                      + starts_mod.random_starts(prob, seq, prob.solver.starts, rng)))
     state["starts"] = sum(len(p) for _, p in plan)
     runs = state["runs"]
-    nlps = {}
+
+    def make_nlp(seq, start_list):
+        nlp = FamilyNLP(prob, seq, weights, drift_max=obj.drift_residual_max, heading_max=obj.heading_sigma_max,
+                        heading_ref_var=href, model=model)
+        state["build_s"] += nlp.build_s
+        if obj.heading_sigma_max is not None:
+            _calibrate_limit(prob, nlp, *start_list[0][:2])
+        return nlp
+
     with Progress(state["starts"], "design", enabled=progress, unit="start") as bar:
-        for seq, start_list in plan:
-            nlp = FamilyNLP(prob, seq, weights, drift_max=obj.drift_residual_max, heading_max=obj.heading_sigma_max,
-                            heading_ref_var=href, model=model)
-            nlps[seq] = nlp
-            state["build_s"] += nlp.build_s
-            if obj.heading_sigma_max is not None:
-                _calibrate_limit(prob, nlp, *start_list[0][:2])
-            _multistart(nlp, start_list, runs, bar)
+        nlps = _multistart(plan, make_nlp, runs, bar)
     good = [s for s in runs if _solved(s, capped_ok=riccati)]
     if not good:
         st, msg = status_mod.unsolved(prob, runs, lambda term: _least(prob, term))

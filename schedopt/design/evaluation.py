@@ -147,10 +147,18 @@ def core_feasible(problem, terms):
     return True
 
 
-def heading_reference_variance(problem):
-    """``sigma_1^2`` [rad^2]: heading variance of one static position for the whole alignment."""
+def heading_reference_variance(problem, model=None):
+    """``sigma_1^2`` [rad^2]: heading variance of one static position for the whole alignment.
+
+    With a Riccati ``model`` and a whole number of measurement intervals ``f T``, one
+    entry of its dwell table (the discrete filter, :meth:`RiccatiModel.static_heading_variance`);
+    otherwise :func:`schedopt.covariance.predict`.
+    """
     s = Schedule.from_angles([first_angle(problem)], [problem.alignment.fine_time], problem.mechanism,
                              [problem.family.axes[0]])
+    steps = problem.alignment.fine_time * problem.alignment.measurement_rate
+    if model is not None and abs(steps - round(steps)) < 1e-9:
+        return model.static_heading_variance(problem.attitude.mat_nb @ s.mat_bs(0.0), round(steps))
     return float(covariance.predict(problem, s).attitude_sigma[-1][2] ** 2)
 
 

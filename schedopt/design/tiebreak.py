@@ -7,9 +7,15 @@ drift matrix cancel on a manifold of angles and dwells (with ideal rotations
 ``sum_k tau_k exp(i alpha_k) = 0``, every closed polygon of dwell-length sides)
 and the column along the rotation axis is a floor no single-axis schedule changes.
 When the reduced Hessian at the optimum has flat directions, a heading programme
-minimises the heading variance subject to ``r_g^2 <= r*^2 (1 + TIE_BREAK_SLACK)``,
-a projection returns from there to the optimal set, and the analysis core picks
-the best predicted heading among the drift-optimal points.
+minimises ``sigma_h^2 / sigma_1^2 + w r_g^2 / r*^2`` (a penalty, not a constraint: the
+gradient of ``r_g^2`` vanishes on the optimal set, so a constraint ``r_g^2 <= r*^2
+(1 + e)`` would be a thin tube with a degenerate boundary, on which L-BFGS crawls).
+A weak penalty ``w = TIE_BREAK_PENALTY`` keeps the programme well conditioned: with
+the residual's curvature of order one in units of ``r*^2`` and heading gradients of
+order 1e-4, its optimum lies some 1e-4 of ``r*^2`` off the set, at the point whose
+projection has the best heading to second order. A projection then returns to the
+optimal set, and the analysis core picks the best predicted heading among the
+optimal points.
 
 The projection minimises ``r_g^2 / r*^2 + w ||x - x_h||^2`` from the heading point
 ``x_h``. On the optimal set the gradient of ``r_g^2`` vanishes, so a constraint
@@ -25,18 +31,20 @@ from .. import covariance
 from .. import units
 from .._interrupt import check
 from .evaluation import exact_schedule, heading_reference_variance
-from .nlp import FamilyNLP
+from .nlp import REFINE_RUN_ITER, FamilyNLP
 
 #: Reduced-Hessian eigenvalues below this fraction of the largest count as flat.
 FLAT_RTOL = 1e-6
-#: Relative slack of the drift constraint of the tie-breaking heading programme.
-TIE_BREAK_SLACK = 1e-3
+#: Weight of the optimality penalty of the tie-breaking heading programme (in units
+#: of the optimal value).
+TIE_BREAK_PENALTY = 0.01
 #: Proximal weight of the projection onto the optimal set (drift term scaled to 1).
 PROJECTION_WEIGHT = 1e-3
 #: Drift-optimal local solutions (distinct) the core ranks besides the projected ones.
 TIE_BREAK_CANDIDATES = 8
 #: Starts of the tie-breaking heading programme (the best-rated optimal points).
 TIE_BREAK_STARTS = 2
+_USABLE = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "User_Requested_Stop")
 #: Optimal points the analysis core rates, shortlisted by the designer's model.
 TIE_BREAK_SHORTLIST = 4
 #: Local solutions whose model objectives differ by less than this are equally
@@ -144,31 +152,34 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
         r2 = best.terms["r2_general"]
         tol = r2 * 1e-6 + 1e-14
         value = lambda s: s.terms["r2_general"]  # noqa: E731
-        limit = {"drift_general_max": np.sqrt(r2 * (1.0 + TIE_BREAK_SLACK) + 1e-12)}
+        # r_g^2 in units of r*^2 (its exp-free form in the weighted sum)
+        penalty = {"drift": TIE_BREAK_PENALTY / max(r2, 1e-12)}
         proj_weights = {"drift": 1.0 / max(r2, 1e-12)}
     else:
         v0 = best.terms["observability"]
         tol = 1e-6 * max(1.0, abs(v0))
         value = lambda s: s.terms["observability"]  # noqa: E731
-        limit = {"observability_max": v0 + TIE_BREAK_SLACK * max(1.0, abs(v0))}
+        # exp(criterion) in units of its optimum (the weighted sum's form)
+        penalty = {"observability": TIE_BREAK_PENALTY * np.exp(-v0)}
         proj_weights = {"observability": 1.0}
     top = value(best)
     on = distinct([s for s in good if value(s) <= top + 10 * tol], TIE_BREAK_CANDIDATES)
     # A loose constraint keeps the heading programme well posed (the exact optimal
     # set has no interior); the projection below returns to it.
     href = heading_reference_variance(problem) if heading_ref_var == 1.0 else heading_ref_var
-    hn = FamilyNLP(problem, best.axes, {"heading": 1.0}, heading_ref_var=href, model=model, **limit)
+    hn = FamilyNLP(problem, best.axes, {"heading": 1.0, **penalty}, heading_ref_var=href, model=model)
     # The designer's model (1e-3 from the core) shortlists the optimal points, the core
     # ranks the shortlist; the heading programme starts from the best of them.
-    model_ranked = sorted((hn.evaluate(hn.x_of(s.angles, s.dwells))[0], i, s) for i, s in enumerate(on))
+    model_ranked = sorted((hn.evaluate(hn.x_of(s.angles, s.dwells))[2]["heading_var"], i, s)
+                          for i, s in enumerate(on))
     ranked = sorted((_core_heading(problem, s), i, s) for _, i, s in model_ranked[:TIE_BREAK_SHORTLIST])
     proj = None
     back = []
     for _, _, s in [c for c in ranked if c[2].axes == best.axes][:TIE_BREAK_STARTS]:
-        sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break")
+        sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break", max_iter=REFINE_RUN_ITER)
         check()
         runs.append(sol)
-        if not usable(sol):
+        if not usable(sol) or sol.status not in _USABLE:
             continue
         if proj is None:
             proj = FamilyNLP(problem, best.axes, proj_weights, proximal=PROJECTION_WEIGHT)
