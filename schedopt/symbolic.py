@@ -529,8 +529,8 @@ def apply(t, p):
 
 
 class DwellTable:
-    """Riccati maps ``T^m`` of ``m = 0 .. M`` orientation-independent filter steps, and
-    their C1 cubic Hermite interpolation in ``u = f tau``.
+    """Riccati maps ``T^(s m)`` of ``m = 0 .. M`` strides of ``s`` orientation-independent
+    filter steps, and their C1 cubic Hermite interpolation in ``u = f tau / s``.
 
     Parameters
     ----------
@@ -538,7 +538,9 @@ class DwellTable:
         ``(A, G, H)`` of one step (:func:`compose`), scaled coordinates; the sensor
         rows of ``A`` are ``[0, I]`` and ``H`` lives on the first 6 states.
     count : int
-        ``M``, the largest number of steps.
+        ``M``, the number of strides.
+    stride : int
+        ``s``, filter steps per table entry (1: every whole step is exact).
 
     Attributes
     ----------
@@ -551,14 +553,24 @@ class DwellTable:
         + c3 s^3`` equals ``values[m]`` at ``s = 0``.
     """
 
-    def __init__(self, step, count):
+    def __init__(self, step, count, stride=1):
         a1, g1, h1 = step
         n = a1.shape[0]
         self.n = n
         self.count = int(count)
+        self.stride = int(stride)
         self._iu = np.triu_indices(n)
         self._iu6 = np.triu_indices(6)
-        t = (np.eye(n), np.zeros((n, n)), np.zeros((n, n)))
+        # T^s by binary powers (all powers of one map commute)
+        ident = (np.eye(n), np.zeros((n, n)), np.zeros((n, n)))
+        power, base, k = ident, step, self.stride
+        while k:
+            if k & 1:
+                power = compose(power, base)
+            base = compose(base, base)
+            k >>= 1
+        step = power
+        t = ident
         rows = [self._pack(t)]
         for _ in range(self.count):
             t = compose(t, step)
@@ -631,7 +643,10 @@ class DwellTable:
 #: Functions and tables shared between models with the same numbers (content keys),
 #: so that repeated designs do not rebuild them and their derivatives.
 _SHARED = {}
-_SHARED_MAX = 64
+_SHARED_MAX = 16
+#: Largest number of dwell-table entries; longer alignments use strides of several
+#: filter steps per entry.
+TABLE_MAX = 4096
 
 
 def _remember(key, value):
@@ -909,19 +924,22 @@ class RiccatiModel:
             if key not in _SHARED:
                 pm = ca.MX.sym("p", self.n, self.n)
                 tau = ca.MX.sym("tau")
-                ay_, g_, h_ = self.table.function()(self.rate * tau)
+                ay_, g_, h_ = self.table.function()(self.rate / self.table.stride * tau)
                 _remember(key, ca.Function("dwell", [pm, tau], [_apply_function(self.n)(pm, ay_, g_, h_)]))
             self._functions["dwell"] = _SHARED[key]
         return self._functions["dwell"]
 
     @property
     def table(self):
-        """The :class:`DwellTable` (built on first use, ``f T + 2`` steps)."""
+        """The :class:`DwellTable` (built on first use): ``f T + 2`` steps, in strides of
+        ``ceil(f T / TABLE_MAX)`` steps for the longest alignments."""
         if self._table is None:
-            m = int(np.ceil(self.problem.alignment.fine_time * self.rate)) + 2
-            key = self._key("table", m)
+            steps = int(np.ceil(self.problem.alignment.fine_time * self.rate)) + 2
+            stride = max(1, int(np.ceil(steps / TABLE_MAX)))
+            m = int(np.ceil(steps / stride)) + 1
+            key = self._key("table", m, stride)
             if key not in _SHARED:
-                _remember(key, DwellTable(self._dwell_step(), m))
+                _remember(key, DwellTable(self._dwell_step(), m, stride))
             self._table = _SHARED[key]
         return self._table
 
@@ -940,7 +958,7 @@ class RiccatiModel:
         """
         from ._xp import NP
 
-        t = self.table.unpack(self.table.values[int(steps)])
+        t = self.table.unpack(self.table.evaluate(steps / self.table.stride))
         p = apply(t, self.initial(mat_ns, NP))
         jac = em.euler_error_jacobian(self.problem.attitude.mat_nb) * self.scale[3:6][None, :]
         return float((jac @ p[3:6, 3:6] @ jac.T)[2, 2])

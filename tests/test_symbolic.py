@@ -341,3 +341,18 @@ def test_static_heading_variance_is_the_filter_of_one_position():
         steps = round(p.alignment.fine_time * p.alignment.measurement_rate)
         assert_allclose(model.static_heading_variance(c, steps), covariance.predict(p, s).attitude_sigma[-1][2] ** 2,
                         rtol=1e-8)
+
+
+def test_dwell_table_in_strides_for_long_alignments(monkeypatch):
+    # Entries every s steps: exact at multiples of s, interpolated between.
+    p = load_problem(PROBLEMS / "paper_two_position.toml")
+    full = sy.RiccatiModel(p).table
+    monkeypatch.setattr(sy, "TABLE_MAX", 60)
+    model = sy.RiccatiModel(p.replace(alignment=p.alignment.replace(fine_time=239.0)))
+    tab = model.table
+    assert tab.stride == 5 and tab.count * tab.stride >= 239
+    for m in (3, 17, 40):
+        assert_allclose(tab.evaluate(float(m)), full.values[5 * m], rtol=1e-10, atol=1e-10 * np.abs(full.values).max())
+    s = Schedule.from_angles([0.0], [175.0], p.mechanism)
+    assert_allclose(model.static_heading_variance(p.attitude.mat_nb, 175),
+                    covariance.predict(p, s).attitude_sigma[-1][2] ** 2, rtol=1e-8)

@@ -33,8 +33,10 @@ REFINE_ITERATIONS = 3
 #: Forward-difference steps of the refinement: angles [rad], dwells [s].
 FD_ANGLE = 1e-3
 FD_DWELL = 0.05
-#: A refinement stops when the core objective improves by less than this [-].
-REFINE_TOL = 1e-9
+#: A refinement stops when a step improves the core objective by less than this [-]:
+#: for the logarithmic heading objective 2e-7 is 1e-7 in sigma, a tenth of the 1e-6
+#: to which optima are resolved.
+REFINE_TOL = 2e-7
 #: ... or when the corrected model predicted the core's decrease to this fraction:
 #: the next step would then gain of the order of its square.
 REFINE_AGREEMENT = 0.1
@@ -150,14 +152,15 @@ def core_feasible(problem, terms):
 def heading_reference_variance(problem, model=None):
     """``sigma_1^2`` [rad^2]: heading variance of one static position for the whole alignment.
 
-    With a Riccati ``model`` and a whole number of measurement intervals ``f T``, one
-    entry of its dwell table (the discrete filter, :meth:`RiccatiModel.static_heading_variance`);
-    otherwise :func:`schedopt.covariance.predict`.
+    With a Riccati ``model`` and a whole number of measurement intervals ``f T`` (a
+    multiple of the table's stride), one entry of its dwell table (the discrete
+    filter, :meth:`RiccatiModel.static_heading_variance`); otherwise
+    :func:`schedopt.covariance.predict`.
     """
     s = Schedule.from_angles([first_angle(problem)], [problem.alignment.fine_time], problem.mechanism,
                              [problem.family.axes[0]])
     steps = problem.alignment.fine_time * problem.alignment.measurement_rate
-    if model is not None and abs(steps - round(steps)) < 1e-9:
+    if model is not None and abs(steps - round(steps)) < 1e-9 and round(steps) % model.table.stride == 0:
         return model.static_heading_variance(problem.attitude.mat_nb @ s.mat_bs(0.0), round(steps))
     return float(covariance.predict(problem, s).attitude_sigma[-1][2] ** 2)
 
