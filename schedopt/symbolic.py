@@ -43,7 +43,9 @@ noise are the same at every orientation (``C_s^n C_s^n^T = I``). Hence:
   map ``P -> H + A (P^-1 + G)^-1 A^T``, composed by the structure-preserving
   doubling formulas) is tabulated numerically once per problem for ``m = 0, 1,
   ...`` and interpolated between integers by C1 cubic Hermite polynomials
-  (:class:`DwellTable`). At integer ``u`` the model *is* the discrete filter;
+  (:class:`DwellTable`; alignments longer than :data:`TABLE_MAX` steps are
+  tabulated in strides of several steps). At integer ``u`` the model *is* the
+  discrete filter;
 * a rotation is one update-and-propagation sub-step per acceleration and
   deceleration phase and ``cruise_substeps`` sub-steps of the cruise, each with the
   coupling averaged exactly over its Gauss-Legendre nodes (``h B`` is the exact
