@@ -25,7 +25,8 @@ from schedopt import units
 from schedopt.design import design
 from schedopt.problem import load_problem
 
-PROBLEMS = Path(schedopt.__file__).resolve().parents[1] / "problems"
+#: The repository's problem files (the benchmark runs from a checkout).
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 #: Budgets [s] by number of positions.
 BUDGET = {2: 0.2, 3: 1.0, 8: 3.0}
 
