@@ -1,13 +1,13 @@
 """Convex sub-problems of the schedule design, solved to global optimality with cvxpy.
 
-For a fixed set of candidate IMU orientations, the drift matrix and the
-quasi-static information (:mod:`schedopt.symbolic`) are *affine* in the time spent
-at each orientation. Two convex problems follow:
+For a fixed set of candidate IMU orientations, the generalised drift vector
+(:func:`schedopt.equivalent.generalised_drift_rate`) and the quasi-static
+information (:mod:`schedopt.quasistatic`) are *affine* in the time spent at each
+orientation. Two convex problems follow:
 
-* **Drift allocation** (SOCP): ``min ||P C_b^n sum_j lambda_j C_j + m_0||`` over
-  ``lambda >= 0`` with a fixed sum, ``P`` the E, N rows. With the scale-factor terms
-  of ``r_g`` (:func:`schedopt.symbolic.drift_objective_terms`) stacked in, it is
-  still a norm of an affine map.
+* **Drift allocation** (SOCP): ``min ||sum_j lambda_j v_j + v_0||`` over ``lambda >=
+  0`` with a fixed sum, ``v_j`` the drift rate at orientation ``j`` and ``v_0`` the
+  rotations' part; it minimises the generalised residual ``r_g``.
 * **D_s-optimal allocation** (SDP with a log-det cone): ``max log det S`` subject
   to ``[[I_ss - S, I_sr], [I_rs, I_rr]] >= 0`` with ``I = I_0 + sum_j lambda_j I_j``,
   i.e. the Schur complement of the states of interest, the inverse of their
@@ -18,6 +18,11 @@ Two uses: on a *grid* of orientations (every gimbal angle on
 N-position design whose support gives starting points for IPOPT; for the *fixed
 angles* of a schedule (rotations included as a constant term) it is the globally
 optimal dwell allocation for those angles, which checks IPOPT's dwells.
+
+The problems are written with cvxpy parameters (disciplined parametrised
+programmes): each structure (grid size, states of interest) is compiled once per
+process and re-solved with new numbers, since compilation, not the solve, is most
+of the cost of such small cones.
 """
 
 import warnings
@@ -26,10 +31,20 @@ import cvxpy as cp
 import numpy as np
 
 from .. import equivalent as eq
-from .. import symbolic as sy
-from ..schedule import Position, Schedule, mat_bs_from_gimbal
+from .. import quasistatic as qs
+from ..schedule import mat_bs_from_gimbal
 
 _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
+
+
+_COMPILED = {}
+
+
+def _compiled(key, build):
+    """The parametrised problem of a structure, built by ``build()`` on first use."""
+    if key not in _COMPILED:
+        _COMPILED[key] = build()
+    return _COMPILED[key]
 
 
 def _solve(prob):
@@ -67,44 +82,9 @@ def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
     return angles, mat_bs_from_gimbal(g)
 
 
-def _drift_rows(problem, mats_bs):
-    """Per unit time, the stacked affine map of ``r_g`` (rows, J) and its normaliser."""
-    mat_nb = problem.attitude.mat_nb
-    site = problem.site
-    g, a = problem.imu.gyro, problem.imu.accel
-    c_ns = mat_nb @ mats_bs
-    rows = [c_ns[:, :2, :].reshape(len(mats_bs), -1).T]  # (6, J)
-    bg, ba = sy.bias_normalisers(problem)
-    if np.any(g.scale_factor > 0):
-        w_s = np.einsum("jki,k->ji", c_ns, site.rate_n)
-        kg = c_ns * w_s[:, None, :] * g.scale_factor[None, None, :]
-        rows.append(kg[:, :2, :].reshape(len(mats_bs), -1).T / bg)
-    if np.any(a.scale_factor > 0):
-        f_s = np.einsum("jki,k->ji", c_ns, -site.gravity_n)
-        ka = c_ns * f_s[:, None, :] * a.scale_factor[None, None, :]
-        rows.append(ka[:, :2, :].reshape(len(mats_bs), -1).T / ba)
-    return np.vstack(rows)
-
-
-def _rotation_drift_rows(problem, schedule):
-    """The rotations' constant contribution to the stacked map of :func:`_drift_rows`."""
-    mat_nb = problem.attitude.mat_nb
-    site = problem.site
-    g, a = problem.imu.gyro, problem.imu.accel
-    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
-    if zero.total <= 0:  # ideal rotations: nothing outside the dwells
-        return np.zeros(_drift_rows(problem, np.eye(3)[None]).shape[0])
-    out = [eq.drift_integral_matrix(zero, mat_nb)[:2, :].ravel()]
-    bg, ba = sy.bias_normalisers(problem)
-    if np.any(g.scale_factor > 0):
-        cols = [eq.integrated_gyro_drift(zero, mat_nb, site.rate_n, np.zeros(3), np.eye(3)[i] * g.scale_factor[i])
-                for i in range(3)]
-        out.append(np.array(cols).T[:2, :].ravel() / bg)
-    if np.any(a.scale_factor > 0):
-        cols = [eq.integrated_accel_bias(zero, mat_nb, site.gravity_n, np.zeros(3), np.eye(3)[i] * a.scale_factor[i])
-                for i in range(3)]
-        out.append(np.array(cols).T[:2, :].ravel() / ba)
-    return np.concatenate(out)
+def drift_rates(problem, mats_bs):
+    """Generalised drift rate (R, J) at every candidate ``C_s^b`` (J, 3, 3) [-]."""
+    return eq.generalised_drift_rate(problem, problem.attitude.mat_nb @ mats_bs).T
 
 
 def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
@@ -117,8 +97,8 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
         Candidate ``C_s^b``.
     budget : float
         Total time to allocate [s].
-    offset : ndarray, optional
-        Constant term of the stacked map (rotations), from :func:`_rotation_drift_rows`.
+    offset : ndarray (R,), optional
+        Constant term (the rotations' part, :func:`schedopt.equivalent.generalised_drift_vector`) [s].
     lower : ndarray (J,), optional
         Lower bounds of the allocations [s] (default 0).
 
@@ -129,34 +109,37 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
         the fine-alignment time as ``r``) [-], ``weights`` (J,) [s].
     """
     t = problem.alignment.fine_time
-    a_ = _drift_rows(problem, mats_bs)
-    lam = cp.Variable(len(mats_bs))
-    lo = np.zeros(len(mats_bs)) if lower is None else np.asarray(lower, dtype=float)
-    expr = a_ @ lam + (0.0 if offset is None else offset)
-    prob = cp.Problem(cp.Minimize(cp.norm(expr, 2)), [lam >= lo, cp.sum(lam) == budget])
+    a_ = drift_rates(problem, mats_bs)
+    r, j = a_.shape
+    off = np.zeros(r) if offset is None else np.asarray(offset, dtype=float)
+    lo = np.zeros(j) if lower is None else np.asarray(lower, dtype=float)
+
+    def build():
+        lam = cp.Variable(j)
+        par = {"a": cp.Parameter((r, j)), "off": cp.Parameter(r), "lo": cp.Parameter(j), "budget": cp.Parameter()}
+        prob = cp.Problem(cp.Minimize(cp.norm(par["a"] @ lam + par["off"], 2)),
+                          [lam >= par["lo"], cp.sum(lam) == par["budget"]])
+        return prob, par, lam
+
+    prob, par, lam = _compiled(("drift", r, j), build)
+    # Scaled to order one: the solver's tolerances are absolute.
+    scale = 1.0 / max(budget, 1e-300)
+    par["a"].value, par["off"].value = a_, off * scale
+    par["lo"].value, par["budget"].value = lo * scale, 1.0
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "weights": None}
-    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
-    val = float(np.linalg.norm(a_ @ w + (0.0 if offset is None else offset))) / (t * np.sqrt(2.0))
+    w = np.maximum(np.asarray(lam.value, dtype=float), 0.0) * budget
+    val = float(np.linalg.norm(a_ @ w + off)) / (t * np.sqrt(2.0))
     return {"status": prob.status, "solver": name, "value": val, "weights": w}
 
 
 def information_matrices(problem, mats_bs):
     """Scaled quasi-static information rates (J, 9, 9) [1/s] at ``C_s^b`` (J, 3, 3)."""
-    return sy.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
+    return qs.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
 
 
-def _rotation_information(problem, schedule):
-    """Information gathered during the rotations of a schedule (9, 9)."""
-    zero = Schedule([Position(p.axis, p.angle, 0.0) for p in schedule.positions], schedule.mechanism)
-    if zero.total <= 0:
-        return np.zeros((9, 9))
-    t, w = eq.time_nodes(zero)
-    return np.einsum("k,kij->ij", w, sy.information_rate(problem, problem.attitude.mat_nb @ zero.mat_bs(t)))
-
-
-def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, states=sy.ATTITUDE):
+def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, states=qs.ATTITUDE):
     """Time allocation maximising the quasi-static information of the states of interest.
 
     Parameters
@@ -177,25 +160,33 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
     -------
     dict
         ``status``, ``solver``, ``value`` (the criterion of
-        :func:`schedopt.symbolic.observability_criterion`, lower is better) [-],
+        :func:`schedopt.quasistatic.criterion`, lower is better) [-],
         ``weights`` (J,) [s].
     """
     rates = information_matrices(problem, mats_bs)
     j = len(mats_bs)
-    lam = cp.Variable(j)
     lo = np.zeros(j) if lower is None else np.asarray(lower, dtype=float)
     base = np.eye(9) + (0.0 if offset is None else offset)
     d = _balance(base + budget / j * rates.sum(0))
-    # sum_j lam_j I_j as one affine matrix expression (9 x 9), balanced by D.
-    info = base * np.outer(d, d) + cp.reshape((rates * np.outer(d, d)).reshape(j, 81).T @ lam, (9, 9), order="C")
-    cons = [lam >= lo, cp.sum(lam) == budget]
-    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+
+    def build():
+        lam = cp.Variable(j)
+        par = {"a": cp.Parameter((81, j)), "b": cp.Parameter(81), "lo": cp.Parameter(j), "budget": cp.Parameter()}
+        # sum_j lam_j I_j as one affine matrix expression (9 x 9), balanced by D.
+        info = cp.reshape(par["b"] + par["a"] @ lam, (9, 9), order="C")
+        cons = [lam >= par["lo"], cp.sum(lam) == par["budget"]]
+        return cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons), par, lam
+
+    prob, par, lam = _compiled(("d_optimal", j, tuple(states)), build)
+    par["a"].value = (rates * np.outer(d, d)).reshape(j, 81).T
+    par["b"].value = (base * np.outer(d, d)).ravel()
+    par["lo"].value, par["budget"].value = lo, budget
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "weights": None}
     w = np.maximum(np.asarray(lam.value, dtype=float), 0.0)
     full = base + np.einsum("j,jab->ab", w, rates)
-    return {"status": prob.status, "solver": name, "value": criterion_value(full, states), "weights": w}
+    return {"status": prob.status, "solver": name, "value": qs.criterion(full, states), "weights": w}
 
 
 def _balance(info):
@@ -218,14 +209,6 @@ def _schur_logdet(info, states, cons):
     lmi = cp.bmat([[info_p[:ns, :ns] - s, info_p[:ns, ns:]], [info_p[ns:, :ns], info_p[ns:, ns:]]])
     cons.append(0.5 * (lmi + lmi.T) >> 0)
     return cp.log_det(s)
-
-
-def criterion_value(info, states=sy.ATTITUDE):
-    """NumPy value of :func:`schedopt.symbolic.observability_criterion` for ``info`` (9, 9)."""
-    s_idx = list(states)
-    cov = np.linalg.inv(0.5 * (info + info.T))
-    sign, logdet = np.linalg.slogdet(cov[np.ix_(s_idx, s_idx)])
-    return float(logdet / len(s_idx)) if sign > 0 else float("inf")
 
 
 def schedule_mats(schedule):
@@ -256,20 +239,18 @@ def dwell_check(problem, schedule, kind):
     if budget < lower.sum():
         return {"status": "infeasible", "solver": None, "value": None, "schedule_value": None, "dwells_s": None}
     if kind == "drift":
-        off = _rotation_drift_rows(problem, schedule)
+        off = eq.generalised_drift_vector(problem, schedule, rotations_only=True)
         res = drift_allocation(problem, mats, budget, offset=off, lower=lower)
-        own = float(np.linalg.norm(_drift_rows(problem, mats) @ schedule.dwells + off)) / (
-            problem.alignment.fine_time * np.sqrt(2.0))
+        own = eq.generalised_drift_residual(problem, schedule)
     else:
-        off = _rotation_information(problem, schedule)
+        off = qs.information(problem, schedule, rotations_only=True)
         res = d_optimal_allocation(problem, mats, budget, offset=off, lower=lower)
-        own = criterion_value(np.eye(9) + off + np.einsum("j,jab->ab", schedule.dwells,
-                                                           information_matrices(problem, mats)))
+        own = qs.criterion(qs.information(problem, schedule))
     return {"status": res["status"], "solver": res["solver"], "value": res["value"], "schedule_value": own,
             "dwells_s": None if res["weights"] is None else res["weights"].tolist()}
 
 
-def observability_bound(problem, axis, states=sy.ATTITUDE):
+def observability_bound(problem, axis, states=qs.ATTITUDE):
     """Lower bound of the quasi-static criterion over *every* schedule turning one gimbal.
 
     With only gimbal ``axis`` turning (the others at zero), the information rate is a
@@ -294,21 +275,28 @@ def observability_bound(problem, axis, states=sy.ATTITUDE):
     rates = information_matrices(problem, mat_bs_from_gimbal(g))  # (5, 9, 9)
     basis = np.stack([np.ones(5), np.cos(nodes), np.sin(nodes), np.cos(2 * nodes), np.sin(2 * nodes)], 1)
     coef = np.linalg.solve(basis, rates.reshape(5, 81)).reshape(5, 9, 9)
-    x = cp.Variable(4)  # Re m1, Im m1, Re m2, Im m2
-    re = cp.bmat([[1, x[0], x[2]], [x[0], 1, x[0]], [x[2], x[0], 1]])
-    im = cp.bmat([[0, x[1], x[3]], [-x[1], 0, x[1]], [-x[3], -x[1], 0]])
-    # A Hermitian matrix Re + i Im is PSD iff [[Re, -Im], [Im, Re]] is.
-    herm = cp.bmat([[re, -im], [im, re]])
-    cons = [0.5 * (herm + herm.T) >> 0]
     d = _balance(np.eye(9) + t * coef[0])
     cf = coef * np.outer(d, d)
-    info = np.diag(d * d) + t * (cf[0] + cf[1] * x[0] + cf[2] * x[1] + cf[3] * x[2] + cf[4] * x[3])
-    prob = cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons)
+
+    def build():
+        x = cp.Variable(4)  # Re m1, Im m1, Re m2, Im m2
+        re = cp.bmat([[1, x[0], x[2]], [x[0], 1, x[0]], [x[2], x[0], 1]])
+        im = cp.bmat([[0, x[1], x[3]], [-x[1], 0, x[1]], [-x[3], -x[1], 0]])
+        # A Hermitian matrix Re + i Im is PSD iff [[Re, -Im], [Im, Re]] is.
+        herm = cp.bmat([[re, -im], [im, re]])
+        cons = [0.5 * (herm + herm.T) >> 0]
+        par = {"c0": cp.Parameter(81), "cx": cp.Parameter((81, 4))}
+        info = cp.reshape(par["c0"] + par["cx"] @ x, (9, 9), order="C")
+        return cp.Problem(cp.Maximize(_schur_logdet(info, states, cons)), cons), par, x
+
+    prob, par, x = _compiled(("moments", tuple(states)), build)
+    par["c0"].value = (np.diag(d * d) + t * cf[0]).ravel()
+    par["cx"].value = t * cf[1:].reshape(4, 81).T
     name = _solve(prob)
     if name is None:
         return {"status": prob.status, "solver": None, "value": None, "moments": None}
     mv1, mv2 = complex(x.value[0], x.value[1]), complex(x.value[2], x.value[3])
     full = np.eye(9) + t * (coef[0] + coef[1] * mv1.real + coef[2] * mv1.imag + coef[3] * mv2.real
                             + coef[4] * mv2.imag)
-    return {"status": prob.status, "solver": name, "value": criterion_value(full, states),
+    return {"status": prob.status, "solver": name, "value": qs.criterion(full, states),
             "moments": [[mv1.real, mv1.imag], [mv2.real, mv2.imag]]}
