@@ -17,7 +17,7 @@ can still leave the linearised model's domain (a 30 deg heading prior, a latitud
 from dataclasses import dataclass
 
 from . import units
-from .spec import FIRST_STAGES, GIMBAL_AXES, OBJECTIVES, STATE_MODELS
+from .spec import FIRST_STAGES, GIMBAL_AXES, OBJECTIVE_TERMS, OBJECTIVES, STATE_MODELS
 
 #: Kinds of value: a number, a number or 3 / 6 numbers (per axis), an integer, a boolean,
 #: a string, a list of distinct gimbal axes, a list of gimbal axes (one per position), a
@@ -262,7 +262,7 @@ KEYS = tuple([
     Key("reference", "name", "str", "reference.name", label="reference plan name"),
     Key("objective", "kind", "str", "objective.kind", label="objective", choices=OBJECTIVES),
     Key("objective", "weights", "weights", "objective.weights", label="objective weights", lo=0, hi=1e6,
-        note="keys: the objective terms " + ", ".join(o for o in OBJECTIVES if o != "weighted")),
+        note="keys: the objective terms " + ", ".join(OBJECTIVE_TERMS)),
     Key("objective", "heading_sigma_max_arcsec", "num", "objective.heading_sigma_max", "arcsec", units.ARCSEC,
         "heading 1-sigma limit [arcsec]", 0, 1e7, lo_open=True),
     Key("objective", "drift_residual_max", "num", "objective.drift_residual_max", "", 1.0,
@@ -341,6 +341,16 @@ def by_field(field):
         if k.field == field:
             return k
     return None
+
+
+def write_readme_reference(path):
+    """Replace the generated key reference of a README (between ``<!-- keys -->`` markers)."""
+    import re
+    from pathlib import Path
+    text = Path(path).read_text(encoding="utf-8")
+    new = re.sub(r"<!-- keys -->\n.*?\n<!-- /keys -->",
+                 lambda m: "<!-- keys -->\n" + reference_markdown() + "\n<!-- /keys -->", text, flags=re.S)
+    Path(path).write_text(new, encoding="utf-8")
 
 
 def reference_markdown():

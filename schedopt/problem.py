@@ -16,7 +16,7 @@ import numpy as np
 from . import units
 from .keys import KEYS, OPTIONAL_TABLES, TABLES, by_field, table_keys
 from .schedule import Schedule
-from .spec import (GIMBAL_AXES, OBJECTIVES, Alignment, Attitude, Family, Imu, Mechanism, Objective, Oscillation,
+from .spec import (GIMBAL_AXES, OBJECTIVE_TERMS, Alignment, Attitude, Family, Imu, Mechanism, Objective, Oscillation,
                    Problem, ReferencePlan, Site, SensorErrors, Solver, SpecError, Truth, Uncertainty)
 
 
@@ -64,7 +64,7 @@ def _finite(x):
 
 
 def _weight_terms():
-    return [o for o in OBJECTIVES if o != "weighted"]
+    return list(OBJECTIVE_TERMS)
 
 
 def _convert(src, k, value):

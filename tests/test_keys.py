@@ -71,7 +71,7 @@ def test_readme_reference_is_the_key_table():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     m = re.search(r"<!-- keys -->\n(.*?)\n<!-- /keys -->", text, re.S)
     assert m, "README has no generated key reference"
-    assert m.group(1) == keys.reference_markdown()
+    assert m.group(1) == keys.reference_markdown(), "regenerate: python -c \"from schedopt.keys import write_readme_reference; write_readme_reference('README.md')\""
 
 
 def test_every_key_is_parsed_and_described():
