@@ -231,7 +231,7 @@ def reference_plan(problem, ideal_rotations=False, label=None, source="reference
     return Plan(label or reference_name(problem), sched, problem, source, problem.source)
 
 
-def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=False, seed=None):
+def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=False, seed=None, progress=None):
     """Designed plans, one per number of positions.
 
     Parameters
@@ -242,6 +242,8 @@ def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=
     ideal_rotations : bool
     seed : int, optional
         Seed of the designer's starts (default: the problem's ``solver.seed``).
+    progress : bool or None
+        Progress of every design (:mod:`schedopt._progress`).
 
     Returns
     -------
@@ -261,7 +263,7 @@ def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=
         return out
     for n in positions:
         name = f"designed {n}-position"
-        res = design(problem, positions=int(n), ideal_rotations=ideal_rotations, seed=seed)
+        res = design(problem, positions=int(n), ideal_rotations=ideal_rotations, seed=seed, progress=progress)
         if getattr(res, "schedule", None) is None:
             out.skipped.append({"name": name, "source": "designed",
                                 "reason": f"design failed: {res.status}: {res.message}"})
@@ -350,7 +352,7 @@ def _same_schedule(a, b):
 
 
 def collect_plans(problem, files=(), design_positions=DEFAULT_DESIGN_POSITIONS, standard=True, reference=True,
-                  ideal_rotations=False, seed=None):
+                  ideal_rotations=False, seed=None, progress=None):
     """Gather the plans of a comparison (see the module docstring).
 
     Parameters
@@ -367,6 +369,8 @@ def collect_plans(problem, files=(), design_positions=DEFAULT_DESIGN_POSITIONS, 
         Instantaneous rotations in every plan built here.
     seed : int, optional
         Designer seed.
+    progress : bool or None
+        Progress of the designs (:mod:`schedopt._progress`).
 
     Returns
     -------
@@ -387,7 +391,7 @@ def collect_plans(problem, files=(), design_positions=DEFAULT_DESIGN_POSITIONS, 
             else:
                 out.plans.append(p)
         out.skipped.extend(std.skipped)
-    out.extend(designed_plans(problem, design_positions, ideal_rotations, seed))
+    out.extend(designed_plans(problem, design_positions, ideal_rotations, seed, progress))
     for f in files:
         out.extend(plans_from_file(problem, f, ideal_rotations))
     _unique_names(out.plans)
@@ -604,7 +608,7 @@ def mark_best(rows, confidence=stats.CONFIDENCE):
     return rows
 
 
-def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=False):
+def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=None):
     """Evaluate one plan.
 
     Parameters
@@ -618,8 +622,8 @@ def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=Fa
         Monte Carlo seed [-].
     workers : int
         Simulation worker processes [-].
-    progress : bool
-        Show the simulator's progress bar.
+    progress : bool or None
+        The simulator's progress (:mod:`schedopt._progress`).
 
     Returns
     -------
@@ -634,7 +638,7 @@ def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=Fa
 
 
 def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, workers=1, sort=None,
-            descending=False, progress=False):
+            descending=False, progress=None):
     """Evaluate plans into a ranked comparison.
 
     Parameters
@@ -655,8 +659,8 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
         ``predicted_sigma_arcsec.heading``); default: keep the plan order.
     descending : bool
         Largest first.
-    progress : bool
-        Progress bars of the simulator.
+    progress : bool or None
+        Progress of the simulations (:mod:`schedopt._progress`).
 
     Returns
     -------

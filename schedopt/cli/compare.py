@@ -94,7 +94,7 @@ def plans_from_args(args):
         budget.enforce(budget.design(problem, n), args.force)
     plans = collect_plans(problem, args.plans, positions, standard=not args.no_standard,
                           reference=not args.no_reference, ideal_rotations=args.ideal_rotations,
-                          seed=args.design_seed)
+                          seed=args.design_seed, progress=args.progress)
     if not plans.plans:
         raise ProblemError("command line", "plans", "no plan to compare",
                            "drop --no-standard/--no-reference/--no-design, or name schedule or problem files")
@@ -140,7 +140,7 @@ def run(args):
         enforce_simulations(plans, args)
     result = compare(problem, plans, simulate=args.simulate, runs=args.runs, seed=args.seed,
                      workers=args.workers, sort=args.sort, descending=args.descending,
-                     progress=args.simulate and not args.json)
+                     progress=args.progress)
     if args.json:
         print_json(result.to_dict())
         return 0

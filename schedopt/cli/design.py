@@ -92,7 +92,7 @@ def run(args):
 def _run(args, problem, design, design_pareto):
     if args.pareto is not None:
         front = design_pareto(problem, args.pareto, positions=args.positions, ideal_rotations=args.ideal_rotations,
-                              starts=args.starts, seed=args.seed)
+                              starts=args.starts, seed=args.seed, progress=args.progress)
         ok = all(r.success for r in front)
         out = {"status": "ok" if ok else "incomplete", "points": [r.to_dict() for r in front]}
         if args.out:
@@ -113,7 +113,7 @@ def _run(args, problem, design, design_pareto):
                     print(f"  {r.status:16s} {r.message}")
         return 0 if ok else 1
     res = design(problem, positions=args.positions, objective=args.objective,
-                 ideal_rotations=args.ideal_rotations, starts=args.starts, seed=args.seed)
+                 ideal_rotations=args.ideal_rotations, starts=args.starts, seed=args.seed, progress=args.progress)
     if args.out:
         path = res.save(args.out)
         if not args.json:

@@ -61,7 +61,7 @@ def run(args):
     with _terminate_as_interrupt():
         rep = build_report(problem, args.out, plans, simulate=not args.no_simulate, runs=args.runs, seed=args.seed,
                            workers=args.workers, sort=args.sort, descending=args.descending,
-                           progress=not args.no_simulate and not args.json, title=args.title, command=command)
+                           progress=args.progress, title=args.title, command=command)
     files = {"html": str(rep.html), "markdown": str(rep.markdown), "results": str(rep.results)}
     if args.json:
         print_json({"out": str(rep.out_dir), "files": files, "figures": [str(f) for f in rep.figures],

@@ -447,7 +447,7 @@ def _schedules(results):
 
 
 def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=0, workers=1, sort=None,
-                 descending=False, progress=False, title=None, command=None):
+                 descending=False, progress=None, title=None, command=None):
     """Evaluate plans and write a report folder atomically.
 
     Parameters
@@ -465,8 +465,8 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     sort : str, optional
         Rank the table by this column (see :func:`schedopt.compare.sort_rows`).
     descending : bool
-    progress : bool
-        Simulator progress bars.
+    progress : bool or None
+        Progress of the simulations (:mod:`schedopt._progress`).
     title : str, optional
         Report title (default from the problem name).
     command : str, optional
