@@ -541,7 +541,7 @@ def test_a_terminated_report_command_leaves_nothing(tmp_path):
         time.sleep(0.005)
     _, err = proc.communicate(timeout=60)
     assert seen, f"the temporary folder never appeared (exit {proc.returncode}): {err[-1000:]}"
-    assert proc.returncode == 130, err[-1000:]
+    assert proc.returncode == 128 + signal.SIGTERM, err[-1000:]
     assert "interrupted" in err
     assert os.listdir(tmp_path) == []
 

@@ -1,10 +1,7 @@
 """``schedopt report``: a self-contained HTML report, Markdown and JSON in one folder."""
 
 import shlex
-import signal
 import sys
-import threading
-from contextlib import contextmanager
 
 from ..report import build_report
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
@@ -32,23 +29,6 @@ def register(sub):
     return p
 
 
-@contextmanager
-def _terminate_as_interrupt():
-    """Let SIGTERM unwind like Ctrl-C, so the report's temporary folder is removed."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def run(args):
     check_mc_args(args)
     check_out_path(args.out, "dir")
@@ -58,10 +38,9 @@ def run(args):
     if not args.no_simulate:
         enforce_simulations(plans, args)
     command = "schedopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["report"] else None
-    with _terminate_as_interrupt():
-        rep = build_report(problem, args.out, plans, simulate=not args.no_simulate, runs=args.runs, seed=args.seed,
-                           workers=args.workers, sort=args.sort, descending=args.descending,
-                           progress=args.progress, title=args.title, command=command)
+    rep = build_report(problem, args.out, plans, simulate=not args.no_simulate, runs=args.runs, seed=args.seed,
+                       workers=args.workers, sort=args.sort, descending=args.descending,
+                       progress=args.progress, title=args.title, command=command)
     files = {"html": str(rep.html), "markdown": str(rep.markdown), "results": str(rep.results)}
     if args.json:
         print_json({"out": str(rep.out_dir), "files": files, "figures": [str(f) for f in rep.figures],
