@@ -16,12 +16,17 @@ Model
 
     with the constant drift ``eps`` and bias ``nab`` (and, with ``filter.markov_states``,
     the Gauss-Markov parts ``b_g``, ``b_a``). Everything is *linear* in the state
-    ``x = [u, a, eps, nab (, b_g, b_a)]``, so a Kalman filter over ``x`` is exact for any
-    heading, from a diffuse prior on ``u`` and ``a``. Intervals that contain a rotation
-    carry no measurement (the turn rate times the unmodelled scale factor would corrupt
-    them); the Gauss-Markov states propagate through them. Scale-factor and misalignment
-    errors are left to the second stage. The covariance depends only on the schedule, so
-    one covariance and one gain per interval serve every run.
+    ``x = [u, a, eps, nab (, k_a) (, b_g, b_a)]``, so a Kalman filter over ``x`` is exact for
+    any heading, from a diffuse prior on ``u`` and ``a``. With scale-factor states in the
+    filter, the accelerometer scale factors ``k_a`` are states too: their output error
+    ``diag(M^T a) k_a`` is linear in ``k_a`` about the nominal ``a``, which does not depend
+    on the heading (only on pitch and roll), and a level error of ``k_a`` times the tilt
+    would otherwise go unmodelled. The gyro scale factors are left out: times the Earth
+    rate they are far below any drift. Intervals that contain a rotation carry no
+    measurement (the turn rate times the gyro scale factor would corrupt them); the
+    Gauss-Markov states propagate through them. Misalignment errors are left to the
+    second stage. The covariance depends only on the schedule, so one covariance and
+    one gain per interval serve every run.
 
 Attitude
     ``C_b^n`` from ``a`` and ``u`` as analytic coarse alignment builds it from the mean
@@ -58,16 +63,29 @@ HANDOVER_SIGMA = 2.0 * units.DEG
 #: error [rad]: its model is linear for any heading, and only the mapping of ``u``, ``a``
 #: into the attitude is linearised, which holds to a few per cent up to here.
 PREDICTION_LIMIT = 10.0 * units.DEG
-#: Prior 1-sigma of the body-frame Earth rate and specific force, in units of their
-#: magnitudes: diffuse, since nothing about the heading is known.
-PRIOR_SCALE = 1.0
 _DIFF = 1e-7
 
 
-def state_names(markov=False):
+def state_names(markov=False, scale_factor=False):
     """Names of the stage's states."""
     names = tuple(f"{q}_{a}" for q in ("u", "a", "eps", "nabla") for a in "xyz")
+    if scale_factor:
+        names += ("ka_x", "ka_y", "ka_z")
     return names + (em.MARKOV_STATES if markov else ())
+
+
+def _layout(problem):
+    """``(markov, scale_factor, slices)`` of the stage's states for a problem."""
+    markov = problem.alignment.markov_states
+    sf = problem.alignment.states in ("scale_factor", "misalignment")
+    sl = {"u": slice(0, 3), "a": slice(3, 6), "eps": slice(6, 9), "nab": slice(9, 12)}
+    k = 12
+    if sf:
+        sl["ka"] = slice(k, k + 3)
+        k += 3
+    if markov:
+        sl["bg"], sl["ba"] = slice(k, k + 3), slice(k + 3, k + 6)
+    return markov, sf, sl
 
 
 def body_vectors(problem, mat_nb=None):
@@ -174,14 +192,25 @@ class Stage:
             raise ValueError("the heading-free stage never reached the handover")
         pa = self.covariances[self.handover + 1]
         m = len(self.states)
+        _, sf, sl = _layout(problem)
+        lin = em.state_slices(c)
         # Linear errors are true minus estimated; phi depends on the estimated minus true u, a.
-        t = np.zeros((9 + (6 if c.markov else 0), m))
-        t[0:3, 0:6] = -self.jacobian
-        t[3:9, 6:12] = np.eye(6)
+        rows = [(lin["attitude"], None), (lin["drift"], sl["eps"]), (lin["bias"], sl["nab"])]
+        if sf and "accel_scale" in lin:
+            rows.append((lin["accel_scale"], sl["ka"]))
         if c.markov:
-            t[9:15, 12:18] = np.eye(6)
+            rows += [(lin["gyro_markov"], sl["bg"]), (lin["accel_markov"], sl["ba"])]
+        idx = [i for target, _ in rows for i in range(c.n_states)[target]]
+        t = np.zeros((len(idx), m))
+        r = 0
+        for target, source in rows:
+            w = target.stop - target.start
+            if source is None:
+                t[r:r + 3, 0:6] = -self.jacobian
+            else:
+                t[r:r + w, source] = np.eye(w)
+            r += w
         pb = em.initial_covariance(problem, c)
-        idx = list(range(3, 12)) + ([c.n_states - 6 + i for i in range(6)] if c.markov else [])
         sub = t @ pa @ t.T
         pb[np.ix_(idx, idx)] = sub
         rest = [i for i in range(c.n_states) if i not in idx]
@@ -190,18 +219,53 @@ class Stage:
         return 0.5 * (pb + pb.T)
 
 
-def _prior(problem, markov):
+def prior(problem):
+    """Prior mean (m,) and covariance (m, m) of the stage's states.
+
+    Nothing is known of the heading: the horizontal part of ``u`` (across the nominal
+    vertical) is centred on zero with the variance ``(W cos L)^2 / 2`` per axis of a
+    direction uniform on its circle, its vertical part is ``W sin L`` (the latitude is
+    known). The vertical in the body frame comes from the problem's pitch and roll (which
+    do not depend on the heading) within the problem's level 1-sigma
+    (``filter.initial_level_sigma_arcsec``), and the vertical part of ``u`` is uncertain by
+    that tilt times the horizontal Earth rate. ``a`` is gravity along that vertical, its
+    magnitude known (the component along the vertical uncertain to second order in the tilt). Drifts, biases, scale factors and Gauss-Markov states
+    have the problem's priors.
+
+    Parameters
+    ----------
+    problem : Problem
+    """
+    markov, sf, sl = _layout(problem)
     g, a = problem.imu.gyro, problem.imu.accel
+    lat = problem.site.latitude
     w = np.linalg.norm(problem.site.rate_n)
     f = problem.site.gravity
+    lev = problem.alignment.initial_level_sigma
+    u0, a0 = body_vectors(problem)
+    up = a0 / np.linalg.norm(a0)
+    across = np.eye(3) - np.outer(up, up)
+    m = len(state_names(markov, sf))
+    mean = np.zeros(m)
+    mean[sl["u"]] = w * np.sin(lat) * up
+    mean[sl["a"]] = f * up
+    cov = np.zeros((m, m))
+    cov[sl["u"], sl["u"]] = 0.5 * (w * np.cos(lat)) ** 2 * across + (w * np.cos(lat) * lev) ** 2 * np.outer(up, up)
+    # Gravity's magnitude is known: a tilt of the vertical changes its component along the
+    # nominal vertical only to second order.
+    cov[sl["a"], sl["a"]] = (f * lev) ** 2 * across + (f * lev * lev) ** 2 * np.outer(up, up)
     if markov:
         eps, nab = g.bias, a.bias
     else:
         eps, nab = np.sqrt(g.bias**2 + g.bias_instability**2), np.sqrt(a.bias**2 + a.bias_instability**2)
-    d = [np.full(3, PRIOR_SCALE * w), np.full(3, PRIOR_SCALE * f), eps, nab]
+    d = [eps, nab]
+    if sf:
+        d.append(a.scale_factor)
     if markov:
         d += [g.bias_instability, a.bias_instability]
-    return np.diag(np.concatenate(d) ** 2)
+    rest = np.concatenate(d) ** 2
+    cov[6:, 6:] = np.diag(rest)
+    return mean, cov
 
 
 def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
@@ -224,8 +288,8 @@ def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
     -------
     Stage
     """
-    markov = problem.alignment.markov_states
-    names = state_names(markov)
+    markov, sf, sl = _layout(problem)
+    names = state_names(markov, sf)
     m = len(names)
     bounds = np.asarray(bounds, dtype=int)
     n_j = len(bounds) - 1
@@ -251,9 +315,14 @@ def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
     h[:, 3:6, 3:6] = h[:, 0:3, 0:3]
     h[:, 0:3, 6:9] = np.eye(3)
     h[:, 3:6, 9:12] = np.eye(3)
+    if sf:
+        # diag(M^T a0) about the nominal body-frame specific force (pitch and roll only).
+        a0 = body_vectors(problem)[1]
+        f_s = h[:, 0:3, 0:3] @ a0
+        h[:, 3:6, sl["ka"]] = f_s[:, :, None] * np.eye(3)
     if markov:
-        h[:, 0:3, 12:15] = np.eye(3)
-        h[:, 3:6, 15:18] = np.eye(3)
+        h[:, 0:3, sl["bg"]] = np.eye(3)
+        h[:, 3:6, sl["ba"]] = np.eye(3)
     h[~measured] = 0.0
     g, a = problem.imu.gyro, problem.imu.accel
     r = np.zeros((n_j, 6, 6))
@@ -267,10 +336,10 @@ def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
         tau = np.array([g.bias_instability_tau] * 3 + [a.bias_instability_tau] * 3)
         sig = np.concatenate([g.bias_instability, a.bias_instability])
         decay = np.exp(-lengths[:, None] / tau[None, :])
-        idx = np.arange(12, 18)
+        idx = np.arange(sl["bg"].start, sl["ba"].stop)
         phi[:, idx, idx] = decay
         qd[:, idx, idx] = sig**2 * (1.0 - decay**2)
-    p = _prior(problem, markov)
+    p = prior(problem)[1]
     covs = np.empty((n_j + 1, m, m))
     gains = np.zeros((n_j, m, 6))
     covs[0] = p
@@ -320,8 +389,8 @@ def estimate(stage, x, j, y):
 
 
 def initial_estimate(problem):
-    """Prior mean of the stage's states (m, 1): nothing known of ``u`` and ``a``, biases zero."""
-    return np.zeros((len(state_names(problem.alignment.markov_states)), 1))
+    """Prior mean of the stage's states (m, 1) (:func:`prior`)."""
+    return prior(problem)[0][:, None]
 
 
 def handover_state(problem, x):
@@ -334,15 +403,17 @@ def handover_state(problem, x):
 
     Returns
     -------
-    mat_nb : ndarray (R, 3, 3)
-        Estimated ``C_b^n`` of every run.
-    eps, nab : ndarray (3, R)
-        Constant drift [rad/s] and bias [m/s^2] estimates.
-    markov : ndarray (6, R) or None
-        Gauss-Markov estimates (gyro, accelerometer), when the stage has them.
+    dict
+        ``mat_nb`` (R, 3, 3): estimated ``C_b^n`` of every run; ``eps``, ``nab`` (3, R):
+        constant drift [rad/s] and bias [m/s^2]; ``ka`` (3, R) accelerometer scale factors
+        [-] and ``bg``, ``ba`` (3, R) Gauss-Markov estimates where the stage has them.
     """
-    mat = attitude(problem, x[0:3].T, x[3:6].T)
-    return mat, x[6:9], x[9:12], (x[12:18] if x.shape[0] > 12 else None)
+    _, _, sl = _layout(problem)
+    out = {"mat_nb": attitude(problem, x[0:3].T, x[3:6].T)}
+    for k, v in sl.items():
+        if k not in ("u", "a"):
+            out[k] = x[v]
+    return out
 
 
 def rotate_estimate(mat_nb, phi):

@@ -74,8 +74,9 @@ def test_two_position_gyrocompass_closed_form():
     static = np.sum(np.diff(bounds)[st.measured]) / p.imu.sample_rate
     w_h = np.linalg.norm(p.site.rate_n[:2])
     arw = p.imu.gyro.noise
-    # With a diffuse prior the heading is the direction of the measured horizontal rate.
-    prior = (hf.PRIOR_SCALE * np.linalg.norm(p.site.rate_n)) ** 2
+    # The heading is the direction of the measured horizontal rate; its prior is a direction
+    # uniform on the circle, (W cos L)^2 / 2 per horizontal axis.
+    prior = 0.5 * w_h**2
     var_u = 1.0 / (1.0 / prior + static / arw**2)
     assert_allclose(st.heading_sigma[-1], np.sqrt(var_u) / w_h, rtol=1e-6)
     # Coarse 60 s, the first dwell's 198 whole seconds, and the whole seconds of the second

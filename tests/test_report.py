@@ -605,7 +605,7 @@ def test_validity_warnings_get_a_banner(tmp_path):
     html = rep.html.read_text()
     assert "Where these numbers cannot be trusted" in html and "small_angle_prior" in html
     codes = {w["code"] for w in rep.data["comparison"]["warnings"]}
-    assert {"small_angle_prior", "coarse_heading", "unmodelled_truth"} <= codes
+    assert {"small_angle_prior", "coarse_heading"} <= codes
     assert "cannot be trusted" in rep.markdown.read_text()
     # The paper-like short problem is inside the model: no banner.
     quiet = R.build_report(_short(), tmp_path / "q", C.PlanSet(C.standard_plans(_short()).plans[:1]), simulate=False)

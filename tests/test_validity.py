@@ -32,7 +32,12 @@ def test_paper_problems_are_inside_the_linear_domain():
 def test_each_check_fires():
     mems = load_problem(PROBLEMS / "mems.toml")
     codes = _codes(mems)
-    assert "small_angle_prior" in codes and "coarse_heading" in codes and "unmodelled_truth" in codes
+    assert "small_angle_prior" in codes and "coarse_heading" in codes
+    # The shipped MEMS problem carries Gauss-Markov and scale-factor states: nothing unmodelled;
+    # without them the same IMU is flagged.
+    assert "unmodelled_truth" not in codes
+    plain = mems.replace(alignment=mems.alignment.replace(markov_states=False, states="basic"))
+    assert "unmodelled_truth" in _codes(plain)
     assert _codes(make_problem(lat=85.0)) == ["latitude"]
     assert "unmodelled_truth" in _codes(make_problem(gyro_sf=50.0))
     assert "unmodelled_truth" not in _codes(make_problem(gyro_sf=50.0, states="scale_factor"))

@@ -594,17 +594,20 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
                 if tick is not None:
                     tick(1)
             _interrupt.check()
-        mat_hat, eps, nab, gm = headingfree.handover_state(problem, x)
+        hand = headingfree.handover_state(problem, x)
+        mat_hat = hand["mat_nb"]
         if ctx.handover is None:
-            return _stage_result(ctx, errs, mat_hat, x, record, hist_err, hist_att, hist_nees, hist_sig,
+            return _stage_result(ctx, errs, hand, x, record, hist_err, hist_att, hist_nees, hist_sig,
                                  true_mg, true_ma, src)
         k0 = plan.bounds[ctx.handover + 1]
         c_ns = mat_hat @ ctx.ideal.mat_bs_fine[k0]
         q = np.ascontiguousarray(quat_from_mat(c_ns).T)
         v = np.zeros((3, runs))
-        est.eps, est.nab = np.array(eps), np.array(nab)
+        est.eps, est.nab = np.array(hand["eps"]), np.array(hand["nab"])
+        if "ka" in hand and ext:
+            est.ka = np.array(hand["ka"])
         if est.markov:
-            est.bg, est.ba = np.array(gm[:3]), np.array(gm[3:])
+            est.bg, est.ba = np.array(hand["bg"]), np.array(hand["ba"])
         prev_th = np.ascontiguousarray(last_th - est.gyro_bias() * dt)
         prev_dv = np.ascontiguousarray(last_dv - est.accel_bias() * dt)
         j_begin = ctx.handover + 1
@@ -733,34 +736,51 @@ def _truth_record(errs, true_mg, true_ma):
             "gyro_misalignment": true_mg.T, "accel_misalignment": true_ma.T}
 
 
-def _stage_result(ctx, errs, mat_hat, x, record, hist_err, hist_att, hist_nees, hist_sig, true_mg, true_ma, src):
+def _stage_result(ctx, errs, hand, x, record, hist_err, hist_att, hist_nees, hist_sig, true_mg, true_ma, src):
     """Result of runs whose alignment never left the heading-free stage."""
     stage = ctx.stage
     k_end = ctx.plan.bounds[-1]
+    mat_hat = hand["mat_nb"]
     p = stage.covariances[-1]
     att = stage.attitude_covariance(p)
     phi = small_angle_from_mat(_true_attitude(ctx, k_end), mat_hat).T
     gm = src.markov_now
-    sensors = np.concatenate([errs.gyro_bias - x[6:9], errs.accel_bias - x[9:12]])
-    if x.shape[0] > 12:
-        sensors = np.concatenate([sensors, gm - x[12:18]])
-    else:
-        sensors = sensors + np.concatenate([gm[:3], gm[3:]])
-    e = np.concatenate([phi, sensors])
-    t = np.zeros((3 + len(sensors), x.shape[0]))
+    # Errors of the stage's sensor states, true minus estimated, in the stage's state order.
+    parts, groups, rows = [], {}, 3
+    markov = "bg" in hand
+
+    def add(group, err):
+        nonlocal rows
+        parts.append(err)
+        groups.setdefault(group, []).extend(range(rows, rows + len(err)))
+        rows += len(err)
+
+    add("drift", errs.gyro_bias - hand["eps"] + (0.0 if markov else gm[:3]))
+    add("bias", errs.accel_bias - hand["nab"] + (0.0 if markov else gm[3:]))
+    if "ka" in hand:
+        add("extras", errs.accel_scale - hand["ka"])
+    if markov:
+        add("markov", gm[:3] - hand["bg"])
+        add("markov", gm[3:] - hand["ba"])
+    e = np.concatenate([phi] + parts)
+    t = np.zeros((rows, x.shape[0]))
     t[0:3, 0:6] = -stage.jacobian
-    t[3:, 6:] = np.eye(len(sensors))
+    t[3:, 6:] = np.eye(rows - 3)
     pe = t @ p @ t.T
     runs = x.shape[1]
-    groups = {"attitude": slice(0, 3), "drift": slice(3, 6), "bias": slice(6, 9), "markov": slice(9, None)}
-    nees_g = {g: _nees(e[sl], pe[sl, sl]) for g, sl in groups.items() if e[sl].shape[0]}
-    nees_g = {g: v for g, v in nees_g.items() if np.any(np.diag(pe[groups[g], groups[g]]) > 0)}
+    groups = {"attitude": list(range(3)), **groups}
+    nees_g = {}
+    for g, idx in groups.items():
+        idx = np.array(idx)
+        if np.any(np.diag(pe)[idx] > 0):
+            nees_g[g] = _nees(e[idx], pe[np.ix_(idx, idx)])
+    zeros3 = np.zeros((runs, 3))
     out = {"errors": _euler_of(ctx, mat_hat, k_end), "nees": _nees(e, pe)[0], "nees_attitude": _nees(phi, att)[0],
            "nees_groups": {g: v[0] for g, v in nees_g.items()},
            "nees_group_dof": {g: v[1] for g, v in nees_g.items()},
            "truth": _truth_record(errs, true_mg, true_ma),
-           "estimates": {"gyro_bias": x[6:9].T, "accel_bias": x[9:12].T,
-                         "gyro_scale": np.zeros((runs, 3)), "accel_scale": np.zeros((runs, 3)),
+           "estimates": {"gyro_bias": hand["eps"].T, "accel_bias": hand["nab"].T,
+                         "gyro_scale": zeros3, "accel_scale": hand["ka"].T if "ka" in hand else zeros3,
                          "gyro_misalignment": np.zeros((runs, 6)), "accel_misalignment": np.zeros((runs, 6))},
            "stage_covariance": pe}
     if record:
