@@ -185,3 +185,27 @@ def test_white_measurement_disturbance_of_its_own():
     # Far more measurement noise than the filter assumes: the velocity errors refute it.
     assert not r.nees["groups"]["velocity"]["consistent"]
     assert p.truth is None
+
+
+SHIPPED = sorted(PROBLEMS.glob("*.toml"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_every_shipped_problem_passes_its_own_monte_carlo_check(path):
+    # From coarse alignment (or the heading-free stage where the problem needs it): the Monte
+    # Carlo heading sigma over the predicted one within 1.00 +- 0.15, and every NEES group
+    # inside 99.9 % bounds, wherever the simulated world is the filter's model.
+    p = load_problem(path)
+    if p.world_differs:
+        pytest.skip(f"{path.stem} simulates a world apart from its filter on purpose (tested against its peer)")
+    s = reference_schedule(p)
+    runs = 1000 if FULL else 300
+    r = simulate(p, s, runs=runs, seed=21, workers=2, progress=False)
+    assert r.converged
+    ratio = np.sqrt(np.mean(r.errors[:, 2] ** 2)) / r.predicted_sigma[2]
+    assert 0.85 <= ratio <= 1.15, ratio
+    from scipy.stats import chi2
+    for g, v in r.nees["groups"].items():
+        lo, hi = chi2.ppf([0.0005, 0.9995], v["dof"] * runs) / runs
+        assert lo <= v["mean"] <= hi, (g, v["mean"], lo, hi)
