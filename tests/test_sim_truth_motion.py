@@ -288,3 +288,23 @@ def test_body_rate_is_the_right_jacobian_of_the_sway():
     # Not just dtheta/dt: the coning terms of J_r are resolved.
     theta_dot = truth._oscillate(p.world.sway, t)[1]
     assert np.abs(rate - theta_dot).max() > 1e-4
+
+
+def test_instantaneous_rotation_on_a_swaying_base_is_one_sample_step():
+    p = _moving(_short(make_problem(ideal=True)), sway=_SWAY,
+                vibration=Oscillation(amplitude=np.full(3, 0.01), period=[1.3, 2.1, 0.9]))
+    flip = Schedule.from_angles(np.radians([0.0, 180.0]), [10.0, 10.0], p.mechanism)
+    stay = Schedule.from_angles(np.radians([0.0]), [20.0], p.mechanism)
+    a = truth.ideal_increments(p, flip)
+    b = truth.ideal_increments(p, stay)
+    tl = a.timeline
+    k = tl.n_coarse + 999                    # the step at 10 s closes sample [9.99, 10.00]
+    # Up to the step the IMU senses the same base motion; the step adds pi about z at once.
+    assert_allclose(a.dtheta[:k], b.dtheta[:k], rtol=0, atol=1e-19)
+    assert_allclose(a.dvel[:k + 1], b.dvel[:k + 1], rtol=0, atol=1e-17)
+    assert_allclose(a.dtheta[k] - b.dtheta[k], [0.0, 0.0, np.pi], rtol=0, atol=1e-15)
+    # After it, the same motion seen from the turned IMU: Rz(pi) flips x and y (sin(pi) =
+    # 1.2e-16 mixes them by that much). A strapdown algorithm errs here by about
+    # |step| |w_nb| dt / 2 (see the module docstring); the truth does not.
+    assert_allclose(a.dtheta[k + 1:], b.dtheta[k + 1:] * [-1.0, -1.0, 1.0], rtol=0, atol=1e-17)
+    assert_allclose(a.dvel[k + 1:], b.dvel[k + 1:] * [-1.0, -1.0, 1.0], rtol=0, atol=1e-16)

@@ -95,8 +95,10 @@ Static base
 Instantaneous rotations
     With an ideal mechanism the gimbal steps at a sample edge and the whole step lands in
     the increment of the sample it closes. A strapdown algorithm cannot tell a step from a
-    rotation spread over the sample, so it errs by about ``|step| |w_ie| dt / 2`` (0.2
-    arcsec for 180 deg at 100 Hz); finite rotation rates have no such error.
+    rotation spread over the sample, so it errs by about ``|step| |w| dt / 2``, ``w`` the
+    rest of the sensed rate: 0.2 arcsec for 180 deg at 100 Hz on a static base (``w =
+    w_ie``), but 1e-3 rad on a base swaying at 0.07 rad/s; finite rotation rates have no
+    such error.
 
 IMU errors (per run)
     ``dtheta~ = (I + dKg + dG) dtheta + (eps + b_g) dt + ARW sqrt(dt) n`` and likewise for
