@@ -22,6 +22,9 @@ def test_timeline_counts_whole_samples(paper_problem):
     assert (tl.n_coarse, tl.n_fine) == (6000, 24000)
     assert tl.fine_time == pytest.approx(240.0, abs=1e-12)
     assert_allclose(tl.fine_times()[[0, -1]], [0.0, 240.0], rtol=0, atol=1e-12)
+    # Alignment instants count from the coarse start; the fine ones follow the coarse period.
+    assert_allclose(tl.times()[tl.n_coarse:], tl.coarse_time + tl.fine_times(), rtol=0, atol=1e-13)
+    assert tl.times().shape == (tl.n_total + 1,) and tl.times()[0] == 0.0
 
 
 def test_angle_increments_agree_with_rotation_vectors_of_the_exact_attitude(paper_problem):
