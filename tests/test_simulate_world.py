@@ -209,3 +209,28 @@ def test_every_shipped_problem_passes_its_own_monte_carlo_check(path):
     for g, v in r.nees["groups"].items():
         lo, hi = chi2.ppf([0.0005, 0.9995], v["dof"] * runs) / runs
         assert lo <= v["mean"] <= hi, (g, v["mean"], lo, hi)
+
+
+def test_a_mismatched_world_is_never_reported_consistent(capsys):
+    from schedopt.cli import main
+    text = (PROBLEMS / "paper_two_position.toml").read_text() + (
+        "\n[truth.sway]\namplitude_deg = [0.02, 0.02, 0.01]\nperiod_s = [6.0, 8.0, 11.0]\n")
+    import tempfile
+    with tempfile.TemporaryDirectory() as td:
+        f = f"{td}/sway.toml"
+        with open(f, "w") as fh:
+            fh.write(text)
+        code = main(["simulate", f, "--runs", "40"])
+        out = capsys.readouterr().out
+        assert code == 0
+        assert "the simulated world differs from the filter's model: angular sway" in out
+        assert ": consistent" not in out and "[world_differs]" in out
+        code = main(["simulate", f, "--runs", "40", "--json"])
+        import json
+        d = json.loads(capsys.readouterr().out)
+        assert d["world"]["differs"] and d["nees"]["filter_matches_world"] is False
+        assert any(w["code"] == "world_differs" for w in d["warnings"])
+    # An unmodelled Gauss-Markov bias in a world without a [truth] section: flagged the same way.
+    blind = _gm(False)
+    r = simulate(blind, reference_schedule(blind), runs=20, seed=1, initial="sampled", progress=False)
+    assert r.to_dict()["nees"]["filter_matches_world"] is False and r.world["unmodelled"]

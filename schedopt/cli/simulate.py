@@ -90,8 +90,14 @@ def run(args):
         print(f"{name:16s} " + " ".join("       n/a" if v is None else f"{v:10.3f}" for v in row))
     if out.get("predicted_note"):
         print(f"predicted: {out['predicted_note']}")
+    matched = out["nees"]["filter_matches_world"]
     for label, n in (("NEES (all states)", out["nees"]), ("NEES (attitude)", out["nees"]["attitude"])):
-        verdict = "consistent" if n["consistent"] else "OUTSIDE the bounds"
+        if not n["consistent"]:
+            verdict = "OUTSIDE the bounds"
+        elif matched:
+            verdict = "consistent"
+        else:
+            verdict = "inside the bounds, but the world is not the filter's model: no check of the filter"
         print(f"{label}: mean {n['mean']:.3f} for {n['dof']} states, 95 % bounds "
               f"[{n['lower']:.3f}, {n['upper']:.3f}]: {verdict}")
     groups = out["nees"].get("groups", {})

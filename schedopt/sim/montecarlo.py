@@ -175,8 +175,11 @@ class SimulationResult:
         The analysis core's prediction (:func:`schedopt.covariance.predict`, the designer's
         number) of pitch, roll, heading 1-sigma [rad], beside the filter's own.
     world : dict
-        ``differs`` (the simulated world is not the filter's model) and ``differences``
-        (what differs, in words).
+        ``differs`` (a ``[truth]`` section makes the simulated world differ from the filter's
+        model), ``differences`` (what differs, in words) and ``unmodelled`` (error sources of
+        the IMU the filter's states leave out); ``nees.filter_matches_world`` in
+        :meth:`to_dict` is False when either holds, and the chi-square verdict is then no
+        check of the filter.
     """
 
     runs: int
@@ -236,6 +239,8 @@ class SimulationResult:
         nees = {k: self.nees[k] for k in _NEES_KEYS}
         nees["attitude"] = {k: self.nees["attitude"][k] for k in _NEES_KEYS}
         nees["groups"] = {g: {k: v[k] for k in _NEES_KEYS} for g, v in self.nees.get("groups", {}).items()}
+        # The chi-square test checks the filter only where the world is its model.
+        nees["filter_matches_world"] = not self.world.get("differs", False) and not self.world.get("unmodelled")
         out["nees"] = nees
         out["wall_s"] = self.wall_s
         out["options"] = dict(self.options)
@@ -409,7 +414,7 @@ def _start(ctx, errs, src, runs, arrays=None):
         sd = np.sqrt(np.diag(em.initial_covariance(problem)))     # P0 is diagonal
         phi0 = sd[3:6, None] * errs.initial_phi
         c_ns = mat_from_rotvec(-phi0.T) @ ctx.ideal.mat_ns_fine[0]
-        v = sd[0:3, None] * errs.initial_velocity
+        v = sd[0:3, None] * errs.initial_velocity + _true_velocity(ctx, 0)
     return np.ascontiguousarray(quat_from_mat(c_ns).T), v, last_th, last_dv
 
 
@@ -1142,8 +1147,10 @@ def _assemble(ctx, parts, runs, seed, record, wall):
                           "heading 1-sigma is below the small-angle limit, then " + assumptions[3])
     linear = covariance.predict(ctx.problem, ctx.schedule).attitude_sigma[-1]
     from .. import validity
+    checks = validity.check(ctx.problem)
     world = {"differs": bool(ctx.problem.world_differs),
-             "differences": [x["message"] for x in validity.check(ctx.problem) if x["code"] == "world_differs"]}
+             "differences": validity.world_differences(ctx.problem),
+             "unmodelled": [x["message"] for x in checks if x["code"] == "unmodelled_truth"]}
     return SimulationResult(
         runs=runs, seed=seed, errors=errors, predicted_sigma=sigma, nees=nees, wall_s=wall,
         history=history,
