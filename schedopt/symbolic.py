@@ -719,7 +719,10 @@ class RiccatiModel:
     """
 
     def __init__(self, problem, states=None, h_max=None):
-        c = em.constants(problem, states)
+        # Gauss-Markov bias states move; the model's dwell maps need constant sensor states, so
+        # the designer folds the instability into the constant biases (their combined prior).
+        # The analysis core re-evaluates every design with the full model.
+        c = em.constants(problem, states, markov=False)
         self.problem = problem
         self.constants = c
         f0 = em.system_matrix(c, np.eye(3))

@@ -20,6 +20,10 @@ Checks
     ``sqrt((eps_h / (W cos L))^2 + (nabla_h tan L / g)^2 + (ARW / (W cos L sqrt(T_c)))^2)``
     (``eps_h``, ``nabla_h``: horizontal rms bias, constant and instability; ``T_c``: the
     coarse time): the single-position limits of the reference digest.
+``heading_free_stage``
+    Coarse alignment would leave the linear filter's domain, so the fine alignment starts
+    with the heading-free stage (:mod:`schedopt.headingfree`): the linear prediction is then
+    an approximation of the two-stage filter.
 ``latitude``
     ``|L|`` above :data:`HIGH_LATITUDE`: the horizontal Earth rate ``W cos L`` that
     carries the heading information vanishes at the poles.
@@ -105,15 +109,23 @@ def check(problem, schedule=None):
     def warn(code, message):
         out.append({"code": code, "message": message})
 
+    coarse = coarse_heading_sigma(problem)
+    heading_free = needs_heading_free(problem)
+    if heading_free:
+        warn("heading_free_stage",
+             f"analytic coarse alignment would leave about {_deg(coarse)} (1-sigma) of heading error, so the fine "
+             "alignment starts with the heading-free stage (filter.first_stage), which converges from any heading "
+             "and hands over to the linear filter once its heading 1-sigma is small: the linear prediction "
+             "(analysis core, designer) approximates that two-stage filter; schedopt simulate prints the filter's "
+             "own")
     big = [(n, v) for n, v in (("heading", al.initial_heading_sigma), ("level", al.initial_level_sigma))
-           if v > SMALL_ANGLE]
+           if v > SMALL_ANGLE and not (heading_free and n == "heading")]
     for n, v in big:
         warn("small_angle_prior",
              f"the filter's initial {n} 1-sigma is {_deg(v)}, beyond the small-angle domain of the linear "
              f"error model (about {_deg(SMALL_ANGLE)}): the predicted sigma assumes a convergence the filter "
              "may not reach")
-    coarse = coarse_heading_sigma(problem)
-    if coarse > al.initial_heading_sigma or coarse > SMALL_ANGLE:
+    if not heading_free and (coarse > al.initial_heading_sigma or coarse > SMALL_ANGLE):
         beyond = f", beyond the small-angle domain ({_deg(SMALL_ANGLE)})" if coarse > SMALL_ANGLE else ""
         prior = (f", more than the filter's initial heading 1-sigma {_deg(al.initial_heading_sigma)}"
                  if coarse > al.initial_heading_sigma else "")

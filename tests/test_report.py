@@ -603,9 +603,9 @@ def test_validity_warnings_get_a_banner(tmp_path):
     plans = C.PlanSet([C.Plan("single", Schedule.from_angles([0.0], [60.0], mems.mechanism), mems, "schedule")])
     rep = R.build_report(mems, tmp_path / "r", plans, simulate=False)
     html = rep.html.read_text()
-    assert "Where these numbers cannot be trusted" in html and "small_angle_prior" in html
+    assert "Where these numbers cannot be trusted" in html and "heading_free_stage" in html
     codes = {w["code"] for w in rep.data["comparison"]["warnings"]}
-    assert {"small_angle_prior", "coarse_heading"} <= codes
+    assert "heading_free_stage" in codes
     assert "cannot be trusted" in rep.markdown.read_text()
     # The paper-like short problem is inside the model: no banner.
     quiet = R.build_report(_short(), tmp_path / "q", C.PlanSet(C.standard_plans(_short()).plans[:1]), simulate=False)

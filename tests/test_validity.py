@@ -32,7 +32,10 @@ def test_paper_problems_are_inside_the_linear_domain():
 def test_each_check_fires():
     mems = load_problem(PROBLEMS / "mems.toml")
     codes = _codes(mems)
-    assert "small_angle_prior" in codes and "coarse_heading" in codes
+    # Coarse alignment would leave ~47 deg: the heading-free stage starts the fine alignment.
+    assert "heading_free_stage" in codes and "coarse_heading" not in codes
+    forced = mems.replace(alignment=mems.alignment.replace(first_stage="coarse"))
+    assert {"small_angle_prior", "coarse_heading"} <= set(_codes(forced))
     # The shipped MEMS problem carries Gauss-Markov and scale-factor states: nothing unmodelled;
     # without them the same IMU is flagged.
     assert "unmodelled_truth" not in codes
@@ -42,7 +45,8 @@ def test_each_check_fires():
     assert "unmodelled_truth" in _codes(make_problem(gyro_sf=50.0))
     assert "unmodelled_truth" not in _codes(make_problem(gyro_sf=50.0, states="scale_factor"))
     big_bias = _codes(make_problem(gyro_bias=5.0))
-    assert big_bias == ["coarse_heading"]
+    assert big_bias == ["heading_free_stage"]
+    assert _codes(make_problem(gyro_bias=1.0)) == ["coarse_heading"]   # 4.7 deg: above the 1 deg prior
     p = make_problem()
     short = schedule_from_args(p, None, [0.0], [27.0])
     w = validity.check(p, short)
