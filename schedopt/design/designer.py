@@ -10,6 +10,7 @@ certificate (:mod:`.status`) and the distinct orientations of the schedule
 :class:`schedopt._interrupt.Interrupted` and never returns a status.
 """
 
+import dataclasses
 import itertools
 import time
 
@@ -41,6 +42,8 @@ RANK_MARGIN = 5e-3
 REFINE_GAIN_FACTOR = 3.0
 #: Ranked candidates refined on the analysis core (at most).
 REFINE_CANDIDATES = 2
+#: Origins of the deterministic starts, which are also ranked as they are.
+STRUCTURED_ORIGINS = ("equal_spacing_ccw", "equal_spacing_cw", "back_and_forth", "half_turns")
 #: Screened starts refined to convergence per axis sequence (limited-memory programmes).
 SCREEN_KEEP = 3
 #: Largest constraint violation of a screened point worth refining [-].
@@ -437,6 +440,21 @@ def _rank_and_refine(prob, nlps, good, best, evaluate, runs):
         value = evaluate(s.axes, s.angles, s.dwells)
         if value[3]:
             ranked.append((value, s))
+    # The deterministic starts (equal spacing, back-and-forth) as they are: where the model
+    # departs from the core (Gauss-Markov biases folded into constants), a local optimum of
+    # the model can be worse on the core than a standard plan, and the design must not be.
+    seen = set()
+    for s in runs:
+        origin = s.origin.split(":")[0]
+        if s.x0 is None or origin not in STRUCTURED_ORIGINS or (s.axes, origin) in seen:
+            continue
+        seen.add((s.axes, origin))
+        n = len(s.axes)
+        value = evaluate(s.axes, s.x0[:n], s.x0[n:] * prob.alignment.fine_time)
+        if value[3]:
+            start = dataclasses.replace(s, angles=s.x0[:n].copy(), dwells=s.x0[n:] * prob.alignment.fine_time,
+                                        origin=s.origin.split(":")[0] + ":start")
+            ranked.append((value, start))
     if not ranked:
         schedule, _ = evaluation.exact_schedule(prob, best.axes, best.angles, best.dwells)
         return best, schedule, evaluation.core_terms(prob, schedule, **evaluate.need), {"candidates": 0}
