@@ -410,3 +410,26 @@ def test_cli_prints_the_distinct_orientations(capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert "distinct orientations: 2 of 3 positions" in out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["mems_north_finder", "tactical_fog_indexing"])
+def test_north_finding_problems_design_four_position_indexing(name, tmp_path):
+    # The designer works for MEMS and tactical north-finding (Gauss-Markov and scale-factor
+    # states, the heading-free stage for MEMS), and its 4-position plan is no worse on the
+    # analysis core than the standard 0/90/180/270 indexing.
+    from schedopt import compare as C
+    from schedopt.covariance import predict
+    from schedopt.report import build_report
+    p = load_problem(PROBLEMS / f"{name}.toml")
+    res = design(p, positions=4, starts=4 if not FULL else None)
+    assert res.success and res.schedule.n_positions == 4
+    std = C.standard_plans(p)
+    quad = next(q for q in std.plans if q.name == "0/90/180/270")
+    ref = predict(p, quad.schedule).attitude_sigma[-1, 2]
+    got = predict(p, res.schedule).attitude_sigma[-1, 2]
+    assert got <= ref * (1 + 1e-9), (got, ref)
+    assert res.metrics["predicted_sigma_arcsec"]["heading"] == pytest.approx(got / units.ARCSEC, rel=1e-9)
+    plans = C.PlanSet([quad, C.Plan("designed 4-position", res.schedule, p, "designed", "design", res)])
+    rep = build_report(p, tmp_path / "r", plans, simulate=True, runs=6, seed=1)
+    assert rep.html.exists() and len(rep.comparison.rows) == 2
