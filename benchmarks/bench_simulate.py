@@ -29,6 +29,7 @@ from schedopt.sim import montecarlo, simulate
 ROOT = Path(__file__).resolve().parents[1]
 BUDGET_ONE = 4.0        # s, 1000 runs in one process
 BUDGET_TWO = 2.0        # s, 1000 runs on 2 workers
+BUDGET_MEMS = 60.0      # s, 1000 runs of the MEMS problem (1 + 10 min, heading-free stage, 21 states)
 
 
 def _rss_mb(who=resource.RUSAGE_SELF):
@@ -114,6 +115,18 @@ def main(argv=None):
         print(f"NumPy reference      : {n} runs in {t_np:6.2f} s wall, {c_np:6.2f} s CPU; compiled on the same "
               f"runs {t_c:.2f} s wall, {c_c:.2f} s CPU: speed-up {t_np / t_c:.1f} x wall, {c_np / c_c:.1f} x CPU")
         print(f"    largest difference of the final errors, compiled vs NumPy: {agree / units.ARCSEC:.2e} arcsec")
+    mems = load_problem(ROOT / "problems" / "mems.toml")
+    ms = reference_schedule(mems)
+    simulate(mems, ms, runs=2, seed=0, progress=False)
+    w = max(args.workers, 1)
+    res_m, t_m, c_m = _timed(lambda: simulate(mems, ms, runs=args.runs, seed=0, workers=w, progress=False))
+    dm = res_m.to_dict()
+    print(f"MEMS problem ({mems.name}, {ms!r}, {montecarlo.em.constants(mems).n_states} states, "
+          f"{dm['first_stage']['mode']} first stage): {args.runs} runs on {w} worker(s) in {t_m:6.2f} s wall; "
+          f"{_verdict(t_m, BUDGET_MEMS, args.runs, 1000)}")
+    print(f"    beside the matched paper case above: heading RMS / predicted {dm['heading_error_arcsec']['rms']:.0f} / "
+          f"{dm['predicted_sigma_arcsec']['heading']:.0f} arcsec (paper: {d['heading_error_arcsec']['rms']:.1f} / "
+          f"{d['predicted_sigma_arcsec']['heading']:.1f})")
     if args.calibrate:
         calibrate(problem, schedule)
     return 0
