@@ -195,6 +195,40 @@ def make_transition(axis, start_angle, end_angle, mechanism):
     return Transition(axis, start_angle, end_angle, ta, 0.0, a * ta, a)
 
 
+def timed_transition(axis, start_angle, end_angle, duration, peak_rate=None):
+    """Rest-to-rest trapezoidal rotation of a given duration (a turn as a turntable ran it).
+
+    The profile sweeps ``end - start`` in ``duration`` seconds; with a ``peak_rate`` it
+    cruises at that rate (the acceleration phases take what the sweep leaves), otherwise,
+    or when the rate cannot fit, it is triangular (accelerating for half the time).
+
+    Parameters
+    ----------
+    axis : str
+    start_angle, end_angle : float
+        Angles [rad].
+    duration : float
+        Duration [s], > 0.
+    peak_rate : float, optional
+        Cruise rate [rad/s].
+    """
+    d = abs(end_angle - start_angle)
+    duration = float(duration)
+    if not np.isfinite(duration) or duration <= 0:
+        raise SpecError("duration_s", "a timed rotation needs a duration > 0")
+    start_angle, end_angle = float(start_angle), float(end_angle)
+    if d == 0.0:
+        return Transition(axis, start_angle, end_angle, 0.5 * duration, 0.0, 0.0, 0.0)
+    if peak_rate is not None and peak_rate > 0:
+        ta = duration - d / peak_rate
+        if 0.0 < ta <= 0.5 * duration:
+            return Transition(axis, start_angle, end_angle, ta, duration - 2 * ta, float(peak_rate),
+                              float(peak_rate / ta))
+    ta = 0.5 * duration
+    w = d / ta
+    return Transition(axis, start_angle, end_angle, ta, 0.0, w, w / ta)
+
+
 class Schedule:
     """A sequence of IMU positions with the rotations between them.
 
@@ -206,9 +240,13 @@ class Schedule:
         Limits used for the rotations.
     initial_gimbal : array_like, shape (3,)
         Gimbal angles (z, x, y) before position 1 [rad]; position 1 then sets its axis.
+    timing : sequence of (float, float or None), optional
+        ``(duration [s], cruise rate [rad/s])`` of every rotation as it was run (a
+        recorded turntable, :func:`timed_transition`) instead of the mechanism's fastest
+        rest-to-rest profile.
     """
 
-    def __init__(self, positions, mechanism, initial_gimbal=(0.0, 0.0, 0.0)):
+    def __init__(self, positions, mechanism, initial_gimbal=(0.0, 0.0, 0.0), timing=None):
         positions = tuple(positions)
         if not positions:
             raise SpecError("positions", "a schedule needs at least one position")
@@ -221,6 +259,10 @@ class Schedule:
                 raise SpecError("dwell_s", "must be >= 0")
         self.positions = positions
         self.mechanism = mechanism
+        self.timing = None if timing is None else tuple((float(d), None if w is None else float(w))
+                                                         for d, w in timing)
+        if self.timing is not None and len(self.timing) != len(positions) - 1:
+            raise SpecError("timing", f"needs {len(positions) - 1} rotations, got {len(self.timing)}")
         g = np.array(initial_gimbal, dtype=float)
         gimbals = []
         transitions = []
@@ -229,7 +271,11 @@ class Schedule:
             if k == 0:
                 g[i] = p.angle
             else:
-                transitions.append(make_transition(p.axis, g[i], p.angle, mechanism))
+                if timing is not None:
+                    duration, peak = timing[k - 1]
+                    transitions.append(timed_transition(p.axis, g[i], p.angle, duration, peak))
+                else:
+                    transitions.append(make_transition(p.axis, g[i], p.angle, mechanism))
                 g[i] = p.angle
             gimbals.append(g.copy())
         self.transitions = tuple(transitions)
@@ -283,7 +329,7 @@ class Schedule:
         return float(sum(t.duration for t in self.transitions))
 
     def with_mechanism(self, mechanism):
-        """Same positions and dwells with other rotation limits."""
+        """Same positions and dwells with other rotation limits (and the fastest profiles)."""
         return Schedule(self.positions, mechanism)
 
     # -- time line --------------------------------------------------------------
@@ -376,9 +422,12 @@ class Schedule:
         return {
             "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell,
                            "angle_rad": p.angle} for p in self.positions],
-            "transitions": [{"axis": t.axis, "from_deg": t.start_angle / units.DEG,
-                             "to_deg": t.end_angle / units.DEG, "direction": t.direction,
-                             "duration_s": t.duration} for t in self.transitions],
+            "transitions": [dict({"axis": t.axis, "from_deg": t.start_angle / units.DEG,
+                                  "to_deg": t.end_angle / units.DEG, "direction": t.direction,
+                                  "duration_s": t.duration},
+                                 **({} if self.timing is None else
+                                    {"timed": True, "cruise_rate_rad_s": self.timing[k][1]}))
+                            for k, t in enumerate(self.transitions)],
             "total_s": self.total,
             "rotation_s": self.rotation_time,
             "mechanism": {"axes": list(m.axes), "ideal": m.ideal,
@@ -432,7 +481,12 @@ class Schedule:
                 if "dwell_s" not in p:
                     raise SpecError(f"positions[{i}].dwell_s", "missing")
                 pos.append(Position(str(p.get("axis", "z")), ang, float(p["dwell_s"])))
-            return cls(pos, mechanism)
+            tr = data.get("transitions") or []
+            timing = None
+            if tr and all(isinstance(t, dict) and t.get("timed") for t in tr):
+                # Turns as a turntable ran them (a recorded schedule): keep their timing.
+                timing = [(float(t["duration_s"]), t.get("cruise_rate_rad_s")) for t in tr]
+            return cls(pos, mechanism, timing=timing)
         except SpecError as e:
             raise SpecError(f"{source}: {e.key}", e.message) from None
         except (TypeError, ValueError) as e:
@@ -464,7 +518,7 @@ class Schedule:
 
     def __eq__(self, other):
         return isinstance(other, Schedule) and self.positions == other.positions \
-            and self.mechanism == other.mechanism
+            and self.mechanism == other.mechanism and self.timing == other.timing
 
     __hash__ = None
 

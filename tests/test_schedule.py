@@ -150,3 +150,27 @@ def test_phase_kinematics_match_the_schedule():
         num = (ph.gimbal_at(mid + dt)[i] - ph.gimbal_at(mid - dt)[i]) / (2 * dt)
         assert_allclose(ph.gimbal_rate_at(mid)[i], num, rtol=0, atol=1e-9)
     assert ph.gimbal_at(np.zeros((2, 5))).shape == (2, 5, 3)
+
+
+def test_timed_rotations_keep_their_recorded_durations(tmp_path):
+    from schedopt.schedule import timed_transition
+    mech = Mechanism(axes=("z",), max_rate=30 * units.DPS, max_accel=30 * units.DPS2)
+    # The PSINS turn: 180 deg in 18 s at 10.1137 deg/s cruise (50 deg/s^2 ramps).
+    tr = timed_transition("z", 0.0, np.pi, 18.0, 10.1137 * units.DPS)
+    assert_allclose(tr.duration, 18.0, rtol=1e-15)
+    assert_allclose(tr.angle(tr.duration), np.pi, rtol=1e-12)
+    assert_allclose(tr.accel, 10.1137 / (18.0 - 180.0 / 10.1137) * units.DPS2, rtol=1e-12)
+    # Without a rate (or one that cannot fit): triangular, still the whole sweep in the time.
+    tri = timed_transition("z", 0.0, -np.pi / 2, 4.0)
+    assert tri.cruise_time == 0.0
+    assert_allclose(tri.angle(4.0), -np.pi / 2, rtol=1e-12, atol=0)
+    s = Schedule([Position("z", 0.0, 110.0), Position("z", np.pi, 112.0)], mech,
+                 timing=[(18.0, 10.1137 * units.DPS)])
+    assert_allclose(s.total, 240.0, rtol=1e-15)
+    assert s.rotation_time == 18.0
+    # The JSON round trip keeps the timing (a recorded schedule stays the recorded one).
+    f = tmp_path / "rec.json"
+    s.save(f)
+    back = Schedule.load(f)
+    assert back == s and back.total == s.total
+    assert Schedule.load(f).timing == s.timing
