@@ -337,6 +337,75 @@ def navigate_increments(q, v, dtheta, dvel, prev_th, prev_dv, frames):
     return q, v
 
 
+def _given_model(dt):
+    """IMU-model arguments of a call on given increments: only the sample interval ``dt``
+    [s] is used (the compensation removes ``bias * dt``)."""
+    key = float(dt)
+    args = _GIVEN_MODELS.get(key)
+    if args is None:
+        base = _no_model()
+        params = base[2].copy()
+        params[_P_DT] = key
+        args = _GIVEN_MODELS[key] = base[:2] + (params,) + base[3:]
+    return args
+
+
+_GIVEN_MODELS = {}
+
+
+def given_sums(dtheta, dvel, sum_dtheta, sum_dvel, last_dtheta, last_dvel):
+    """Add given increments to running sums in sample order (the order of :func:`imu_sums`).
+
+    Parameters
+    ----------
+    dtheta, dvel : ndarray (3, n, R)
+        Increments [rad], [m/s].
+    sum_dtheta, sum_dvel : ndarray (3, R)
+        Running sums, added to in place (C-contiguous float64).
+    last_dtheta, last_dvel : ndarray (3, R)
+        Replaced by the last sample's increments.
+    """
+    n, runs = dtheta.shape[1], dtheta.shape[2]
+    for a in (sum_dtheta, sum_dvel, last_dtheta, last_dvel):
+        if not (a.flags.c_contiguous and a.dtype == np.float64):
+            raise ValueError("sum arrays must be C-contiguous float64 (updated in place)")
+    given = np.ascontiguousarray(dtheta, dtype=float), np.ascontiguousarray(dvel, dtype=float)
+    nav = _Idle(runs, n, (last_dtheta, last_dvel))
+    sums = sum_dtheta.reshape(3, 1, runs), sum_dvel.reshape(3, 1, runs)
+    _call(_SOURCE_GIVEN, _SINK_SUMS, 0, runs, 0, *_given_model(1.0), *given, *_NO_COMPENSATION, *nav.args, *sums)
+
+
+def navigate_given(dtheta, dvel, dt, frames, comp, q, v, prev_th, prev_dv):
+    """Compensate and navigate given increments in place (recorded data): the arithmetic
+    of :func:`navigate_imu` with the IMU model's output replaced by ``dtheta, dvel``.
+
+    Parameters
+    ----------
+    dtheta, dvel : ndarray (3, n, R)
+        Raw increments [rad], [m/s].
+    dt : float
+        Sample interval [s].
+    frames : IntervalFrames
+        Segments of the ``n`` samples.
+    comp : Compensation
+    q, v, prev_th, prev_dv : ndarray
+        As for :func:`navigate_imu`, replaced by their values at the end.
+    """
+    for a in (q, v, prev_th, prev_dv):
+        if not (a.flags.c_contiguous and a.dtype == np.float64):
+            raise ValueError("navigation state arrays must be C-contiguous float64 (updated in place)")
+    th = np.ascontiguousarray(dtheta, dtype=float)
+    dv = np.ascontiguousarray(dvel, dtype=float)
+    runs = q.shape[1]
+    model = _given_model(dt)
+    for seg_args, first in _segment_groups(frames):
+        n = seg_args[0][-1]
+        part = (th, dv) if n == th.shape[1] else (np.ascontiguousarray(th[:, first:first + n]),
+                                                   np.ascontiguousarray(dv[:, first:first + n]))
+        _call(_SOURCE_GIVEN, _SINK_NAVIGATE, 0, runs, 0, *model, *part, *comp.args, *seg_args, q, v, prev_th,
+              prev_dv, *_NO_OUTPUT)
+
+
 _SOURCE_MODEL, _SOURCE_GIVEN = 0, 1
 _SINK_OUTPUT, _SINK_SUMS, _SINK_NAVIGATE = 0, 1, 2
 _NO_INPUT = (np.zeros((3, 1, 1)), np.zeros((3, 1, 1)))

@@ -30,7 +30,7 @@ import signal
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -39,9 +39,9 @@ from .. import errormodel as em
 from .. import kalman as kalman_core
 from .. import units
 from .._progress import Progress
-from ..rotation import euler_from_mat, mat_from_rotvec, quat_from_mat, small_angle_from_mat
+from ..rotation import euler_from_mat, mat_from_rotvec, small_angle_from_mat
 from ..spec import SpecError
-from . import coarse, kalman, strapdown, truth
+from . import engine, kalman, strapdown, truth
 
 #: Options accepted by :func:`simulate` with their allowed values.
 OPTIONS = {
@@ -289,25 +289,17 @@ class SimulationResult:
 # -- common data ------------------------------------------------------------------------
 
 @dataclass
-class _Context:
-    problem: object
-    schedule: object
-    seed: int
-    opts: dict
-    world: object         # the simulated world (spec.Truth)
-    truth_problem: object  # the problem with the world's IMU, for drawing errors and noise
-    ideal: truth.IdealIncrements
-    plan: kalman.MeasurementPlan
-    filt: object          # NominalFilter (from the handover on), or None for the per-run model
-    jac: np.ndarray       # Euler-error Jacobian at the true attitude
-    euler_true: np.ndarray
-    c: object             # ModelConstants of the filter
-    slices: dict          # state groups of the filter (errormodel.state_slices)
-    sigma_v: float        # 1-sigma of the measurement disturbance [m/s]
-    stage: object = None  # headingfree.Stage, or None (coarse alignment and the linear filter)
-    stage_bounds: np.ndarray = None   # sample bounds of the stage's intervals from the coarse start
-    n_coarse_intervals: int = 0
-    handover: int | None = -1         # fine interval after which the linear filter runs (None: never)
+class _Context(engine.Setup):
+    """The loop's :class:`schedopt.sim.engine.Setup` plus what the simulator adds: the
+    seed, the simulated world and its ideal increments, and the truth to compare with."""
+
+    seed: int = 0
+    world: object = None          # the simulated world (spec.Truth)
+    truth_problem: object = None  # the problem with the world's IMU, for drawing errors and noise
+    ideal: truth.IdealIncrements = None
+    jac: np.ndarray = None        # Euler-error Jacobian at the true attitude
+    euler_true: np.ndarray = None
+    sigma_v: float = 0.0          # 1-sigma of the measurement disturbance [m/s]
 
     @property
     def n_states(self):
@@ -321,33 +313,15 @@ def _measurement_sigma(problem, world, opts):
 
 
 def _context(problem, schedule, seed, opts):
-    from .. import headingfree, validity
     world = problem.world
     truth_problem = problem.replace(imu=problem.imu.replace(gyro=world.gyro, accel=world.accel), truth=None)
     ideal = truth.ideal_increments(problem, schedule)
-    tl = ideal.timeline
-    plan = kalman.measurement_plan(tl.n_fine, tl.sample_rate, problem.alignment.measurement_rate)
-    c = em.constants(problem)
+    st = engine.setup(problem, schedule, ideal.timeline, opts, ideal.mat_bs_fine)
     mat_nb = problem.attitude.mat_nb
-    ctx = _Context(problem, schedule, seed, opts, world, truth_problem, ideal, plan, None,
-                   em.euler_error_jacobian(mat_nb), np.array(euler_from_mat(mat_nb)), c,
-                   em.state_slices(c), _measurement_sigma(problem, world, opts))
-    heading_free = opts["initial"] == "coarse" and validity.needs_heading_free(problem)
-    if heading_free:
-        if opts["filter_model"] != "nominal":
-            raise SpecError("simulate.filter_model", "the heading-free first stage runs with the nominal filter only")
-        coarse_plan = kalman.measurement_plan(tl.n_coarse, tl.sample_rate, problem.alignment.measurement_rate)
-        bounds = np.concatenate([coarse_plan.bounds, tl.n_coarse + plan.bounds[1:]])
-        ctx.stage = headingfree.build(problem, schedule, bounds, tl.sample_rate, tl.n_coarse)
-        ctx.stage_bounds = bounds
-        ctx.n_coarse_intervals = coarse_plan.n_intervals
-        ctx.handover = None if ctx.stage.handover is None else ctx.stage.handover - ctx.n_coarse_intervals
-        if ctx.handover is not None:
-            ctx.filt = kalman.NominalFilter(problem, schedule, plan, p0=ctx.stage.linear_prior(problem, c),
-                                            start=ctx.handover)
-    elif opts["filter_model"] == "nominal":
-        ctx.filt = kalman.NominalFilter(problem, schedule, plan)
-    return ctx
+    return _Context(**{f.name: getattr(st, f.name) for f in fields(engine.Setup)}, seed=seed, world=world,
+                    truth_problem=truth_problem, ideal=ideal, jac=em.euler_error_jacobian(mat_nb),
+                    euler_true=np.array(euler_from_mat(mat_nb)),
+                    sigma_v=_measurement_sigma(problem, world, opts))
 
 
 def _true_attitude(ctx, k):
@@ -380,42 +354,17 @@ def _attitude_sigma(ctx, p):
     return kalman_core.attitude_sigma(p, ctx.jac)
 
 
-
 # -- one chunk of runs ------------------------------------------------------------------
 
-def _start(ctx, errs, src, runs, arrays=None):
-    """Run the coarse period; return ``q_ns`` (4, R), velocity (3, R) and the last increments.
-
-    ``initial="coarse"``: analytic coarse alignment at position 1 from the summed increments
-    (running sums, see :mod:`schedopt.sim.strapdown`), velocity zero. ``"sampled"``: the
-    true attitude and zero velocity perturbed by errors drawn from the filter's ``P0``.
-    ``arrays`` (:class:`schedopt.sim._compiled.ImuArrays`) selects the compiled kernels.
-    """
-    problem = ctx.problem
-    tl = ctx.ideal.timeline
-    if arrays is not None:
-        sum_th, sum_dv, last_th, last_dv = _compiled_module().imu_sums(arrays, tl.n_coarse, _interrupt.check)
-    else:
-        sum_th = np.zeros((3, runs))
-        sum_dv = np.zeros((3, runs))
-        done = 0
-        while done < tl.n_coarse:
-            n = min(truth.NOISE_BLOCK, tl.n_coarse - done)
-            th, dv = src.next(n)
-            sum_th = sum_th + np.cumsum(th, axis=1)[:, -1]
-            sum_dv = sum_dv + np.cumsum(dv, axis=1)[:, -1]
-            done += n
-            _interrupt.check()
-        last_th, last_dv = th[:, -1].copy(), dv[:, -1].copy()
-    if ctx.opts["initial"] == "coarse":
-        c_ns = coarse.align(problem, sum_th.T, sum_dv.T, tl.coarse_time)
-        v = np.zeros((3, runs))
-    else:
-        sd = np.sqrt(np.diag(em.initial_covariance(problem)))     # P0 is diagonal
+def _sampled_start(ctx, errs):
+    """``start`` of :func:`schedopt.sim.engine.run` for ``initial="sampled"``: the true
+    attitude and velocity perturbed by errors drawn from the filter's ``P0``."""
+    def start(sum_th, sum_dv):
+        sd = np.sqrt(np.diag(em.initial_covariance(ctx.problem)))     # P0 is diagonal
         phi0 = sd[3:6, None] * errs.initial_phi
         c_ns = mat_from_rotvec(-phi0.T) @ ctx.ideal.mat_ns_fine[0]
-        v = sd[0:3, None] * errs.initial_velocity + _true_velocity(ctx, 0)
-    return np.ascontiguousarray(quat_from_mat(c_ns).T), v, last_th, last_dv
+        return c_ns, sd[0:3, None] * errs.initial_velocity + _true_velocity(ctx, 0)
+    return start
 
 
 def _group_nees(ctx, e, p):
@@ -440,31 +389,6 @@ def _nees(e, p):
     return vals.copy(), dof
 
 
-_OFF_ROW, _OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
-
-
-def _sensor_inverse(scale, mis):
-    """``(I + dK + dM)^-1`` (R, 3, 3) from scale factors (3, R) and misalignments (6, R)."""
-    m = np.zeros((scale.shape[1], 3, 3))
-    m[:, [0, 1, 2], [0, 1, 2]] = 1.0 + scale.T
-    m[:, _OFF_ROW, _OFF_COL] = mis.T
-    return np.linalg.inv(m)
-
-
-def _unapply(inv, x):
-    """``inv_r @ x[:, k, r]`` for every sample k and run r; x (3, n, R)."""
-    return np.einsum("rij,jnr->inr", inv, x)
-
-
-def _compiled_module():
-    try:
-        from . import _compiled
-    except ImportError as e:                 # numba missing or built for another NumPy
-        raise ImportError(f"kernel='compiled' needs numba ({e}); install it (pip install numba) "
-                          "or pass kernel='numpy' for the slower NumPy reference") from e
-    return _compiled
-
-
 def _draw(ctx, streams, enabled):
     """The runs' IMU constants from the world's 1-sigma (or its fixed biases); with
     ``fixed_errors`` every run has the constants of run 0 (one IMU, only the noise redrawn)."""
@@ -482,151 +406,50 @@ def _draw(ctx, streams, enabled):
     return errs
 
 
-class _Estimates:
-    """The filter's accumulated sensor estimates of a chunk of runs (closed loop)."""
-
-    def __init__(self, ctx, runs):
-        self.s = ctx.slices
-        self.eps = np.zeros((3, runs))
-        self.nab = np.zeros((3, runs))
-        self.kg = np.zeros((3, runs))
-        self.ka = np.zeros((3, runs))
-        self.mg = np.zeros((6, runs))
-        self.ma = np.zeros((6, runs))
-        self.bg = np.zeros((3, runs))
-        self.ba = np.zeros((3, runs))
-        c = ctx.c
-        self.markov = c.markov
-        self.decay = None
-        if c.markov:
-            self.tau = c.markov_tau
-
-    def gyro_bias(self):
-        """Drift estimate that compensates the gyros [rad/s] (constant plus Gauss-Markov)."""
-        return self.eps + self.bg if self.markov else self.eps
-
-    def accel_bias(self):
-        return self.nab + self.ba if self.markov else self.nab
-
-    def propagate(self, h):
-        """The Gauss-Markov estimates decay over ``h`` seconds (the state prediction of the filter)."""
-        if self.markov:
-            f = np.exp(-h / self.tau)
-            self.bg = self.bg * f[:3, None]
-            self.ba = self.ba * f[3:, None]
-
-    def correct(self, dx):
-        s = self.s
-        self.eps = self.eps + dx[s["drift"]]
-        self.nab = self.nab + dx[s["bias"]]
-        if "gyro_scale" in s:
-            self.kg = self.kg + dx[s["gyro_scale"]]
-            self.ka = self.ka + dx[s["accel_scale"]]
-        if "gyro_misalignment" in s:
-            self.mg = self.mg + dx[s["gyro_misalignment"]]
-            self.ma = self.ma + dx[s["accel_misalignment"]]
-        if self.markov:
-            self.bg = self.bg + dx[s["gyro_markov"]]
-            self.ba = self.ba + dx[s["accel_markov"]]
-
-
-def _run_chunk(ctx, first, last, record=False, tick=None):
-    problem, opts = ctx.problem, ctx.opts
-    tl = ctx.ideal.timeline
-    dt = tl.dt
-    runs = last - first
-    enabled = opts["imu_errors"]
+def _chunk_imu(ctx, first, last):
+    """Streams, drawn constants, IMU source and feed of runs ``first:last``."""
+    enabled = ctx.opts["imu_errors"]
     streams = [truth.run_streams(ctx.seed, i) for i in range(first, last)]
     errs = _draw(ctx, streams, enabled)
     src = truth.ImuSource(ctx.truth_problem, ctx.ideal, errs, [s[1] for s in streams], [s[2] for s in streams],
                           enabled)
-    arrays = None
-    if opts["kernel"] == "compiled":
-        _compiled = _compiled_module()
-        arrays = _compiled.ImuArrays(src, ctx.ideal)
+    arrays = engine.compiled_module().ImuArrays(src, ctx.ideal) if ctx.opts["kernel"] == "compiled" else None
+    return streams, errs, src, engine.ModelFeed(src, arrays)
+
+
+def _run_chunk(ctx, first, last, record=False, tick=None):
+    problem = ctx.problem
+    runs = last - first
+    streams, errs, src, feed = _chunk_imu(ctx, first, last)
     plan = ctx.plan
-    n_int = plan.n_intervals
-    meas = np.stack([s[3].standard_normal((n_int, 3)) for s in streams], -1)
+    meas = np.stack([s[3].standard_normal((plan.n_intervals, 3)) for s in streams], -1)
     meas = np.transpose(meas, (1, 0, 2)) * ctx.sigma_v                        # (3, J, R)
     sl = ctx.slices
     ext = "gyro_scale" in sl
     mis = "gyro_misalignment" in sl
-    est = _Estimates(ctx, runs)
-    true_mg = errs.gyro_matrix[_OFF_ROW, _OFF_COL]        # (6, R)
-    true_ma = errs.accel_matrix[_OFF_ROW, _OFF_COL]
-    rate_n, grav_n = problem.site.rate_n, problem.site.gravity_n
-    seg = opts["segment"]
-
-    def sums(n):
-        """Sums of the next ``n`` raw IMU samples of every run, and the last sample."""
-        if arrays is not None:
-            return _compiled.imu_sums(arrays, n, _interrupt.check)
-        s_th, s_dv = np.zeros((3, runs)), np.zeros((3, runs))
-        done = 0
-        while done < n:
-            m = min(truth.NOISE_BLOCK, n - done)
-            th, dv = src.next(m)
-            s_th = s_th + np.cumsum(th, axis=1)[:, -1]
-            s_dv = s_dv + np.cumsum(dv, axis=1)[:, -1]
-            done += m
-            _interrupt.check()
-        return s_th, s_dv, th[:, -1].copy(), dv[:, -1].copy()
-
+    true_mg = errs.gyro_matrix[engine.OFF_ROW, engine.OFF_COL]        # (6, R)
+    true_ma = errs.accel_matrix[engine.OFF_ROW, engine.OFF_COL]
     hist_err, hist_nees, hist_att, hist_sig = [], [], [], []
-    stage = ctx.stage
-    if stage is None:
-        q, v, prev_th, prev_dv = _start(ctx, errs, src, runs, arrays)
-        j_begin = 0
-        filt = ctx.filt if ctx.filt is not None else kalman.PerRunFilter(problem, ctx.schedule, plan, runs)
-    else:
-        from .. import headingfree
-        x = np.repeat(headingfree.initial_estimate(problem), runs, axis=1)
-        n_stage = len(ctx.stage_bounds) - 1 if ctx.handover is None else ctx.handover + 1 + ctx.n_coarse_intervals
-        for gj in range(n_stage):
-            n = int(ctx.stage_bounds[gj + 1] - ctx.stage_bounds[gj])
-            s_th, s_dv, last_th, last_dv = sums(n)
-            x = headingfree.estimate(stage, x, gj, np.concatenate([s_th, s_dv]) / (n * dt))
-            j = gj - ctx.n_coarse_intervals
-            if j >= 0:
-                if record:
-                    mat_hat = headingfree.attitude(problem, x[0:3].T, x[3:6].T)
-                    att = stage.attitude_covariance(stage.covariances[gj + 1])
-                    phi = small_angle_from_mat(_true_attitude(ctx, plan.bounds[j + 1]), mat_hat).T
-                    hist_err.append(_euler_of(ctx, mat_hat, plan.bounds[j + 1]))
-                    hist_att.append(_nees(phi, att)[0])
-                    hist_nees.append(np.full(runs, np.nan))
-                    hist_sig.append(np.sqrt(np.maximum(np.diagonal(ctx.jac @ att @ ctx.jac.T), 0.0)))
-                if tick is not None:
-                    tick(1)
-            _interrupt.check()
-        hand = headingfree.handover_state(problem, x)
-        mat_hat = hand["mat_nb"]
-        if ctx.handover is None:
-            return _stage_result(ctx, errs, hand, x, record, hist_err, hist_att, hist_nees, hist_sig,
-                                 true_mg, true_ma, src)
-        k0 = plan.bounds[ctx.handover + 1]
-        c_ns = mat_hat @ ctx.ideal.mat_bs_fine[k0]
-        q = np.ascontiguousarray(quat_from_mat(c_ns).T)
-        v = np.zeros((3, runs))
-        est.eps, est.nab = np.array(hand["eps"]), np.array(hand["nab"])
-        if "ka" in hand and ext:
-            est.ka = np.array(hand["ka"])
-        if est.markov:
-            est.bg, est.ba = np.array(hand["bg"]), np.array(hand["ba"])
-        prev_th = np.ascontiguousarray(last_th - est.gyro_bias() * dt)
-        prev_dv = np.ascontiguousarray(last_dv - est.accel_bias() * dt)
-        j_begin = ctx.handover + 1
-        filt = ctx.filt
 
-    def error_state(k):
-        c_nav = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0)
-        true_ns = ctx.ideal.mat_ns_fine[k]
-        phi = small_angle_from_mat(true_ns, c_nav).T
+    def on_stage(nav, gj, j):
+        from .. import headingfree
+        x = nav.x
+        mat_hat = headingfree.attitude(problem, x[0:3].T, x[3:6].T)
+        att = ctx.stage.attitude_covariance(ctx.stage.covariances[gj + 1])
+        phi = small_angle_from_mat(_true_attitude(ctx, plan.bounds[j + 1]), mat_hat).T
+        hist_err.append(_euler_of(ctx, mat_hat, plan.bounds[j + 1]))
+        hist_att.append(_nees(phi, att)[0])
+        hist_nees.append(np.full(runs, np.nan))
+        hist_sig.append(np.sqrt(np.maximum(np.diagonal(ctx.jac @ att @ ctx.jac.T), 0.0)))
+
+    def error_state(nav, k):
+        est = nav.est
+        phi = small_angle_from_mat(ctx.ideal.mat_ns_fine[k], nav.mat_ns()).T
         gm_true = src.markov_now
         if est.markov:
-            parts = [v - _true_velocity(ctx, k), phi, errs.gyro_bias - est.eps, errs.accel_bias - est.nab]
+            parts = [nav.v - _true_velocity(ctx, k), phi, errs.gyro_bias - est.eps, errs.accel_bias - est.nab]
         else:
-            parts = [v - _true_velocity(ctx, k), phi, errs.gyro_bias + gm_true[:3] - est.eps,
+            parts = [nav.v - _true_velocity(ctx, k), phi, errs.gyro_bias + gm_true[:3] - est.eps,
                      errs.accel_bias + gm_true[3:] - est.nab]
         if ext:
             parts += [errs.gyro_scale - est.kg, errs.accel_scale - est.ka]
@@ -636,96 +459,43 @@ def _run_chunk(ctx, first, last, record=False, tick=None):
             parts += [gm_true[:3] - est.bg, gm_true[3:] - est.ba]
         return np.concatenate(parts)
 
-    def observe(j, k):
-        e = error_state(k)
-        p = filt.covariance(j)
-        hist_err.append(_euler_errors(ctx, q, k))
+    def on_interval(nav, j, k):
+        e = error_state(nav, k)
+        p = nav.filt.covariance(j)
+        hist_err.append(_euler_errors(ctx, nav.q, k))
         hist_nees.append(_nees(e, p)[0])
         hist_att.append(_nees(e[3:6], p[..., 3:6, 3:6])[0])
-        if not filt.per_run:
+        if not nav.filt.per_run:
             hist_sig.append(_attitude_sigma(ctx, p))
 
-    if record and j_begin == 0:
-        observe(-1, 0)
-    for j in range(j_begin, n_int):
-        k0, k1 = plan.bounds[j], plan.bounds[j + 1]
-        if filt.per_run:
-            c_nb_hat = np.moveaxis(strapdown.mat_from_quat_c(q), -1, 0) @ ctx.ideal.mat_bs_fine[k0].T
-            gain = filt.gain(j, c_nb_hat)
-        else:
-            gain = filt.gain(j)
-        if mis:
-            # The output is (I + dK + dM) x + b: undo the estimated sensor matrix exactly.
-            gyro_inv = _sensor_inverse(est.kg, est.mg)
-            accel_inv = _sensor_inverse(est.ka, est.ma)
-        if arrays is not None:
-            if mis:
-                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias(), gyro_inverse=gyro_inv,
-                                              accel_inverse=accel_inv)
-            elif ext:
-                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias(), est.kg, est.ka)
-            else:
-                comp = _compiled.Compensation(est.gyro_bias(), est.accel_bias())
-            frames = strapdown.interval_frames(k1 - k0, seg, dt, rate_n, grav_n)
-            # q, v and the last increments are advanced in place.
-            _compiled.navigate_imu(arrays, frames, comp, q, v, prev_th, prev_dv, _interrupt.check)
-        else:
-            k = k0
-            eps_hat, nab_hat = est.gyro_bias(), est.accel_bias()
-            while k < k1:
-                n = min(seg, k1 - k)
-                th, dv = src.next(n)
-                thc = th - eps_hat[:, None, :] * dt
-                dvc = dv - nab_hat[:, None, :] * dt
-                if mis:
-                    thc = _unapply(gyro_inv, thc)
-                    dvc = _unapply(accel_inv, dvc)
-                elif ext:
-                    thc = thc / (1.0 + est.kg[:, None, :])
-                    dvc = dvc / (1.0 + est.ka[:, None, :])
-                frame = strapdown.segment_frame(n, dt, rate_n, grav_n)
-                q, v = strapdown.navigate(q, v, thc, dvc, prev_th, prev_dv, frame)
-                prev_th, prev_dv = thc[:, -1].copy(), dvc[:, -1].copy()
-                k += n
-        est.propagate((k1 - k0) * dt)
-        if plan.update[j]:
-            z = v + meas[:, j]
-            if filt.per_run:
-                dx = gain[:, 0] * z[0] + gain[:, 1] * z[1] + gain[:, 2] * z[2]
-            else:
-                dx = gain[:, 0, None] * z[0] + gain[:, 1, None] * z[1] + gain[:, 2, None] * z[2]
-            v = v - dx[0:3]
-            q = strapdown.quat_normalise_c(strapdown.quat_multiply_c(strapdown.quat_from_rotvec_c(dx[3:6]), q))
-            est.correct(dx)
-        if record:
-            observe(j, k1)
-        if tick is not None:
-            tick(1)
-        _interrupt.check()
-
-    j_last = n_int - 1
+    start = _sampled_start(ctx, errs) if ctx.opts["initial"] == "sampled" else None
+    nav = engine.run(ctx, feed, meas, start=start, on_stage=on_stage if record else None,
+                     on_interval=on_interval if record else None, tick=tick)
+    if nav.stage_only:
+        return _stage_result(ctx, errs, nav.handover, nav.x, record, hist_err, hist_att, hist_nees, hist_sig,
+                             true_mg, true_ma, src)
+    filt = nav.filt
+    j_last = plan.n_intervals - 1
     k_end = plan.bounds[-1]
-    e = error_state(k_end)
+    e = error_state(nav, k_end)
     p_end = filt.covariance(j_last)
     nees_all, _ = _nees(e, p_end)
     nees_att, _ = _nees(e[3:6], p_end[..., 3:6, 3:6])
     groups = _group_nees(ctx, e, p_end)
     out = {
-        "errors": _euler_errors(ctx, q, k_end),
+        "errors": _euler_errors(ctx, nav.q, k_end),
         "nees": nees_all, "nees_attitude": nees_att,
         "nees_groups": {g: vals for g, (vals, _) in groups.items()},
         "nees_group_dof": {g: dof for g, (_, dof) in groups.items()},
         "truth": _truth_record(errs, true_mg, true_ma),
-        "estimates": {"gyro_bias": est.eps.T, "accel_bias": est.nab.T,
-                      "gyro_scale": est.kg.T, "accel_scale": est.ka.T,
-                      "gyro_misalignment": est.mg.T, "accel_misalignment": est.ma.T},
+        "estimates": nav.est.to_dict(),
     }
     if filt.per_run:
         out["sigma_sq"] = _attitude_sigma(ctx, p_end) ** 2                      # (R, 3)
         out["p_end"] = p_end
         if record:
             out["hist_sigma_sq"] = np.stack([_attitude_sigma(ctx, filt.covariance(i)) ** 2
-                                             for i in range(-1, n_int)], 1)     # (R, K, 3)
+                                             for i in range(-1, plan.n_intervals)], 1)     # (R, K, 3)
     if record:
         out["hist_err"] = np.stack(hist_err, 1)
         out["hist_nees"] = np.stack(hist_nees, 1)
@@ -832,7 +602,7 @@ def _abort(pool):
 def _run_pool(ctx, chunks, record, workers, make_bar):
     mp_context = _pool_context()
     if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
-        _compiled_module().warm()     # forked workers inherit the compiled kernel
+        engine.compiled_module().warm()     # forked workers inherit the compiled kernel
     pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
                                initializer=_worker_init)
     parts = [None] * len(chunks)
