@@ -638,3 +638,56 @@ def save_figure(fig, path, dpi=120):
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=dpi)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_alignment(result, width_in=7.0):
+    """Time history of an alignment of recorded data (:class:`schedopt.align.AlignResult`).
+
+    Two panels over the fine alignment: the base heading's estimate relative to its
+    final value with the filter's 1-sigma band, and the same for pitch and roll.
+    Detected (or logged) turns are shaded: inside them the base attitude rests on the
+    modelled turn profile, so a bump there is the model's, not the base's.
+
+    Parameters
+    ----------
+    result : AlignResult
+    width_in : float
+        Figure width [in].
+
+    Returns
+    -------
+    Figure
+    """
+    h = result.history
+    t = h["times"]
+    fig = _new_figure((width_in, 0.75 * width_in))
+    ax_h, ax_l = fig.subplots(2, 1, sharex=True)
+    for tr in result.detected.transitions:
+        for ax in (ax_h, ax_l):
+            ax.axvspan(tr.start - result.fine_start, tr.end - result.fine_start, color="0.9", lw=0)
+    rel = (h["body_attitude"] - result.body_attitude) / units.ARCSEC
+    sig = h["sigma"] / units.ARCSEC
+    late = slice(len(t) // 2, None)
+
+    def panel(ax, cols):
+        lim = 1.0
+        for i, name, colour in cols:
+            ok = np.isfinite(sig[:, i])
+            ax.fill_between(t[ok], -sig[ok, i], sig[ok, i], color=colour, alpha=0.15, lw=0)
+            ax.plot(t, rel[:, i], color=colour, lw=1.0, label=f"{name} estimate - final (band: 1-sigma)")
+            late_sig = sig[late, i][np.isfinite(sig[late, i])]
+            lim = max(lim, 5.0 * float(late_sig.min()) if late_sig.size else 0.0,
+                      1.2 * float(np.nanmax(np.abs(rel[late, i]))) if len(t) else 0.0)
+        ax.set_ylim(-lim, lim)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+
+    panel(ax_h, [(2, "heading", "tab:red")])
+    panel(ax_l, [(0, "pitch", "tab:blue"), (1, "roll", "tab:green")])
+    ax_h.set_ylabel("heading [arcsec]")
+    ax_l.set_ylabel("level [arcsec]")
+    ax_l.set_xlabel("time in fine alignment [s]")
+    s = result.body_sigma[2] / units.ARCSEC
+    ax_h.set_title(f"base heading {result.body_attitude[2] / units.DEG:.5f} deg"
+                   + (f" +- {s:.3g} arcsec (1-sigma)" if np.isfinite(s) else ""), fontsize=9)
+    return fig

@@ -224,7 +224,7 @@ def _flatten_tables(data, src):
 
     for top, body in data.items():
         if top not in tops:
-            raise ProblemError(src, top, "unknown table", ", ".join(tops))
+            raise ProblemError(src, top, "unknown table", ", ".join(tops + ["data"]))
         walk(top, body)
     return tables
 
@@ -380,8 +380,18 @@ def _check_fits(src, key, schedule, problem, check_angles=True):
 
 
 def parse_problem(data, source="<string>"):
-    """Build a :class:`Problem` from a parsed TOML mapping (keys in engineering units)."""
-    return _build(_read_tables(data, source), source)
+    """Build a :class:`Problem` from a parsed TOML mapping (keys in engineering units).
+
+    The ``[data]`` table (the layout of recorded IMU files, for ``schedopt align``) is
+    validated by :func:`schedopt.recording.description_from_dict`, which lists its keys.
+    """
+    layout = None
+    if isinstance(data, dict) and "data" in data:
+        from .recording.description import description_from_dict
+        data = dict(data)
+        layout = description_from_dict(data.pop("data"), source)
+    problem = _build(_read_tables(data, source), source)
+    return problem if layout is None else problem.replace(data=layout)
 
 
 def loads_problem(text, source="<string>"):

@@ -195,12 +195,19 @@ def make_transition(axis, start_angle, end_angle, mechanism):
     return Transition(axis, start_angle, end_angle, ta, 0.0, a * ta, a)
 
 
+#: Ramp time of a timed rotation whose cruise rate is too low for its duration, as a
+#: fraction of the duration [-].
+_STEEP_RAMP = 0.02
+
+
 def timed_transition(axis, start_angle, end_angle, duration, peak_rate=None):
     """Rest-to-rest trapezoidal rotation of a given duration (a turn as a turntable ran it).
 
     The profile sweeps ``end - start`` in ``duration`` seconds; with a ``peak_rate`` it
-    cruises at that rate (the acceleration phases take what the sweep leaves), otherwise,
-    or when the rate cannot fit, it is triangular (accelerating for half the time).
+    cruises at that rate (the acceleration phases take what the sweep leaves). A rate
+    too low to sweep the angle in time cruises at the lowest rate that does, behind ramps
+    of 2 % of the duration; without a rate, or with one so high that the ramps would take
+    more than the duration, the profile is triangular (accelerating for half the time).
 
     Parameters
     ----------
@@ -221,7 +228,14 @@ def timed_transition(axis, start_angle, end_angle, duration, peak_rate=None):
         return Transition(axis, start_angle, end_angle, 0.5 * duration, 0.0, 0.0, 0.0)
     if peak_rate is not None and peak_rate > 0:
         ta = duration - d / peak_rate
-        if 0.0 < ta <= 0.5 * duration:
+        if ta <= 0.0:
+            # The cruise rate cannot sweep the angle in time (a turn measured a little
+            # short, or a nearly constant-rate turn): cruise as slowly as the duration
+            # allows behind steep ramps.
+            ta = _STEEP_RAMP * duration
+            w = d / (duration - ta)
+            return Transition(axis, start_angle, end_angle, ta, duration - 2 * ta, w, w / ta)
+        if ta <= 0.5 * duration:
             return Transition(axis, start_angle, end_angle, ta, duration - 2 * ta, float(peak_rate),
                               float(peak_rate / ta))
     ta = 0.5 * duration

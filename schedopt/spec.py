@@ -653,6 +653,9 @@ class Problem(_Frozen):
         the filter's model, see :attr:`world`).
     uncertainty : Uncertainty or None
         Parameters the user does not know (robust designs, regret, sensitivities).
+    data : schedopt.recording.Description or None
+        Layout of recorded IMU files aligned with this problem (the ``[data]`` table,
+        ``schedopt align``).
     """
 
     name: str
@@ -669,6 +672,7 @@ class Problem(_Frozen):
     source: str = ""
     truth: Truth | None = None
     uncertainty: Uncertainty | None = None
+    data: object = None
 
     @property
     def world(self):

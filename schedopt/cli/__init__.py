@@ -21,7 +21,7 @@ from ._common import join_negative_values, print_json
 
 #: Commands listed first by ``--help``; any other public module of this package with a
 #: ``register`` function is a command too and follows in alphabetical order.
-_FIRST = ["check", "drift", "observability", "design", "simulate", "compare", "report", "study"]
+_FIRST = ["check", "drift", "observability", "design", "simulate", "align", "compare", "report", "study"]
 
 
 def commands():

@@ -2,6 +2,7 @@
 
 from .. import budget, units, validity
 from ..sim import simulate
+from ..recording import FORMATS
 from ..sim.montecarlo import OPTIONS
 from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, add_schedule_args,
                       check_out_path, dumps, load, print_json)
@@ -27,7 +28,15 @@ def register(sub):
                    help="one IMU: the constant errors drawn once (run 0's, or the [truth] section's fixed biases) "
                         "for every run, only the noise redrawn; the mean is then the unit's repeatable offset and "
                         "the std its scatter")
-    p.add_argument("--record", action="store_true", help="keep time histories (written with --json / --out)")
+    p.add_argument("--record", action="store_true",
+                   help="keep time histories (written with --json / --out); with --format, also write the IMU "
+                        "data of runs as recorded files that schedopt align reads")
+    g = p.add_argument_group("recorded files (with --record --format)")
+    g.add_argument("--format", choices=FORMATS, help="write the IMU data of --record-runs runs in this format")
+    g.add_argument("--record-dir", metavar="DIR", default="recordings",
+                   help="folder of the recorded files (default: recordings)")
+    g.add_argument("--record-runs", type=int, default=1, metavar="K",
+                   help="record runs 0 .. K-1 (default 1)")
     p.add_argument("--per-run", action="store_true", help="include every run's errors and drawn constants in the JSON")
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON result to this file (atomically)")
     add_progress_args(p)
@@ -43,12 +52,40 @@ def _check(flag, value, minimum):
         raise ProblemError("command line", flag, f"must be >= {minimum}", f"an integer >= {minimum}")
 
 
+_EXTENSIONS = {"psins-mat": ".mat", "csv": ".csv", "npz": ".npz", "hdf5": ".h5"}
+
+
+def _write_recordings(args, problem, schedule):
+    """Write the IMU data of runs 0 .. K-1 (atomically, one file each); their paths."""
+    from pathlib import Path
+
+    from ..recording import write
+    from ..sim.recorder import record
+    runs = range(min(args.record_runs, args.runs))
+    recs = record(problem, schedule, runs=runs, seed=args.seed, progress=args.progress, initial=args.initial,
+                  filter_model=args.filter_model, fixed_errors=args.fixed_errors)
+    folder = Path(args.record_dir)
+    paths = []
+    for i, rec in zip(runs, recs):
+        path = folder / f"{problem.name}_seed{args.seed}_run{i}{_EXTENSIONS[args.format]}"
+        write(rec, path)
+        paths.append(str(path))
+    return paths
+
+
 def run(args):
     _check("--runs", args.runs, 1)
     _check("--seed", args.seed, 0)
     _check("--workers", args.workers, 1)
     if args.out:
         check_out_path(args.out, "file")
+    if args.format and not args.record:
+        from ..problem import ProblemError
+        raise ProblemError("command line", "--format", "writes recorded IMU files only with --record",
+                           "--record --format FORMAT")
+    if args.format:
+        _check("--record-runs", args.record_runs, 1)
+        check_out_path(args.record_dir, "dir", "--record-dir")
     problem, schedule = load(args)
     budget.enforce(budget.simulate(problem, schedule, args.runs, args.workers), args.force)
     res = simulate(problem, schedule, runs=args.runs, seed=args.seed, record=args.record, progress=args.progress,
@@ -56,6 +93,8 @@ def run(args):
                    fixed_errors=args.fixed_errors)
     out = res.to_dict(per_run=args.per_run)
     out["warnings"] = validity.check(problem, schedule) + validity.consistency(res)
+    if args.format:
+        out["recordings"] = _write_recordings(args, problem, schedule)
     if args.out:
         from .._io import atomic_write_text
         atomic_write_text(args.out, dumps(out) + "\n")
@@ -106,6 +145,10 @@ def run(args):
             f"{g} {v['mean']:.3g} [{v['lower']:.3g}, {v['upper']:.3g}]{'' if v['consistent'] else ' OUTSIDE'}"
             for g, v in groups.items()))
     print("assumptions: " + "; ".join(res.assumptions))
+    if out.get("recordings"):
+        print(f"recorded IMU data of {len(out['recordings'])} run(s) (align with schedopt align FILE --problem "
+              f"{args.problem} --nominal problem to reproduce the simulator's quiet-base estimate): "
+              + ", ".join(out["recordings"]))
     for line in validity.format_warnings(out["warnings"]):
         print(line)
     return 0

@@ -158,7 +158,8 @@ def _allan(x, m):
 
 def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity_tolerance=0.1,
                     gyro_bias_tolerance=5.0 * units.DPH, gyro_noise=None, accel_noise=None, scatter_factor=3.0,
-                    block_s=0.1, settle_s=2.0, min_lead_in_s=MIN_LEAD_IN_S, raise_on_failure=True):
+                    block_s=0.1, settle_s=2.0, min_lead_in_s=MIN_LEAD_IN_S, raise_on_failure=True,
+                    detect_options=None):
     """Run the physical checks of the module docstring on every static dwell.
 
     Parameters
@@ -191,6 +192,10 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
     raise_on_failure : bool
         Raise :class:`RecordingError` for the first failed check (default) instead of
         only reporting it.
+    detect_options : dict, optional
+        Keyword arguments of :func:`detect_schedule` when ``detected`` is not given
+        (``lead_in_s``, ``gimbals``, ...); detection runs after the whole-recording
+        gravity and Earth-rate checks, which tell a unit mistake first.
 
     Returns
     -------
@@ -239,7 +244,7 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
             report.raise_if_failed()
         return report
 
-    det = detect_schedule(rec) if detected is None else detected
+    det = detect_schedule(rec, **(detect_options or {})) if detected is None else detected
     need = max(min_lead_in_s, lead_in_s or 0.0)
     ok = det.first_static >= need - 0.5 * dt
     results.append(CheckResult("lead_in", 1, bool(ok), det.first_static, need, 0.0,

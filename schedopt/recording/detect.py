@@ -37,7 +37,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from .. import earth, units
-from ..schedule import Schedule, rate_bs_s_from_gimbal
+from ..schedule import Position, Schedule, rate_bs_s_from_gimbal
 from ..spec import GIMBAL_AXES, Mechanism
 from .recording import RecordingError
 
@@ -85,7 +85,9 @@ class DetectedTransition:
         """Engineering units."""
         return {"axis": self.axis, "imu_axis": self.imu_axis, "start_s": self.start, "end_s": self.end,
                 "duration_s": self.duration, "angle_deg": self.angle / units.DEG,
-                "peak_rate_dps": self.peak_rate / units.DPS}
+                "peak_rate_dps": self.peak_rate / units.DPS,
+                # As Schedule.from_dict reads a rotation run with its own timing.
+                "timed": True, "cruise_rate_rad_s": self.peak_rate}
 
 
 @dataclass(frozen=True)
@@ -186,16 +188,26 @@ class DetectedSchedule:
             a = w / max(t.duration for t in self.transitions)
         return Mechanism(axes=axes, max_rate=float(w), max_accel=float(a))
 
-    def to_schedule(self, mechanism=None):
+    def to_schedule(self, mechanism=None, timed=True):
         """A :class:`schedopt.schedule.Schedule` of the detected positions.
 
         Parameters
         ----------
         mechanism : Mechanism, optional
             Rotation limits (default :meth:`mechanism`, estimated from the turns).
+        timed : bool
+            Give every rotation its detected duration and peak rate (a trapezoid that
+            takes as long as the turn did, :func:`schedopt.schedule.timed_transition`),
+            so that the schedule's time line is the recording's; False: the mechanism's
+            fastest profile.
         """
         mechanism = self.mechanism() if mechanism is None else mechanism
-        return Schedule.from_angles(self.angles, self.dwells, mechanism, self.axes)
+        axes = tuple(a for a in self.axes if a not in mechanism.axes)
+        if axes:
+            mechanism = mechanism.replace(axes=tuple(mechanism.axes) + tuple(dict.fromkeys(axes)))
+        timing = [(t.duration, t.peak_rate) for t in self.transitions] if timed else None
+        return Schedule([Position(a, float(x), float(d)) for a, x, d in zip(self.axes, self.angles, self.dwells)],
+                        mechanism, timing=timing)
 
     def to_dict(self):
         """Engineering units (with exact SI copies); ``positions`` and ``mechanism`` as
