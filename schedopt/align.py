@@ -61,7 +61,6 @@ DEFAULT_ACCEL_BIAS = 100.0 * units.UG
 ASSUMPTIONS = (
     "static base, no lever arm, position known (transport rate zero)",
     "zero-velocity measurement = computed velocity (the base's own disturbance is in the recorded data)",
-    "turns modelled as trapezoids of the detected (or logged) duration and peak rate",
     "closed-loop feedback of attitude, velocity and sensor errors after every update",
 )
 
@@ -484,9 +483,12 @@ def align(data, problem=None, description=None, format=None, schedule_source="au
     if log is not None:
         _check_log(rec, log, det, lead_in)
         schedule, source_name = _fill(log, fine), "log"
+        notes.append("schedule from the file's turntable log (checked against the gyros)")
     else:
         mech = problem.mechanism
         schedule, source_name = _fill(det.to_schedule(mech, timed=True), fine), "detected"
+        notes.append("schedule detected from the gyros; turns modelled as trapezoids of the detected duration and "
+                     "peak rate")
     tl = Timeline(fs, n_coarse, len(rec) - n_coarse)
 
     class _MatBs:

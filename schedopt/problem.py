@@ -611,6 +611,8 @@ def describe(problem):
         if table == "site":
             rows.append(("gravity", problem.site.gravity, "m/s^2"))
         out[table] = rows
+    if problem.data is not None:
+        out["data"] = [(k, v, "") for k, v in problem.data.to_dict().items()]
     return out
 
 
