@@ -69,6 +69,9 @@ class Key:
         The file must give it.
     note : str
         Extra words on what is allowed (appended to the range).
+    nonzero_lo : float or None
+        Smallest value other than 0 (a key where 0 switches the effect off, and values
+        far below any instrument's would overflow the arithmetic).
     """
 
     table: str
@@ -85,6 +88,7 @@ class Key:
     choices: tuple = ()
     required: bool = False
     note: str = ""
+    nonzero_lo: float | None = None
 
     @property
     def path(self):
@@ -121,6 +125,8 @@ class Key:
                 text += f"{each} {rng}"
             if self.unit:
                 text += f" [{self.unit}]"
+        if self.nonzero_lo is not None:
+            text += f", 0 or >= {_g(self.nonzero_lo)}"
         if self.note:
             text += f" ({self.note})"
         return text
@@ -132,11 +138,13 @@ class Key:
             return f"{_g(v)} is below the physical range"
         if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
             return f"{_g(v)} is above the physical range"
+        if self.nonzero_lo is not None and 0.0 < abs(v) < self.nonzero_lo:
+            return f"{_g(v)} is neither 0 nor >= {_g(self.nonzero_lo)}"
         return None
 
 
 def _sensor(table, prefix, bias, noise, instability, quantum, unit_bias, unit_noise, quantum_unit,
-            bias_hi, noise_hi, quantum_hi, field_root="imu", required=True):
+            bias_hi, noise_hi, quantum_hi, field_root="imu", required=True, quantum_lo=None):
     """Keys of a sensor triad (gyroscopes or accelerometers)."""
     f = f"{field_root}.{prefix}"
     who = "gyro" if prefix == "gyro" else "accelerometer"
@@ -157,7 +165,8 @@ def _sensor(table, prefix, bias, noise, instability, quantum, unit_bias, unit_no
         Key(table, "misalignment_arcsec", "vec6", f"{f}.misalignment", "arcsec", units.ARCSEC,
             f"{who} misalignment [arcsec]", 0, 3600, note="1-sigma, order xy xz yx yz zx zy"),
         Key(table, quantum[0], "num", f"{f}.quantization", quantum_unit, quantum[1],
-            f"{who} output quantum [{quantum_unit}]", 0, quantum_hi, note="0: none"),
+            f"{who} output quantum [{quantum_unit}]", 0, quantum_hi, note="0: none",
+            nonzero_lo=quantum_lo),
     ]
 
 
@@ -211,10 +220,10 @@ KEYS = tuple([
     Key("imu", "sample_rate_hz", "num", "imu.sample_rate", "Hz", 1.0, "IMU sample rate [Hz]", 1, 10000),
     *_sensor("imu.gyro", "gyro", ("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
              ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC),
-             "deg/h", "deg/sqrt(h)", "arcsec", bias_hi=3600, noise_hi=10, quantum_hi=100),
+             "deg/h", "deg/sqrt(h)", "arcsec", bias_hi=3600, noise_hi=10, quantum_hi=100, quantum_lo=1e-6),
     *_sensor("imu.accel", "accel", ("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
              ("bias_instability_ug", units.UG), ("quantization_mps", 1.0),
-             "ug", "ug/sqrt(Hz)", "m/s", bias_hi=1e5, noise_hi=1e4, quantum_hi=0.1),
+             "ug", "ug/sqrt(Hz)", "m/s", bias_hi=1e5, noise_hi=1e4, quantum_hi=0.1, quantum_lo=1e-9),
     Key("attitude", "pitch_deg", "num", "attitude.pitch", "deg", units.DEG, "pitch [deg]", -90, 90, True, True),
     Key("attitude", "roll_deg", "num", "attitude.roll", "deg", units.DEG, "roll [deg]", -180, 180),
     Key("attitude", "heading_deg", "num", "attitude.heading", "deg", units.DEG, "heading [deg]", -360, 360,
@@ -279,13 +288,15 @@ KEYS = tuple([
         "true measurement noise [m/s]", 0, 10, note="1-sigma per update, with measurement = \"white\""),
     *_sensor("truth.imu.gyro", "gyro", ("bias_dph", units.DPH), ("arw_dpsh", units.DPSH),
              ("bias_instability_dph", units.DPH), ("quantization_arcsec", units.ARCSEC),
-             "deg/h", "deg/sqrt(h)", "arcsec", bias_hi=3600, noise_hi=10, quantum_hi=100, field_root="truth",
+             "deg/h", "deg/sqrt(h)", "arcsec", bias_hi=3600, noise_hi=10, quantum_hi=100, quantum_lo=1e-6,
+             field_root="truth",
              required=False),
     Key("truth.imu.gyro", "bias_value_dph", "vec3", "truth.gyro_bias_value", "deg/h", units.DPH,
         "fixed true gyro bias [deg/h]", -3600, 3600, note="signed, the same every run instead of drawn"),
     *_sensor("truth.imu.accel", "accel", ("bias_ug", units.UG), ("vrw_ugpshz", units.UGPSHZ),
              ("bias_instability_ug", units.UG), ("quantization_mps", 1.0),
-             "ug", "ug/sqrt(Hz)", "m/s", bias_hi=1e5, noise_hi=1e4, quantum_hi=0.1, field_root="truth",
+             "ug", "ug/sqrt(Hz)", "m/s", bias_hi=1e5, noise_hi=1e4, quantum_hi=0.1, quantum_lo=1e-9,
+             field_root="truth",
              required=False),
     Key("truth.imu.accel", "bias_value_ug", "vec3", "truth.accel_bias_value", "ug", units.UG,
         "fixed true accelerometer bias [ug]", -1e5, 1e5, note="signed, the same every run instead of drawn"),

@@ -155,8 +155,35 @@ def _default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+def _finite_copy(obj, path, bad):
+    """``obj`` with every non-finite number replaced by None; their paths into ``bad``."""
+    if isinstance(obj, dict):
+        return {k: _finite_copy(v, f"{path}.{k}" if path else str(k), bad) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_copy(v, f"{path}[{i}]", bad) for i, v in enumerate(obj)]
+    if isinstance(obj, np.ndarray):
+        return _finite_copy(obj.tolist(), path, bad)
+    if isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
+        bad.append(path)
+        return None
+    return obj
+
+
 def dumps(obj):
-    return json.dumps(obj, indent=2, default=_default, allow_nan=False)
+    """Strict JSON (``allow_nan=False``). A non-finite number that reaches the output
+    anyway is written as null, and the top-level ``non_finite`` key names where and why,
+    so no reader ever sees NaN or Infinity and none mistakes the null for a value."""
+    try:
+        return json.dumps(obj, indent=2, default=_default, allow_nan=False)
+    except ValueError:
+        bad = []
+        clean = _finite_copy(obj, "", bad)
+        if isinstance(clean, dict):
+            clean["non_finite"] = {"paths": bad, "reason": "not a finite number (the model left its domain "
+                                                          "there); written as null"}
+        print(f"schedopt: warning: {len(bad)} non-finite value(s) written as null: {', '.join(bad[:5])}",
+              file=sys.stderr)
+        return json.dumps(clean, indent=2, default=_default, allow_nan=False)
 
 
 def print_json(obj):
