@@ -20,11 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from schedopt.study import load_study, run_study
+from schedopt.study.runner import TABLE
 
-from schedopt.study import load_study, run_study  # noqa: E402
-from schedopt.study.runner import TABLE  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 _STUDY = """
 [study]
