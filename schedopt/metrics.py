@@ -1,8 +1,12 @@
-"""Figures of merit of one schedule, gathered in one JSON-ready dictionary.
+"""Figures of merit of one schedule: one result object, JSON-ready.
 
 :func:`evaluate` is what the designer, the simulator and the reports quote for a
 schedule; every value comes from the analysis modules (:mod:`schedopt.equivalent`,
 :mod:`schedopt.covariance`, :mod:`schedopt.observability`), nothing is computed here.
+The :class:`Metrics` it returns is the JSON-ready dictionary of the figures (units in
+the key names, SI where a key says so) and keeps the analyses behind them
+(``covariance``, ``observability``, ``drift_matrix``), so that comparisons and reports
+reuse them instead of computing them again.
 """
 
 import numpy as np
@@ -13,6 +17,37 @@ from .equivalent import drift_integral_matrix, horizontal_drift_residual
 from .observability import analyze
 
 _EULER = ("pitch", "roll", "heading")
+
+
+class Metrics(dict):
+    """The figures of merit of a schedule (see :func:`evaluate` for the keys), with the
+    analyses they come from.
+
+    A dictionary of JSON values (so ``json.dumps`` and every ``metrics["key"]`` work as
+    for a plain dict) with three attributes that are not serialised:
+
+    Attributes
+    ----------
+    covariance : schedopt.covariance.CovarianceHistory
+        The Riccati prediction along the schedule (SI).
+    observability : schedopt.observability.ObservabilityResult
+        Observability analysis on that prediction.
+    drift_matrix : ndarray, shape (3, 3)
+        ``M = int C_s^n dt`` [s] (rows E, N, U; columns IMU x, y, z).
+    """
+
+    covariance = None
+    observability = None
+    drift_matrix = None
+
+    def to_dict(self):
+        """The figures as a plain dictionary (engineering units in the key names)."""
+        return dict(self)
+
+    def __reduce__(self):
+        # Pickled (worker processes, caches) as the figures alone: the analyses are large
+        # and can be computed again.
+        return (Metrics, (dict(self),))
 
 
 def evaluate(problem, schedule, states=None):
@@ -27,7 +62,7 @@ def evaluate(problem, schedule, states=None):
 
     Returns
     -------
-    dict
+    Metrics
         JSON-ready, engineering units at the boundary:
 
         ``horizontal_drift_residual`` [-]
@@ -69,7 +104,7 @@ def evaluate(problem, schedule, states=None):
     m = drift_integral_matrix(schedule, problem.attitude.mat_nb)
     sig = hist.attitude_sigma[-1] / units.ARCSEC
     weakest = int(np.argmin(obs.degrees))
-    return {
+    out = Metrics({
         "horizontal_drift_residual": horizontal_drift_residual(m, schedule.total),
         "predicted_sigma_arcsec": {k: float(v) for k, v in zip(_EULER, sig)},
         "predicted_state_sigma": {s: float(v) for s, v in zip(hist.states, hist.sigma[-1])},
@@ -86,7 +121,9 @@ def evaluate(problem, schedule, states=None):
         "not_estimated": list(obs.not_estimated),
         "practically_unobservable": list(obs.practically_unobservable),
         "warnings": validity.check(problem, schedule),
-    }
+    })
+    out.covariance, out.observability, out.drift_matrix = hist, obs, m
+    return out
 
 
 #: Engineering unit of every error state at the boundary: name prefix -> (factor, unit);

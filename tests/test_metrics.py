@@ -64,3 +64,25 @@ def test_state_units():
     assert state_unit("kg_y")[1] == "ppm" and state_unit("dV_E") == (1.0, "m/s")
     with pytest.raises(KeyError):
         state_unit("bogus_x")
+
+
+def test_metrics_keep_their_analyses():
+    import json
+    import pickle
+
+    from schedopt import covariance
+    from schedopt.metrics import Metrics, evaluate
+    from schedopt.problem import load_problem, reference_schedule
+    from conftest import PROBLEMS
+    p = load_problem(PROBLEMS / "paper_two_position.toml")
+    s = reference_schedule(p)
+    m = evaluate(p, s)
+    assert isinstance(m, Metrics) and json.loads(json.dumps(m)) == m.to_dict()
+    # The figures are the kept analyses' own values.
+    hist = covariance.predict(p, s)
+    assert_allclose(m.covariance.attitude_sigma, hist.attitude_sigma, rtol=1e-12)
+    assert m["predicted_sigma_arcsec"]["heading"] == pytest.approx(m.covariance.attitude_sigma[-1, 2] / units.ARCSEC)
+    assert m["observability_rank"] == m.observability.rank and m.drift_matrix.shape == (3, 3)
+    # Pickled (to worker processes) as the figures alone.
+    back = pickle.loads(pickle.dumps(m))
+    assert back == m and back.covariance is None
