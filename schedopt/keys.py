@@ -267,6 +267,13 @@ KEYS = tuple([
         "heading 1-sigma limit [arcsec]", 0, 1e7, lo_open=True),
     Key("objective", "drift_residual_max", "num", "objective.drift_residual_max", "", 1.0,
         "drift residual limit [-]", 0, 10),
+    Key("objective", "min_time", "bool", "objective.min_time", label="minimum-time design",
+        note="the shortest fine alignment, at most alignment.fine_s, whose heading 1-sigma meets "
+             "heading_target_arcsec: nominal, in every scenario (robust_heading) or on their mean "
+             "(expected_heading)"),
+    Key("objective", "heading_target_arcsec", "num", "objective.heading_target", "arcsec", units.ARCSEC,
+        "heading 1-sigma target [arcsec]", 0, 1e7, lo_open=True,
+        note="of a minimum-time design, and of the minimum time per plan in comparisons"),
     Key("solver", "starts", "int", "solver.starts", label="seeded IPOPT starts", lo=1, hi=10000),
     Key("solver", "seed", "int", "solver.seed", label="seed", lo=0, hi=2**63 - 1),
     Key("solver", "max_iter", "int", "solver.max_iter", label="IPOPT iteration limit", lo=1, hi=1000000),

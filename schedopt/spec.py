@@ -14,8 +14,15 @@ from .rotation import mat_from_euler
 
 #: Gimbal axes in order outer to inner (see the package docstring).
 GIMBAL_AXES = ("z", "x", "y")
-#: Objectives the designer knows (:mod:`schedopt.design`).
-OBJECTIVES = ("drift", "observability", "heading", "drift_estimation", "weighted")
+#: Objectives the designer knows (:mod:`schedopt.design`). ``robust_heading`` (the worst
+#: case over the scenarios of the problem's ``[uncertainty]``) and ``expected_heading``
+#: (their mean) are the predicted heading 1-sigma over a scenario set.
+OBJECTIVES = ("drift", "observability", "heading", "drift_estimation", "weighted", "robust_heading",
+              "expected_heading")
+#: Objectives over the scenario set of an ``[uncertainty]`` section.
+SCENARIO_OBJECTIVES = ("robust_heading", "expected_heading")
+#: Objectives whose heading 1-sigma a minimum-time design holds to its target.
+HEADING_OBJECTIVES = ("heading",) + SCENARIO_OBJECTIVES
 #: Terms of the ``weighted`` objective.
 OBJECTIVE_TERMS = ("drift", "observability", "heading", "drift_estimation")
 #: Longest coarse or fine alignment accepted [s].
@@ -384,12 +391,22 @@ class Objective(_Frozen):
         Epsilon constraint on the predicted heading 1-sigma [rad].
     drift_residual_max : float or None
         Epsilon constraint on the horizontal drift residual [-].
+    min_time : bool
+        Design the shortest fine alignment (at most ``alignment.fine_time``) whose
+        predicted heading 1-sigma meets ``heading_target``: the nominal one for
+        ``heading`` (and for every kind that is not a heading kind), in every scenario
+        for ``robust_heading``, on the mean over the scenarios for ``expected_heading``.
+    heading_target : float or None
+        Heading 1-sigma a minimum-time design must meet, and the target of the
+        minimum time per plan in comparisons [rad].
     """
 
     kind: str = "drift"
     weights: tuple = (("drift", 1.0), ("heading", 1.0))
     heading_sigma_max: float | None = None
     drift_residual_max: float | None = None
+    min_time: bool = False
+    heading_target: float | None = None
 
     def __post_init__(self):
         if self.kind not in OBJECTIVES:
@@ -405,6 +422,18 @@ class Objective(_Frozen):
             _positive("heading_sigma_max", self.heading_sigma_max)
         if self.drift_residual_max is not None:
             _positive("drift_residual_max", self.drift_residual_max, allow_zero=True)
+        if not isinstance(self.min_time, (bool, np.bool_)):
+            raise SpecError("min_time", "must be true or false")
+        if self.heading_target is not None:
+            _positive("heading_target", self.heading_target)
+        if self.min_time and self.heading_target is None:
+            raise SpecError("heading_target", "a minimum-time design needs a heading target")
+
+    @property
+    def heading_kind(self):
+        """The heading objective a minimum-time design meets: ``kind`` when it is one of
+        :data:`HEADING_OBJECTIVES`, else ``"heading"``."""
+        return self.kind if self.kind in HEADING_OBJECTIVES else "heading"
 
 
 @dataclass(frozen=True, eq=False)

@@ -69,6 +69,7 @@ import numpy as np
 
 from . import equivalent as eq
 from . import errormodel as em
+from . import kalman
 from . import quasistatic as qs
 from ._xp import casadi_namespace, mat_bs, rate_bs_s
 from .spec import GIMBAL_AXES
@@ -645,7 +646,9 @@ class DwellTable:
 #: Functions and tables shared between models with the same numbers (content keys),
 #: so that repeated designs do not rebuild them and their derivatives.
 _SHARED = {}
-_SHARED_MAX = 16
+#: A design over a scenario set keeps one model (dwell table, dwell and sub-step
+#: Functions) per scenario.
+_SHARED_MAX = 128
 #: Largest number of dwell-table entries; longer alignments use strides of several
 #: filter steps per entry.
 TABLE_MAX = 4096
@@ -680,12 +683,15 @@ def _transform_function(n):
     return ca.Function("transform", [p, t], [0.5 * (q + q.T)])
 
 
+def _velocity_rows(n):
+    """``H = [I3 0]`` (3 x n), structurally sparse, of the zero-velocity measurement."""
+    return ca.horzcat(ca.DM.eye(3), ca.DM(3, n - 3))
+
+
 def _update(q, beta, r):
-    """Update with the information of ``beta`` measurements (information form, scaled)."""
-    u = q[:, 0:3]
-    s_ = beta * q[0:3, 0:3] + ca.DM(r)
-    q = q - beta * (u @ ca.solve(s_, u.T))
-    return 0.5 * (q + q.T)
+    """Update with the information of ``beta`` measurements (scaled): the kernel's
+    information-weighted update (:func:`schedopt.kalman.update`)."""
+    return kalman.update(q, _velocity_rows(q.shape[0]), ca.DM(r), beta, xp=casadi_namespace())
 
 
 class RiccatiModel:
@@ -966,7 +972,7 @@ class RiccatiModel:
         t = self.table.unpack(self.table.evaluate(steps / self.table.stride))
         p = apply(t, self.initial(mat_ns, NP))
         jac = em.euler_error_jacobian(self.problem.attitude.mat_nb) * self.scale[3:6][None, :]
-        return float((jac @ p[3:6, 3:6] @ jac.T)[2, 2])
+        return float(kalman.attitude_variance(p, jac)[2])
 
     def substep_function(self, h_max):
         """SX Function ``(P~, h, M0, M1, M2) -> P~`` of a rotation sub-step of ``h <= h_max`` [s].
@@ -1117,8 +1123,8 @@ def riccati(ss, problem, states=None, model=None):
 def attitude_variance(p, model, mat_nb):
     """Variances of (pitch, roll, heading) errors [rad^2] from a scaled model covariance."""
     jac = em.euler_error_jacobian(np.asarray(mat_nb)) * model.scale[3:6][None, :]
-    att = ca.DM(jac) @ p[3:6, 3:6] @ ca.DM(jac).T
-    return att[0, 0], att[1, 1], att[2, 2]
+    var = kalman.attitude_variance(p, ca.DM(jac), casadi_namespace())
+    return var[0], var[1], var[2]
 
 
 def drift_criterion(p, model, c_last):
