@@ -23,8 +23,9 @@ from .. import units
 from .._interrupt import check
 from .._progress import Progress
 from ..schedule import Schedule
-from ..spec import Objective, SpecError
+from ..spec import SCENARIO_OBJECTIVES, Objective, SpecError
 from . import convex, evaluation, orientations, starts as starts_mod, status as status_mod
+from . import scenarios as scenarios_mod
 from .nlp import REFINE_RUN_ITER, RICCATI_TERMS, SCREEN_ITER, FamilyNLP
 from .result import DesignResult
 from .stats import SolverStats
@@ -54,7 +55,8 @@ SEQUENCE_MARGIN = 0.05
 
 
 # -- problem set-up -------------------------------------------------------------------
-def prepare(problem, positions=None, objective=None, ideal_rotations=False, starts=None, seed=None):
+def prepare(problem, positions=None, objective=None, ideal_rotations=False, starts=None, seed=None,
+            min_time=None, heading_target=None):
     """The problem with the call's overrides applied (validated again).
 
     Parameters
@@ -69,6 +71,10 @@ def prepare(problem, positions=None, objective=None, ideal_rotations=False, star
         Instantaneous rotations.
     starts, seed : int, optional
         Seeded IPOPT starts and their seed.
+    min_time : bool, optional
+        Minimum-time design (``objective.min_time``).
+    heading_target : float, optional
+        Heading 1-sigma target of a minimum-time design [rad] (``objective.heading_target``).
     """
     fam = problem.family if positions is None else problem.family.replace(positions=positions)
     obj = problem.objective
@@ -76,6 +82,10 @@ def prepare(problem, positions=None, objective=None, ideal_rotations=False, star
         obj = objective
     elif objective is not None:
         obj = obj.replace(kind=str(objective))
+    if heading_target is not None:
+        obj = obj.replace(heading_target=float(heading_target))
+    if min_time is not None:
+        obj = obj.replace(min_time=bool(min_time))
     mech = problem.mechanism.replace(ideal=True) if ideal_rotations else problem.mechanism
     sv = problem.solver
     if starts is not None:
@@ -318,7 +328,7 @@ def _least(prob, term):
 
 
 def design(problem, positions=None, objective=None, ideal_rotations=False, starts=None, seed=None,
-           axes_sequences=None, progress=None):
+           axes_sequences=None, progress=None, min_time=None, heading_target=None):
     """Design the best schedule of a problem (see :mod:`schedopt.design`).
 
     Parameters
@@ -339,6 +349,11 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     progress : bool or None
         Progress on stderr, one step per IPOPT start (:class:`schedopt._progress.Progress`):
         None automatic, True always, False never.
+    min_time : bool, optional
+        Design the shortest fine alignment (at most ``alignment.fine_time``) that meets
+        ``heading_target`` (default ``objective.min_time``; :mod:`.scenarios`).
+    heading_target : float, optional
+        Heading 1-sigma target [rad] (default ``objective.heading_target``).
 
     Returns
     -------
@@ -349,7 +364,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     schedopt._interrupt.Interrupted
         When SIGINT or SIGTERM arrives (inside :func:`schedopt._interrupt.handling`).
     """
-    prob = prepare(problem, positions, objective, ideal_rotations, starts, seed)
+    prob = prepare(problem, positions, objective, ideal_rotations, starts, seed, min_time, heading_target)
     fam, obj = prob.family, prob.objective
     n = fam.positions
     t = prob.alignment.fine_time
@@ -361,6 +376,10 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
         return _result(prob, state, "infeasible", f"the {n} dwells need at least {n} x {fam.min_dwell:g} s = "
                                                   f"{n * fam.min_dwell:g} s but the fine alignment lasts {t:g} s "
                                                   "(rotations not counted yet)")
+    if obj.min_time:
+        return scenarios_mod.design_min_time(prob, seqs, state, progress)
+    if obj.kind in SCENARIO_OBJECTIVES:
+        return scenarios_mod.design_scenarios(prob, seqs, state, progress)
     if n == 1 and fam.first_angle is not None:
         return _single_schedule(prob, weights, seqs[0], state)
     need = evaluation.needs(weights, prob)

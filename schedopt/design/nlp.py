@@ -163,6 +163,45 @@ class _IterationCap(ca.Callback):
         return [0]
 
 
+def riccati_graph(x, ss, problem, model, xv):
+    """The designer's Riccati recursion along a symbolic schedule, as an MX graph.
+
+    The schedule's segments (SX in ``x``) become one SX Function evaluated at the MX
+    variables ``xv``; the recursion then calls the model's shared per-step Functions.
+
+    Parameters
+    ----------
+    x : SX (2N,)
+        Symbols the schedule ``ss`` is built from.
+    ss : SymbolicSchedule
+    problem : Problem
+        Whose attitude and filter the recursion models.
+    model : RiccatiModel
+        The model of ``problem``.
+    xv : MX (2N,)
+        The programme's variables.
+
+    Returns
+    -------
+    p_fin : MX (n, n)
+        Final scaled covariance (model coordinates).
+    c_last : MX (3, 3)
+        ``C_s^n`` of the last dwell.
+    """
+    p0, segs, c_last = sy.riccati_segments(ss, problem, model)
+    flat = [p0, c_last]
+    for seg in segs:
+        flat += list(seg[1:5] if seg[0] == "substep" else seg[1:])
+    vals = ca.Function("segments", [x], flat)(xv)
+    i = 2
+    segs_mx = []
+    for seg in segs:
+        k = 4 if seg[0] == "substep" else len(seg) - 1
+        segs_mx.append((seg[0],) + tuple(vals[i:i + k]) + ((seg[5],) if seg[0] == "substep" else ()))
+        i += k
+    return sy.riccati_from_segments(model, vals[0], segs_mx), vals[1]
+
+
 class FamilyNLP:
     """IPOPT programme of one problem and axis sequence.
 
@@ -232,22 +271,9 @@ class FamilyNLP:
 
         if self.needs_riccati:
             self.model = model or sy.RiccatiModel(problem)
-            p0, segs, c_last = sy.riccati_segments(ss, problem, self.model)
-            flat = [p0, c_last]
-            for seg in segs:
-                flat += list(seg[1:5] if seg[0] == "substep" else seg[1:])
-            seg_fn = ca.Function("segments", [x], flat)
             base_fn = ca.Function("base", [x], [g_time] + [sx_terms[k] for k in names])
             xv = ca.MX.sym("x", 2 * n)
-            vals = seg_fn(xv)
-            p0m, c_lastm = vals[0], vals[1]
-            i = 2
-            segs_mx = []
-            for seg in segs:
-                k = 4 if seg[0] == "substep" else len(seg) - 1
-                segs_mx.append((seg[0],) + tuple(vals[i:i + k]) + ((seg[5],) if seg[0] == "substep" else ()))
-                i += k
-            p_fin = sy.riccati_from_segments(self.model, p0m, segs_mx)
+            p_fin, c_lastm = riccati_graph(x, ss, problem, self.model, xv)
             base = base_fn(xv)
             g_time_v = base[0]
             terms = dict(zip(names, base[1:]))

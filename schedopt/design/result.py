@@ -56,6 +56,13 @@ class DesignResult:
         The schedule's positions grouped by physical orientation
         (:func:`schedopt.design.orientations.distinct_orientations`); empty without
         a schedule.
+    robustness : dict
+        Designs over a scenario set and minimum-time designs
+        (:mod:`schedopt.design.scenarios`): the heading 1-sigma of the designed plan,
+        the nominal design and the standard plans in every scenario with their regret
+        (:func:`schedopt.robust.regret_table`), ``rule``, the scenarios the epigraph held
+        (``epigraph_scenarios``) and, for a minimum-time design, ``min_time`` (the
+        minimum time of every plan's pattern). Empty for other designs.
     """
 
     status: str
@@ -66,6 +73,7 @@ class DesignResult:
     solver: SolverStats
     problem: object = field(repr=False)
     distinct_orientations: list = field(default_factory=list)
+    robustness: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.status not in STATUSES:
@@ -82,10 +90,11 @@ class DesignResult:
         """JSON-ready dictionary.
 
         Keys: ``status``, ``message``, ``schedule`` (:meth:`Schedule.to_dict` or
-        None), ``distinct_orientations``, ``metrics``, ``objective``, ``solver`` and
-        ``problem`` (:func:`problem_summary`).
+        None), ``distinct_orientations``, ``metrics``, ``objective``, ``solver``,
+        ``problem`` (:func:`problem_summary`) and, where the design has them,
+        ``robustness``.
         """
-        return jsonable({
+        out = {
             "status": self.status,
             "message": self.message,
             "schedule": None if self.schedule is None else self.schedule.to_dict(),
@@ -94,7 +103,10 @@ class DesignResult:
             "objective": self.objective,
             "solver": self.solver.to_dict(),
             "problem": problem_summary(self.problem),
-        })
+        }
+        if self.robustness:
+            out["robustness"] = self.robustness
+        return jsonable(out)
 
     @classmethod
     def from_dict(cls, data, problem=None):
@@ -114,7 +126,8 @@ class DesignResult:
                    metrics=dict(data.get("metrics") or {}), objective=dict(data.get("objective") or {}),
                    solver=SolverStats.from_dict(data.get("solver") or {}),
                    problem=problem if problem is not None else dict(data.get("problem") or {}),
-                   distinct_orientations=list(data.get("distinct_orientations") or []))
+                   distinct_orientations=list(data.get("distinct_orientations") or []),
+                   robustness=dict(data.get("robustness") or {}))
 
     def to_json(self, indent=2):
         """The result as JSON text (see :meth:`to_dict`)."""
