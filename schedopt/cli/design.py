@@ -1,5 +1,7 @@
 """``schedopt design``: the optimal schedule of a problem, with how sure the designer is."""
 
+import math
+
 from .. import budget, units, validity
 from ..problem import ProblemError, load_problem
 from ..spec import OBJECTIVES, SpecError
@@ -16,7 +18,15 @@ def register(sub):
                     "problem is infeasible or the solver failed.")
     add_problem_arg(p)
     p.add_argument("--positions", type=int, metavar="N", help="number of positions (default: family.positions)")
-    p.add_argument("--objective", choices=OBJECTIVES, help="objective (default: objective.kind of the problem)")
+    p.add_argument("--objective", choices=OBJECTIVES,
+                   help="objective (default: objective.kind of the problem); robust_heading (worst case) and "
+                        "expected_heading (mean) are over the scenarios of the problem's [uncertainty]")
+    p.add_argument("--min-time", action="store_true",
+                   help="the shortest fine alignment, at most alignment.fine_s, whose predicted heading 1-sigma "
+                        "meets the target: nominally, in every scenario (robust_heading) or on their mean "
+                        "(expected_heading)")
+    p.add_argument("--heading-target", type=float, metavar="ARCSEC",
+                   help="heading 1-sigma target of --min-time (default: objective.heading_target_arcsec)")
     p.add_argument("--ideal-rotations", action="store_true",
                    help="treat rotations as instantaneous, as the paper does (pass it to the other commands "
                         "too when they evaluate the designed schedule)")
@@ -39,6 +49,7 @@ def _print_result(res):
     print(f"  {res.message}")
     s = res.schedule
     if s is None:
+        _print_robustness(res)
         return
     print(f"schedule ({s.n_positions} positions, total {s.total:.6g} s, rotations {s.rotation_time:.6g} s):")
     print(f"  {'pos':>3s} {'axis':>4s} {'angle [deg]':>12s} {'dwell [s]':>10s}   rotation to next")
@@ -66,6 +77,35 @@ def _print_result(res):
     sv = res.solver
     print(f"solver: {sv['starts']} starts, {sv['ipopt_runs']} IPOPT runs, {sv['iterations']} iterations, "
           f"{sv['wall_s']:.3g} s; IPOPT statuses {sv['ipopt_statuses']}")
+    _print_robustness(res)
+
+
+def _print_robustness(res):
+    """The scenario table (worst, mean, regret) and the minimum time of every plan."""
+    rob = res.robustness
+    if not rob:
+        return
+    sc = rob["scenarios"]
+    if len(sc) > 1 or sc[0]["name"] != "nominal":
+        print(f"over {len(sc)} scenarios (each filter matched to its scenario; heading 1-sigma [arcsec]; regret: "
+              "sigma / the least sigma of these plans in the scenario):")
+        print(f"  {'plan':24s} {'worst':>9s}  {'in':12s} {'mean':>9s} {'worst regret':>13s} {'mean regret':>12s}")
+        for p in rob["plans"]:
+            print(f"  {p['name']:24s} {p['worst_arcsec']:9.3f}  {p['worst_scenario']:12s} {p['mean_arcsec']:9.3f} "
+                  f"{p['worst_regret']:13.4f} {p['mean_regret']:12.4f}")
+    mt = rob.get("min_time")
+    if mt:
+        print(f"minimum time for {mt['target_arcsec']:g} arcsec ({rob['rule']} heading 1-sigma), plan patterns "
+              "with their dwell proportions:")
+        print(f"  {'designed':24s} {mt['designed_s']:9.6g} s")
+        for name, v in mt["plans"].items():
+            text = f"{v['min_time_s']:9.6g} s" if v["feasible"] else \
+                f"{'-':>9s}   ({v['bound_heading_sigma_arcsec']:.4g} arcsec at the bound)"
+            print(f"  {name:24s} {text}")
+    best = res.objective.get("best_at_bound_arcsec")
+    if res.schedule is None and best is not None:
+        print(f"best at the bound {res.objective['time_bound_s']:g} s: {best:.6g} arcsec")
+
 
 
 def run(args):
@@ -83,13 +123,18 @@ def run(args):
         return _run(args, problem, design, design_pareto)
     except SpecError as e:
         # Options given on the command line are reported under their flag names.
-        flag = {"positions": "--positions", "starts": "--starts", "seed": "--seed"}.get(e.key)
+        flag = {"positions": "--positions", "starts": "--starts", "seed": "--seed",
+                "heading_target": "--heading-target", "min_time": "--min-time"}.get(e.key)
         if flag is None:
             raise
-        raise ProblemError("command line", flag, e.message) from None
+        allowed = {"--heading-target": "--heading-target ARCSEC > 0 (or objective.heading_target_arcsec)"}
+        raise ProblemError("command line", flag, e.message, allowed.get(flag, "")) from None
 
 
 def _run(args, problem, design, design_pareto):
+    if args.pareto is not None and args.min_time:
+        raise ProblemError("command line", "--pareto", "cannot be combined with --min-time",
+                           "one of --pareto POINTS and --min-time")
     if args.pareto is not None:
         front = design_pareto(problem, args.pareto, positions=args.positions, ideal_rotations=args.ideal_rotations,
                               starts=args.starts, seed=args.seed, progress=args.progress)
@@ -112,8 +157,15 @@ def _run(args, problem, design, design_pareto):
                 else:
                     print(f"  {r.status:16s} {r.message}")
         return 0 if ok else 1
+    target = None
+    if args.heading_target is not None:
+        if not (math.isfinite(args.heading_target) and args.heading_target > 0):
+            raise ProblemError("command line", "--heading-target", f"{args.heading_target!r}",
+                               "a heading 1-sigma > 0 [arcsec]")
+        target = args.heading_target * units.ARCSEC
     res = design(problem, positions=args.positions, objective=args.objective,
-                 ideal_rotations=args.ideal_rotations, starts=args.starts, seed=args.seed, progress=args.progress)
+                 ideal_rotations=args.ideal_rotations, starts=args.starts, seed=args.seed, progress=args.progress,
+                 min_time=True if args.min_time else None, heading_target=target)
     if args.out:
         path = res.save(args.out)
         if not args.json:
