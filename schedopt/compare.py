@@ -23,6 +23,16 @@ optionally a Monte Carlo run of :func:`schedopt.sim.simulate`) into one row of
 JSON-ready numbers in engineering units (see :data:`ROW_KEYS`) and ranks the rows
 by any numeric column (:func:`sort_rows`).
 
+Robustness. Where the problem has an ``[uncertainty]`` section (or a heading target,
+``objective.heading_target_arcsec``), :func:`compare` adds a robustness section
+(:func:`robustness`): the predicted heading 1-sigma of every plan in every scenario (each a
+matched filter) and its regret (the sigma over the least any plan of the comparison reaches
+in that scenario, :func:`schedopt.robust.regret_table`), the minimum time of every plan's
+pattern for the target (:func:`schedopt.robust.plan_min_time`) and the sensitivities of the
+most robust plan to every uncertain parameter (:func:`schedopt.sensitivity.heading_sensitivities`);
+the rows gain ``worst_heading_arcsec``, ``mean_heading_arcsec``, ``worst_regret`` and
+``min_time_s``.
+
 Monte Carlo numbers come with their 95 % intervals (:mod:`schedopt.stats`): the
 t interval of the mean heading error and the chi-square interval of the heading
 1-sigma about the truth, which the RMS and the paper's ``sqrt(sum e^2 / (n - 1))``
@@ -50,13 +60,16 @@ ROW_KEYS = ("name", "source", "problem", "positions", "angles_deg", "axes", "dwe
             "mc_heading_mean_arcsec", "mc_heading_rms_arcsec", "mc_heading_one_sigma_arcsec",
             "mc_heading_mean_ci95_arcsec", "mc_heading_rms_ci95_arcsec", "mc_heading_one_sigma_ci95_arcsec",
             "mc_heading_best_plan", "mc_heading_f_test_p", "mc_heading_not_distinguishable_from_best",
-            "design_status")
+            "design_status", "worst_heading_arcsec", "mean_heading_arcsec", "worst_regret", "min_time_s")
 
 #: Row keys that hold numbers, the ones a comparison can be ranked by.
 NUMERIC_KEYS = ("positions", "rotation_s", "total_s", "horizontal_drift_residual", "observability_rank", "n_states",
                 "min_observability_degree", "predicted_sigma_arcsec.heading", "predicted_sigma_arcsec.pitch",
                 "predicted_sigma_arcsec.roll", "mc_runs", "mc_seed", "mc_heading_mean_arcsec", "mc_heading_rms_arcsec",
-                "mc_heading_one_sigma_arcsec")
+                "mc_heading_one_sigma_arcsec", "worst_heading_arcsec", "mean_heading_arcsec", "worst_regret",
+                "min_time_s")
+#: Row keys of the robustness section (present only where the comparison has one).
+ROBUST_KEYS = ("worst_heading_arcsec", "mean_heading_arcsec", "worst_regret", "min_time_s")
 
 #: Plan sources (``row["source"]``).
 SOURCES = ("standard", "reference", "designed", "schedule", "problem")
@@ -434,12 +447,15 @@ class Comparison:
         Plans left out, with the reason.
     sort : dict or None
         ``{"column": key, "descending": bool}`` of the ranking.
+    robustness : dict or None
+        The robustness section (:func:`robustness`), None without one.
     """
 
     problem: object
     results: list
     skipped: list = field(default_factory=list)
     sort: dict = None
+    robustness: dict = None
 
     @property
     def rows(self):
@@ -460,15 +476,19 @@ class Comparison:
         return list(out.values())
 
     def to_dict(self):
-        """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...], "warnings": [...]}`` (JSON-ready)."""
-        return {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped),
-                "warnings": self.warnings}
+        """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...], "warnings": [...]}`` (JSON-ready),
+        and ``"robustness"`` where the comparison has that section."""
+        out = {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped),
+               "warnings": self.warnings}
+        if self.robustness is not None:
+            out["robustness"] = self.robustness
+        return out
 
     def sorted(self, column, descending=False):
         """A copy ranked by ``column`` (see :func:`sort_rows`)."""
         order = _sort_order(self.rows, column, descending)
         return Comparison(self.problem, [self.results[i] for i in order], list(self.skipped),
-                          {"column": column, "descending": bool(descending)})
+                          {"column": column, "descending": bool(descending)}, self.robustness)
 
 
 def _float_or_none(v):
@@ -638,7 +658,7 @@ def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=No
 
 
 def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, workers=1, sort=None,
-            descending=False, progress=None):
+            descending=False, progress=None, robust=None):
     """Evaluate plans into a ranked comparison.
 
     Parameters
@@ -661,6 +681,9 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
         Largest first.
     progress : bool or None
         Progress of the simulations (:mod:`schedopt._progress`).
+    robust : bool or None
+        Add the robustness section (:func:`robustness`): None where the problem has an
+        ``[uncertainty]`` section or a heading target, True always, False never.
 
     Returns
     -------
@@ -687,7 +710,9 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
     _unique_names(plans)
     results = [evaluate_plan(p, simulate, runs, seed, workers, progress) for p in plans]
     mark_best([r.row for r in results])
-    out = Comparison(problem, results, skipped)
+    if robust is None:
+        robust = problem.uncertainty is not None or problem.objective.heading_target is not None
+    out = Comparison(problem, results, skipped, robustness=robustness(problem, results) if robust else None)
     if sort:
         out = out.sorted(sort, descending)
     return out
@@ -765,6 +790,10 @@ TABLE_COLUMNS = (
     ("MC heading 1-sigma", "arcsec", "mc_heading_one_sigma_arcsec", "{:.2f}"),
     ("1-sigma 95% CI", "arcsec", "mc_heading_one_sigma_ci95_arcsec", "[{:.1f}, {:.1f}]"),
     ("vs best", "", "mc_heading_not_distinguishable_from_best", None),
+    ("worst sigma heading", "arcsec", "worst_heading_arcsec", "{:.2f}"),
+    ("mean sigma heading", "arcsec", "mean_heading_arcsec", "{:.2f}"),
+    ("worst regret", "-", "worst_regret", "{:.3f}"),
+    ("min time", "s", "min_time_s", "{:.0f}"),
 )
 
 #: Cells of the ``vs best`` column.
@@ -811,7 +840,8 @@ def table_cells(rows):
         ``"name [unit]"`` per column; the Monte Carlo columns only when a row has them.
     cells : list of list of str
     """
-    cols = [c for c in TABLE_COLUMNS if not c[2].startswith("mc_") or any(c[2] in r for r in rows)]
+    cols = [c for c in TABLE_COLUMNS
+            if not (c[2].startswith("mc_") or c[2] in ROBUST_KEYS) or any(c[2] in r for r in rows)]
     header = [f"{h} [{u}]" if u else h for h, u, _, _ in cols]
     cells = []
     for r in rows:
@@ -850,3 +880,75 @@ def format_table(rows):
     if legend:
         out.append(legend)
     return "\n".join(out)
+
+
+# -- robustness ------------------------------------------------------------------------
+def _focus(table):
+    """The plan of the sensitivities: the least worst-case heading sigma."""
+    return min(table["plans"], key=lambda p: p["worst_arcsec"])["name"]
+
+
+def robustness(problem, results, sensitivities=True):
+    """The robustness section of a comparison (see the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The main problem: its ``[uncertainty]`` scenarios (the nominal problem alone
+        without one) and its ``objective.heading_target``.
+    results : list of PlanResult
+        The evaluated plans; those evaluated under another problem are left out (their
+        scenarios would be another problem's).
+    sensitivities : bool
+        Also the sensitivities of the most robust plan (needs an ``[uncertainty]`` section).
+
+    Returns
+    -------
+    dict
+        JSON-ready: the regret table of :func:`schedopt.robust.regret_table` (``scenarios``,
+        ``best_arcsec``, ``best_plan``, ``plans``), ``rule`` (``worst``, or ``mean`` for an
+        ``expected_heading`` problem, ``nominal`` without scenarios), ``left_out`` (plans of
+        other problems), ``min_time`` (``{"target_arcsec", "rule", "plans": {name:
+        plan_min_time}}`` or None without a target) and ``sensitivities``
+        (``{"plan", ...SensitivityResult.to_dict()}`` or None). The rows of the plans
+        gain the keys of :data:`ROBUST_KEYS`.
+    """
+    from . import robust as rb
+    from .uncertainty import nominal, scenarios
+
+    scen = scenarios(problem) if problem.uncertainty is not None else [nominal(problem)]
+    rule = ("mean" if problem.objective.kind == "expected_heading" else "worst") if problem.uncertainty is not None \
+        else "nominal"
+    mine = [r for r in results if r.plan.problem is problem]
+    out = {"rule": rule, "left_out": [r.plan.name for r in results if r.plan.problem is not problem],
+           "min_time": None, "sensitivities": None}
+    if not mine:
+        out.update(scenarios=[{"name": s.name, "values": dict(s.values)} for s in scen], plans=[], best_arcsec=[],
+                   best_plan=[])
+        return out
+    table = rb.regret_table(scen, [(r.plan.name, r.plan.source, r.plan.schedule) for r in mine])
+    out.update(table)
+    target = problem.objective.heading_target
+    problems = [s.problem for s in scen]
+    if target is not None:
+        dt = 1.0 / problem.alignment.measurement_rate
+        out["min_time"] = {"target_arcsec": target / units.ARCSEC, "rule": rule, "bound_s": problem.alignment.fine_time,
+                           "plans": {r.plan.name: rb.plan_min_time(problems, r.plan.schedule, target, rule,
+                                                                   problem.alignment.fine_time,
+                                                                   problem.family.min_dwell, dt) for r in mine}}
+    for r, p in zip(mine, table["plans"]):
+        r.row["worst_heading_arcsec"] = p["worst_arcsec"]
+        r.row["mean_heading_arcsec"] = p["mean_arcsec"]
+        r.row["worst_regret"] = p["worst_regret"]
+        if out["min_time"] is not None:
+            r.row["min_time_s"] = out["min_time"]["plans"][r.plan.name]["min_time_s"]
+    if sensitivities and problem.uncertainty is not None:
+        from .sensitivity import SENSITIVITY_KEYS, heading_sensitivities
+        name = _focus(table)
+        plan = next(r.plan for r in mine if r.plan.name == name)
+        keys = [k for k in problem.uncertainty.keys if k in SENSITIVITY_KEYS] or None
+        for _, items in problem.uncertainty.scenarios:
+            keys = list(dict.fromkeys((keys or []) + [k for k, _ in items if k in SENSITIVITY_KEYS])) or None
+        if keys:
+            out["sensitivities"] = {"plan": name, **heading_sensitivities(problem, plan.schedule, keys).to_dict()}
+    return out

@@ -44,8 +44,10 @@ set), ``infeasible`` with the reason, or ``failed``.
 The result carries ``robustness`` (:attr:`schedopt.design.DesignResult.robustness`):
 the heading 1-sigma of the designed plan, of the nominal design and of the standard plans
 in every scenario with their regret (:func:`schedopt.robust.regret_table`), the scenarios
-the epigraph held, and for a minimum-time design the minimum time of every one of those
-plans' patterns.
+the epigraph held, for a minimum-time design the minimum time of every one of those
+plans' patterns, and the sensitivities of the designed plan's nominal heading 1-sigma to every
+uncertain parameter (:func:`schedopt.sensitivity.heading_sensitivities`; not for a filter with
+Gauss-Markov states, whose sensitivities take seconds: the report has them).
 """
 
 import time
@@ -356,7 +358,25 @@ def _robustness(setup, designed, nominal_res, standard, extra=None):
     out = rb.regret_table(setup.scenarios, plans)
     out["rule"] = setup.rule
     out.update(extra or {})
+    out["sensitivities"] = _sensitivities(setup.prob, designed)
     return out
+
+
+def _sensitivities(prob, designed):
+    """Sensitivities of the designed plan to the uncertain keys (None without them).
+
+    Left to :func:`schedopt.sensitivity.heading_sensitivities` (and the report) for a filter
+    with Gauss-Markov states, whose full discretisation of every sub-step costs seconds.
+    """
+    from ..sensitivity import SENSITIVITY_KEYS, heading_sensitivities
+    if prob.uncertainty is None or designed is None or prob.alignment.markov_states:
+        return None
+    keys = list(dict.fromkeys([k for k in prob.uncertainty.keys if k in SENSITIVITY_KEYS]
+                              + [k for _, items in prob.uncertainty.scenarios for k, _ in items
+                                 if k in SENSITIVITY_KEYS]))
+    if not keys:
+        return None
+    return {"plan": "designed", **heading_sensitivities(prob, designed["schedule"], keys).to_dict()}
 
 
 def _scenario_message(setup, idx, best, runs, good):
@@ -691,7 +711,9 @@ def design_min_time(prob, seqs, state, progress=None):
             idx += new[:ADD_PER_ROUND]
     best = min((c for c in cands.items if feasible(c)), key=lambda c: c["schedule"].total)
     sch = best["schedule"]
-    t_star = float(sch.total)
+    # The time is a sum of dwells and rotations: rounded, a whole number of measurement
+    # intervals reads as one.
+    t_star = float(np.round(sch.total, 9))
     value = rb.reduce(best["sigmas"], setup.rule)
     objective.update(value=t_star, heading_sigma_arcsec=value / units.ARCSEC,
                      worst_arcsec=float(best["sigmas"].max() / units.ARCSEC),

@@ -318,7 +318,7 @@ def grid_plan(results):
     return min(results, key=lambda r: r.row["predicted_sigma_arcsec"]["heading"])
 
 
-def _draw_figures(fig_dir, results, histories, observability, runs, seed):
+def _draw_figures(fig_dir, results, histories, observability, runs, seed, robustness=None):
     """Draw every figure, write its PNG into ``fig_dir`` and return the figure records."""
     figs = []
 
@@ -375,7 +375,74 @@ def _draw_figures(fig_dir, results, histories, observability, runs, seed):
             "dashed lines: the filter's predicted +-1 sigma; red line: sample mean. Brackets: 95 % intervals "
             "(RMS: chi-square, mean: t).",
             lambda: rfig.plot_mc_heading(sims))
+    rob = robustness
+    if rob is not None and rob.get("plans"):
+        add("Robustness", "regret", "Regret of every plan in every scenario",
+            f"The predicted heading 1-sigma of every plan in each of the {len(rob['scenarios'])} scenarios (each a "
+            "matched filter: its filter assumes the scenario's values) over the least any plan of this report "
+            "reaches in that scenario; 1 (white) is the best plan there. The scenarios are numbered as in the "
+            "scenario table.",
+            lambda: rfig.plot_regret_heatmap(rob))
+        sens = rob.get("sensitivities")
+        if sens and any(i.get("low") is not None for i in sens["items"]):
+            add("Robustness", "tornado", f"What to measure first: {sens['plan']}",
+                f"Heading 1-sigma of {sens['plan']} (the least worst case) with each uncertain parameter alone at "
+                "the ends of its range and the others nominal (bars, analysis core), and the linear estimate from "
+                "the derivative d sigma / d p (circles, CasADi); the longest bar is the datasheet number that "
+                "matters most.",
+                lambda: rfig.plot_tornado(sens))
+        mt = rob.get("min_time")
+        if mt and mt["plans"]:
+            add("Robustness", "min_time", "Minimum alignment time per plan",
+                f"The shortest fine alignment at which each plan's pattern (its angles, rotations and dwell "
+                f"proportions) meets {mt['target_arcsec']:g} arcsec ({mt['rule']} heading 1-sigma), in whole "
+                "measurement intervals; hatched: not met within the bound.",
+                lambda: rfig.plot_min_time(mt))
     return figs
+
+
+def _values_text(values):
+    return ", ".join(f"{k} = {_fmt_value(v)}" for k, v in values.items()) or "(nominal)"
+
+
+def _robustness_context(rob):
+    """Tables of the robustness section for the templates (None without one)."""
+    if rob is None or not rob.get("plans"):
+        return None
+    plans = rob["plans"]
+    scen = [{"index": i + 1, "name": sc["name"], "setting": _values_text(sc["values"]),
+             "sigmas": [f"{p['heading_sigma_arcsec'][i]:.2f}" for p in plans],
+             "best": rob["best_plan"][i]} for i, sc in enumerate(rob["scenarios"])]
+    out = {"rule": rob["rule"], "plan_names": [p["name"] for p in plans], "scenarios": scen,
+           "left_out": rob.get("left_out") or [],
+           "summary": [{"name": p["name"], "worst": f"{p['worst_arcsec']:.2f}", "in": p["worst_scenario"],
+                        "mean": f"{p['mean_arcsec']:.2f}", "worst_regret": f"{p['worst_regret']:.3f}",
+                        "mean_regret": f"{p['mean_regret']:.3f}"} for p in plans],
+           "min_time": None, "sensitivities": None}
+    mt = rob.get("min_time")
+    if mt:
+        out["min_time"] = {"target": f"{mt['target_arcsec']:g}", "rule": mt["rule"], "bound": f"{mt['bound_s']:g}",
+                           "rows": [{"name": nm, "time": f"{v['min_time_s']:g}" if v["feasible"] else "-",
+                                     "sigma": f"{v['heading_sigma_arcsec']:.2f}"
+                                     if v.get("heading_sigma_arcsec") is not None else "-",
+                                     "note": "" if v["feasible"] else v.get("reason", "")}
+                                    for nm, v in mt["plans"].items()]}
+    sens = rob.get("sensitivities")
+    if sens:
+        rows = []
+        for i in sens["items"]:
+            rng = f"{i['low']:g} to {i['high']:g}" if i.get("low") is not None else "-"
+            swing = i.get("swing_arcsec")
+            fd = "-" if i.get("fd_derivative") is None else f"{i['fd_derivative']:.6g}"
+            rows.append({"key": i["key"], "unit": i["unit"], "nominal": f"{i['nominal']:g}", "range": rng,
+                         "derivative": f"{i['derivative']:.6g}", "fd": fd,
+                         "check": "-" if i.get("fd_agrees") is None else ("agrees" if i["fd_agrees"] else "DIFFERS"),
+                         "swing": "-" if swing is None else f"{swing:.3f}",
+                         "note": "" if i["in_filter"] else "not in the filter model"})
+        out["sensitivities"] = {"plan": sens["plan"], "sigma": f"{sens['sigma_arcsec']:.4f}",
+                                "agreement": f"{abs(sens['casadi_sigma_arcsec'] / sens['sigma_arcsec'] - 1):.1e}",
+                                "rows": rows}
+    return out
 
 
 def _observability_json(results, observability, grid):
@@ -504,7 +571,13 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     estimate a state, see :func:`schedopt.figures.observability_table`) and
     ``statistics`` (None without a simulation; else ``confidence``,
     ``best_plan``, ``intervals``, ``rule`` and ``not_distinguishable``, the plans
-    marked by :func:`schedopt.compare.mark_best`).
+    marked by :func:`schedopt.compare.mark_best`). Where the comparison has a robustness
+    section (:func:`schedopt.compare.robustness`: the problem has an ``[uncertainty]``
+    section or a heading target), ``comparison`` holds it under ``robustness`` (sigma and
+    regret per scenario, minimum time per plan, sensitivities), the rows carry
+    ``worst_heading_arcsec``, ``mean_heading_arcsec``, ``worst_regret`` and ``min_time_s``,
+    and the report gains a Robustness section with the regret heat map, the tornado
+    chart and the minimum times.
     """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -541,7 +614,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
             tmp = None   # not ours: leave it alone
             raise
         (tmp / "figures").mkdir()
-        figs = _draw_figures(tmp / "figures", results, histories, observability, runs, seed)
+        figs = _draw_figures(tmp / "figures", results, histories, observability, runs, seed, comparison.robustness)
         plan_data, designs = _plan_details(results, observability)
         versions = software_versions()
         created = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat()
@@ -575,6 +648,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
             "skipped": comparison.skipped, "sort": comparison.sort,
             "sections": _sections(figs), "simulated": simulated, "runs": runs, "seed": seed,
             "designs": designs, "versions": versions, "schedules": _schedules(results),
+            "robustness": _robustness_context(comparison.robustness),
         }
         env = _environment()
         atomic_write_text(tmp / "report.html", env.get_template("report.html.j2").render(**context))

@@ -479,3 +479,173 @@ def plot_mc_heading(simulations, bins=None):
         fig.suptitle(f"{'/'.join(map(str, runs))} runs per plan; brackets: 95 % intervals", fontsize=8, x=0.02,
                      ha="left")
     return fig
+
+
+# -- robustness ------------------------------------------------------------------------
+def _label_width(names, size, share=0.32):
+    return min(max(text_size_pt(plain_text(nm), size)[0] for nm in names), share * 72.0 * WIDTH_IN)
+
+
+def plot_regret_heatmap(table):
+    """Regret of every plan in every scenario, with the heading 1-sigma in the cells.
+
+    Parameters
+    ----------
+    table : dict
+        :func:`schedopt.robust.regret_table` (``scenarios``, ``plans`` with
+        ``heading_sigma_arcsec`` and ``regret``).
+
+    Returns
+    -------
+    Figure
+        Rows: plans (in table order); columns: scenarios. Colour: regret, sigma over the
+        least sigma of any plan in the scenario (1: the best plan there), on a log scale;
+        cells give the sigma [arcsec] when they are wide enough.
+    """
+    from matplotlib.colors import LogNorm
+    plans = table["plans"]
+    scen = table["scenarios"]
+    if not plans or not scen:
+        raise ValueError("no plans or scenarios to draw")
+    reg = np.array([p["regret"] for p in plans])
+    sig = np.array([p["heading_sigma_arcsec"] for p in plans])
+    n, m = reg.shape
+    with style():
+        size = RC["ytick.labelsize"]
+        names = [p["name"] for p in plans]
+        label_pt = _label_width(names, size)
+        height = 1.2 + 0.28 * n
+        fig = new_figure(height, layout=None)
+        left = (label_pt + 12.0) / 72.0 / WIDTH_IN
+        box = [0.55 / height, 1.0 - 0.9 / height]
+        ax = fig.add_axes([left, box[0], 0.86 - left, box[1]])
+        top = max(float(reg.max()), 1.0 + 1e-6)
+        im = ax.imshow(reg, cmap="Reds", norm=LogNorm(vmin=1.0, vmax=top), aspect="auto", interpolation="nearest")
+        cell_pt = (0.86 - left) * 72.0 * WIDTH_IN / m
+        cell_size = 6.5
+        if all(text_size_pt(f"{v:.1f}", cell_size)[0] < cell_pt - 2 for v in sig.ravel()):
+            for i in range(n):
+                for j in range(m):
+                    dark = np.log(reg[i, j]) > 0.6 * np.log(top) if top > 1 else False
+                    ax.text(j, i, f"{sig[i, j]:.1f}", ha="center", va="center", fontsize=cell_size,
+                            color="white" if dark else "black")
+        ax.set_yticks(range(n), [fit_text(nm, label_pt, size) for nm in names])
+        step = max(1, int(np.ceil(m / max(1, (0.86 - left) * 72.0 * WIDTH_IN / 14.0))))
+        ax.set_xticks(range(0, m, step), [str(j + 1) for j in range(0, m, step)])
+        ax.set_xlabel("scenario (numbered as in the scenario table)")
+        ax.grid(False)
+        cax = fig.add_axes([0.88, box[0], 0.025, box[1]])
+        cb = fig.colorbar(im, cax=cax)
+        # Ticks at least a tenth of the (log) bar apart, so that their labels never touch.
+        ticks = [1.0]
+        for t in (1.01, 1.02, 1.05, 1.1, 1.2, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0):
+            if t <= top and np.log(t / ticks[-1]) >= 0.1 * np.log(top):
+                ticks.append(t)
+        cb.set_ticks(ticks, labels=[f"{t:g}" for t in ticks])
+        cb.ax.minorticks_off()
+        cb.set_label("regret [-]")
+        fig.suptitle("regret: heading 1-sigma / least of any plan in the scenario; cells: 1-sigma [arcsec]",
+                     fontsize=8, x=0.02, ha="left")
+    return fig
+
+
+def plot_tornado(sensitivities):
+    """Tornado chart: the heading 1-sigma with each uncertain parameter alone at its range ends.
+
+    Parameters
+    ----------
+    sensitivities : dict
+        :meth:`schedopt.sensitivity.SensitivityResult.to_dict` (``sigma_arcsec``, ``items``
+        with ``label``, ``low``, ``high``, ``sigma_low``, ``sigma_high``, ``derivative``).
+
+    Returns
+    -------
+    Figure
+        One bar per parameter from the sigma at the low end to the sigma at the high end
+        of its range [arcsec] (the others at their nominal values), largest swing on top;
+        the line is the nominal sigma, the open markers the linear estimate
+        ``sigma + d sigma / d p (p - p0)`` at the two ends.
+    """
+    items = [s for s in sensitivities["items"] if s.get("low") is not None]
+    if not items:
+        raise ValueError("no parameter with a range to draw")
+    s0 = sensitivities["sigma_arcsec"]
+    with style():
+        size = RC["ytick.labelsize"]
+        names = [s["label"].split(" [")[0] for s in items]
+        ranges = [f"{_g(s['low'])} to {_g(s['high'])} {s['unit']}".strip() for s in items]
+        label_pt = _label_width(names + ranges, size, 0.4)
+        labels = [f"{fit_text(a, label_pt, size)}\n{fit_text(b, label_pt, size)}" for a, b in zip(names, ranges)]
+        n = len(items)
+        height = 1.0 + 0.42 * n
+        fig = new_figure(height, layout=None)
+        left = (label_pt + 12.0) / 72.0 / WIDTH_IN
+        ax = fig.add_axes([left, 0.6 / height, 0.96 - left, 1.0 - 1.0 / height])
+        y = np.arange(n)[::-1]
+        for k, s in zip(y, items):
+            lo, hi = s["sigma_low"], s["sigma_high"]
+            ax.barh(k, hi - s0, left=s0, height=0.6, color="tab:red", alpha=0.8)
+            ax.barh(k, lo - s0, left=s0, height=0.6, color="tab:blue", alpha=0.8)
+            lin = [s0 + s["derivative"] * (s["low"] - s["nominal"]), s0 + s["derivative"] * (s["high"] - s["nominal"])]
+            ax.plot(lin, [k, k], "o", mfc="none", mec="k", ms=4)
+        ax.axvline(s0, color="k", lw=1.0)
+        ax.set_yticks(y, labels)
+        ax.set_ylim(-0.7, n - 0.3)
+        ax.set_xlabel("predicted heading 1-sigma [arcsec]")
+        handles = [Patch(color="tab:blue", alpha=0.8, label="low end"), Patch(color="tab:red", alpha=0.8,
+                                                                              label="high end"),
+                   Line2D([], [], ls="none", marker="o", mfc="none", mec="k", label="linear estimate")]
+        fig.legend(handles=handles, loc="upper center", ncols=3, frameon=False, bbox_to_anchor=(0.5, 1.0))
+    return fig
+
+
+def _g(v):
+    return f"{v:g}"
+
+
+def plot_min_time(min_time):
+    """Minimum fine-alignment time of every plan's pattern for the heading target.
+
+    Parameters
+    ----------
+    min_time : dict
+        ``{"target_arcsec", "rule", "bound_s", "plans": {name: plan_min_time}}``
+        (:func:`schedopt.compare.robustness`).
+
+    Returns
+    -------
+    Figure
+        One bar per plan [s]; a plan that misses the target within the bound is drawn
+        hatched to the bound and labelled with its sigma there.
+    """
+    plans = list(min_time["plans"].items())
+    if not plans:
+        raise ValueError("no plans to draw")
+    bound = float(min_time["bound_s"])
+    with style():
+        size = RC["ytick.labelsize"]
+        names = [nm for nm, _ in plans]
+        label_pt = _label_width(names, size)
+        n = len(plans)
+        height = 1.1 + 0.27 * n
+        fig = new_figure(height, layout=None)
+        left = (label_pt + 12.0) / 72.0 / WIDTH_IN
+        ax = fig.add_axes([left, 0.6 / height, 0.96 - left, 1.0 - 1.0 / height])
+        y = np.arange(n)[::-1]
+        for k, (_, v) in zip(y, plans):
+            if v["feasible"]:
+                ax.barh(k, v["min_time_s"], height=0.6, color="tab:green", alpha=0.8)
+                ax.text(v["min_time_s"], k, f" {v['min_time_s']:g} s", va="center", fontsize=7)
+            else:
+                ax.barh(k, bound, height=0.6, color="none", edgecolor="0.5", hatch="///")
+                sig = v.get("bound_heading_sigma_arcsec")
+                note = f" {sig:.1f}\" at the bound" if sig is not None else " not within the bound"
+                ax.text(0.02 * bound, k, note, va="center", fontsize=7)
+        ax.axvline(bound, color="k", ls="--", lw=0.8)
+        ax.set_xlim(0.0, 1.15 * bound)
+        ax.set_yticks(y, [fit_text(nm, label_pt, size) for nm in names])
+        ax.set_ylim(-0.7, n - 0.3)
+        ax.set_xlabel("shortest fine alignment meeting the target [s]")
+        fig.suptitle(f"target {min_time['target_arcsec']:g} arcsec ({min_time['rule']} heading 1-sigma); dashed: the "
+                     "bound alignment.fine_s", fontsize=8, x=0.02, ha="left")
+    return fig

@@ -11,6 +11,12 @@ scale, others as categories):
     Designed index angles (mod 360) [deg] and dwells [s] against X, one line per
     position of every N, one row of panels per combination of the remaining axes.
 
+``min_time_vs_<X>.png``
+    For a study of minimum-time designs (``objective.min_time``): the shortest fine
+    alignment [s] that meets the heading target against X (the target itself, typically),
+    one line per number of positions; a point where no time up to the bound meets the
+    target is a cross at the bound.
+
 A figure that would need more than :data:`MAX_PANELS` panels is not drawn (the
 table has the data). Failed points leave gaps.
 """
@@ -252,6 +258,55 @@ def schedule_figure(study, records, x_axis, path):
     return _save(fig, path)
 
 
+def _min_time(rec):
+    return (rec.get("min_time") or {}).get("min_time_s")
+
+
+def min_time_figure(study, records, x_axis, path):
+    """Minimum alignment time against one axis; returns the path or None when not drawn."""
+    others, combos = _panels(study, x_axis)
+    if len(combos) > MAX_PANELS:
+        return None
+    groups = _group_values(study)
+    colors = _colors(len(groups))
+    ncols = min(3, len(combos))
+    nrows = -(-len(combos) // ncols)
+    fig = Figure(figsize=(8.4 if ncols == 1 else 4.6 * ncols + 2.4, 4.2 if nrows == 1 else 3.4 * nrows),
+                 layout="constrained")
+    axs = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
+    drawn = False
+    for i, combo in enumerate(combos):
+        ax = axs[i // ncols][i % ncols]
+        sub = _select(study, records, dict(zip((a.key for a in others), combo)))
+        for g, c in zip(groups, colors):
+            recs = sub if g is None else [r for r in sub if r["params"].get(POSITIONS_AXIS) == g]
+            x, y = _series(x_axis, recs, _min_time)
+            label = _n_label(g, recs[0] if recs else None)
+            if len(x):
+                drawn = True
+                ax.plot(x, y, "o-", color=c, ms=4, label=label)
+            miss = [r for r in recs if r["status"] == "infeasible" and (r.get("min_time") or {}).get("time_bound_s")]
+            if miss:
+                drawn = True
+                ax.plot([_x_of(x_axis, r["params"][x_axis.key]) for r in miss],
+                        [r["min_time"]["time_bound_s"] for r in miss], "x", color=c, ms=7, mew=1.5,
+                        label=f"{label}: not met within the bound")
+        if others:
+            ax.set_title(_title(others, combo), fontsize=9)
+        _finish_x(ax, x_axis)
+    if not drawn:
+        return None
+    for j in range(len(combos), nrows * ncols):
+        axs[j // ncols][j % ncols].set_visible(False)
+    for row in axs:
+        row[0].set_ylabel("shortest fine alignment meeting the target [s]")
+    handles, labels = axs[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside right upper", fontsize=8)
+    _suptitle(fig, axs, others, f"{study.name}: minimum alignment time")
+    return _save(fig, path)
+
+
 def write_figures(study, records, out_dir):
     """Draw every summary figure into ``out_dir``; returns the paths written.
 
@@ -265,10 +320,13 @@ def write_figures(study, records, out_dir):
     paths = []
     candidates = [a for a in study.axes if a.key != POSITIONS_AXIS and len(a.values) > 1]
     candidates.sort(key=lambda a: not _numeric(a))  # numeric axes first, stable otherwise
+    min_time = any(r.get("min_time") for r in records)
     for a in candidates:
         stem = a.key.replace(".", "_")
-        for fn, name in ((heading_figure, f"heading_sigma_vs_{stem}.png"),
-                         (schedule_figure, f"schedule_vs_{stem}.png")):
+        figures = ((heading_figure, f"heading_sigma_vs_{stem}.png"), (schedule_figure, f"schedule_vs_{stem}.png"))
+        if min_time and _numeric(a):
+            figures = ((min_time_figure, f"min_time_vs_{stem}.png"),) + figures
+        for fn, name in figures:
             p = fn(study, records, a, out_dir / name)
             if p is not None:
                 paths.append(p)

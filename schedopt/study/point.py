@@ -29,9 +29,16 @@ def _design(problem, seed):
         res = design(problem, seed=seed)
     solver = {k: res.solver[k] for k in _SOLVER_KEYS if k in (res.solver or {})}
     obj = res.objective or {}
-    return {"status": res.status, "message": res.message, "schedule": res.schedule,
-            "metrics": dict(res.metrics) if res.metrics else None, "solver": solver,
-            "objective_value": obj.get("value"), "objective_unit": obj.get("unit", "")}
+    out = {"status": res.status, "message": res.message, "schedule": res.schedule,
+           "metrics": dict(res.metrics) if res.metrics else None, "solver": solver,
+           "objective_value": obj.get("value"), "objective_unit": obj.get("unit", "")}
+    if obj.get("min_time"):
+        # A minimum-time point: the time found (None when no time up to the bound meets the
+        # target), the bound, and the best heading sigma reachable within it.
+        out["min_time"] = {"min_time_s": obj.get("value"), "time_bound_s": obj.get("time_bound_s"),
+                           "heading_target_arcsec": obj.get("heading_target_arcsec"),
+                           "best_at_bound_arcsec": obj.get("best_at_bound_arcsec"), "rule": obj.get("rule")}
+    return out
 
 
 def _simulation_summary(sim):
@@ -55,7 +62,9 @@ def run_task(task):
     -------
     dict
         JSON-ready: ``status``, ``message``, ``objective`` (kind), ``objective_value``
-        and ``objective_unit`` (the designer's objective on the schedule), ``schedule``
+        and ``objective_unit`` (the designer's objective on the schedule), for a minimum-time
+        design ``min_time`` (``min_time_s``, None when infeasible, ``time_bound_s``,
+        ``heading_target_arcsec``, ``best_at_bound_arcsec``, ``rule``), ``schedule``
         (:meth:`Schedule.to_dict` or None), ``metrics`` (as
         :func:`schedopt.metrics.evaluate`), ``solver``, ``simulation`` and
         ``timing`` {``wall_s``, ``design_s``, ``simulate_s``} [s]. An exception is

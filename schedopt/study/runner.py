@@ -316,8 +316,16 @@ def _max_positions(study):
                default=default)
 
 
+def _min_time_study(study):
+    """True when the study's points are minimum-time designs (``objective.min_time`` set or swept)."""
+    fixed = (study.base_data.get("objective") or {}).get("min_time", False)
+    swept = any(a.key == "objective.min_time" and any(a.values) for a in study.axes)
+    return bool(fixed) or swept
+
+
 def columns(study):
-    """Columns of ``results.csv``: ``[(name, unit, description)]``."""
+    """Columns of ``results.csv``: ``[(name, unit, description)]``; a study of minimum-time
+    designs also has ``min_time_s`` and ``best_at_bound_arcsec``."""
     cols = [("point", "", "index of the point in sweep order"),
             ("id", "", "stable point id (hash of the point's problem changes)")]
     for a in study.axes:
@@ -342,6 +350,11 @@ def columns(study):
              ("min_observability_degree", "", "weakest SVD observability degree"),
              ("solver_starts", "", "designer starts"),
              ("solver_iterations", "", "designer iterations")]
+    if _min_time_study(study):
+        cols += [("min_time_s", "s", "minimum-time design: the shortest fine alignment meeting the heading target "
+                                     "(empty when no time up to the bound meets it)"),
+                 ("best_at_bound_arcsec", "arcsec", "minimum-time design: the best heading 1-sigma reachable "
+                                                    "within the bound alignment.fine_s")]
     if study.simulate:
         cols += [("sim_runs", "", "Monte Carlo runs")]
         cols += [(f"sim_{q}_{s}_arcsec", "arcsec", f"Monte Carlo {q} error {s}")
@@ -393,6 +406,10 @@ def row(study, rec, max_positions=None):
              roll_sigma_arcsec=sig.get("roll"), observability_rank=met.get("observability_rank"),
              min_observability_degree=met.get("min_observability_degree"),
              solver_starts=sol.get("starts"), solver_iterations=sol.get("iterations"))
+    if _min_time_study(study):
+        mt = rec.get("min_time") or {}
+        r["min_time_s"] = mt.get("min_time_s")
+        r["best_at_bound_arcsec"] = mt.get("best_at_bound_arcsec")
     if study.simulate:
         sim = rec.get("simulation") or {}
         r["sim_runs"] = sim.get("runs")
