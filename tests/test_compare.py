@@ -326,3 +326,68 @@ def test_designed_plan_is_a_row_with_its_solver_result(paper_problem):
         assert_allclose(abs(row["angles_deg"][1] - row["angles_deg"][0]), 180.0, rtol=0, atol=1.0)
     for s in ps.skipped:
         assert s["reason"].startswith("design failed")
+
+
+# -- robustness -----------------------------------------------------------------------
+BOX = """
+[uncertainty]
+sampling = "vertices"
+[uncertainty.ranges]
+"imu.gyro.arw_dpsh" = {min = 0.0005, max = 0.002}
+"imu.accel.vrw_ugpshz" = {min = 2, max = 10}
+"filter.velocity_noise_mps" = {min = 0.0001, max = 0.001}
+"""
+
+
+def _box(target_arcsec=None):
+    from schedopt.problem import loads_problem
+    text = (PROBLEMS / "paper_two_position.toml").read_text()
+    if target_arcsec is not None:
+        text = text.replace('kind = "drift"', f'kind = "drift"\nheading_target_arcsec = {target_arcsec}')
+    return loads_problem(text + BOX, "paper_box.toml")
+
+
+def test_robustness_section_is_there_only_with_an_uncertainty_set():
+    from schedopt.covariance import predict
+    from schedopt.uncertainty import scenarios
+    plain = load_problem(PROBLEMS / "paper_two_position.toml")
+    comp = C.compare(plain, C.collect_plans(plain, design_positions=()))
+    assert comp.robustness is None and "robustness" not in comp.to_dict()
+    assert not any(k in r for r in comp.rows for k in C.ROBUST_KEYS)
+    assert "worst sigma" not in C.format_table(comp.rows)
+
+    p = _box(target_arcsec=150)
+    comp = C.compare(p, C.collect_plans(p, design_positions=()), sort="worst_regret")
+    rob = comp.robustness
+    assert rob["rule"] == "worst" and len(rob["scenarios"]) == 8 and rob["left_out"] == []
+    assert {x["name"] for x in rob["plans"]} == {r["name"] for r in comp.rows}
+    sc = scenarios(p)
+    for r in comp.rows:
+        plan = next(x.plan for x in comp.results if x.plan.name == r["name"])
+        sig = np.array([predict(s.problem, plan.schedule).attitude_sigma[-1, 2] for s in sc]) / units.ARCSEC
+        assert_allclose(r["worst_heading_arcsec"], sig.max(), rtol=1e-12)
+        assert_allclose(r["mean_heading_arcsec"], sig.mean(), rtol=1e-12)
+        # minimum time of the pattern: every scenario meets the target there
+        mt = rob["min_time"]["plans"][r["name"]]
+        assert r["min_time_s"] == mt["min_time_s"]
+        if mt["feasible"]:
+            from schedopt.robust import scaled_schedule
+            s = scaled_schedule(plan.schedule, mt["min_time_s"])
+            assert max(predict(q.problem, s).attitude_sigma[-1, 2] for q in sc) <= 150 * units.ARCSEC
+    regrets = [r["worst_regret"] for r in comp.rows]
+    assert regrets == sorted(regrets) and comp.sort["column"] == "worst_regret"
+    # the sensitivities of the most robust plan, its derivatives checked against the core
+    sens = rob["sensitivities"]
+    assert sens["plan"] == min(rob["plans"], key=lambda x: x["worst_arcsec"])["name"]
+    assert all(i["fd_agrees"] for i in sens["items"])
+    text = C.format_table(comp.rows)
+    assert "worst sigma heading [arcsec]" in text and "min time [s]" in text
+
+
+def test_cli_compare_json_carries_the_robustness_section(tmp_path, capsys):
+    path = tmp_path / "box.toml"
+    path.write_text((PROBLEMS / "paper_two_position.toml").read_text() + BOX)
+    code = main(["compare", str(path), "--no-design", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and len(out["robustness"]["scenarios"]) == 8
+    assert all("worst_regret" in r for r in out["rows"])

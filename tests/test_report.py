@@ -624,3 +624,64 @@ def test_stale_temporary_folders_of_killed_runs_are_removed(tmp_path):
         (d / "figures").mkdir(parents=True)
     R.build_report(_short(), tmp_path / "r", C.PlanSet(C.standard_plans(_short()).plans[:1]), simulate=False)
     assert not stale.exists() and alive.exists() and other.exists()
+
+
+# -- robustness -----------------------------------------------------------------------
+_BOX = """
+[uncertainty]
+sampling = "latin_hypercube"
+samples = 16
+seed = 3
+[uncertainty.ranges]
+"imu.gyro.arw_dpsh" = {min = 0.0005, max = 0.002}
+"imu.accel.vrw_ugpshz" = {min = 2, max = 10}
+"filter.velocity_noise_mps" = {min = 0.0001, max = 0.001}
+"""
+
+
+def test_report_has_a_robustness_section_with_heat_map_tornado_and_minimum_times(tmp_path):
+    from schedopt.problem import loads_problem
+    text = (PROBLEMS / "paper_two_position.toml").read_text().replace(
+        'kind = "drift"', 'kind = "drift"\nheading_target_arcsec = 120')
+    p = loads_problem(text + _BOX, "box.toml")
+    rep = R.build_report(p, tmp_path / "r", C.collect_plans(p, design_positions=()), simulate=False)
+    rob = rep.data["comparison"]["robustness"]
+    assert len(rob["scenarios"]) == 16 and rob["min_time"]["target_arcsec"] == 120
+    ids = [f["id"] for f in rep.data["figures"]]
+    assert ids[-3:] == ["regret", "tornado", "min_time"]
+    md = rep.markdown.read_text()
+    assert "Robustness" in md and "matched filter" in md and "| 16 | sample 16 |" in md
+    assert "Minimum fine alignment for 120 arcsec" in md and "imu.gyro.arw_dpsh" in md
+    page = rep.html.read_text()
+    for table in ("robustness-summary", "scenario-table", "min-time-table", "sensitivity-table"):
+        assert f'id="{table}"' in page
+    assert "worst regret" in page and "DIFFERS" not in page
+    # without an uncertainty set, none of it
+    plain = R.build_report(load_problem(PROBLEMS / "paper_two_position.toml"), tmp_path / "q",
+                           C.collect_plans(load_problem(PROBLEMS / "paper_two_position.toml"), design_positions=()),
+                           simulate=False)
+    assert "robustness" not in plain.data["comparison"] and "Robustness" not in plain.markdown.read_text()
+
+
+@pytest.mark.parametrize("n_plans", [1, 3, 12])
+def test_robustness_figures_are_legible_for_1_3_and_12_plans(n_plans):
+    from schedopt import robust as rb
+    from schedopt.problem import loads_problem
+    from schedopt.sensitivity import heading_sensitivities
+    from schedopt.uncertainty import scenarios
+    text = (PROBLEMS / "paper_two_position.toml").read_text()
+    p = loads_problem(text[:text.index("[reference]")] + text[text.index("[objective]"):] + _BOX, "box.toml")
+    plans = _many_plans(p.replace(alignment=p.alignment.replace(fine_time=60.0)), n_plans)
+    sc = scenarios(p)
+    table = rb.regret_table(sc, [(q.name, q.source, q.schedule) for q in plans])
+    sens = heading_sensitivities(p, plans[0].schedule, check=False).to_dict()
+    mt = {"target_arcsec": 200.0, "rule": "worst", "bound_s": 60.0,
+          "plans": {q.name: rb.plan_min_time([s.problem for s in sc], q.schedule, 200 * units.ARCSEC, "worst",
+                                             60.0, 10.0, 1.0) for q in plans}}
+    figs = {"regret": F.plot_regret_heatmap(table), "tornado": F.plot_tornado(sens), "min_time": F.plot_min_time(mt)}
+    for name, fig in figs.items():
+        assert fig.get_figwidth() == F.WIDTH_IN, name
+        assert SF.text_overlaps(fig) == [], name
+        assert fig.get_figheight() < 14.0, name
+    assert len(figs["regret"].axes[0].get_yticklabels()) == n_plans
+    assert "arcsec" in figs["tornado"].axes[0].get_xlabel() and "[s]" in figs["min_time"].axes[0].get_xlabel()

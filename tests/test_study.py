@@ -582,3 +582,34 @@ def test_the_documented_example_parses():
     p = s.problem(s.points[-1])
     assert p.mechanism.axes == ("z", "x") and p.family.positions == 3
     assert_allclose(p.imu.gyro.noise, 0.02 * units.DPSH, rtol=1e-15)
+
+
+def test_target_sweep_of_minimum_time_designs(tmp_path):
+    # The shortest alignment for each heading target (the study's figure of minimum time
+    # against target); a target no time up to the bound meets is infeasible, drawn at the bound.
+    text = f"""
+[study]
+name = "targets"
+base = "{PAPER.as_posix()}"
+seed = 3
+[set]
+"objective.kind" = "heading"
+"objective.min_time" = true
+"alignment.fine_s" = 600.0
+[sweep]
+"objective.heading_target_arcsec" = [15, 30, 40]
+"""
+    s = _study(tmp_path, text)
+    res = run_study(s, tmp_path / "out", workers=1, progress=False)
+    import csv
+    rows = list(csv.DictReader((tmp_path / "out" / TABLE).open()))
+    by = {float(r["objective.heading_target_arcsec"]): r for r in rows}
+    assert by[15.0]["status"] == "infeasible" and by[15.0]["min_time_s"] == ""
+    assert float(by[15.0]["best_at_bound_arcsec"]) > 15.0
+    t30, t40 = float(by[30.0]["min_time_s"]), float(by[40.0]["min_time_s"])
+    assert t40 < t30 < 600.0
+    assert float(by[30.0]["heading_sigma_arcsec"]) <= 30.0 and float(by[30.0]["total_s"]) == t30
+    assert (tmp_path / "out" / "min_time_vs_objective_heading_target_arcsec.png").exists()
+    meta = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert {c["name"]: c["unit"] for c in meta["columns"]}["min_time_s"] == "s"
+    assert res.failed == 0

@@ -640,7 +640,8 @@ def plot_min_time(min_time):
                 ax.barh(k, bound, height=0.6, color="none", edgecolor="0.5", hatch="///")
                 sig = v.get("bound_heading_sigma_arcsec")
                 note = f" {sig:.1f}\" at the bound" if sig is not None else " not within the bound"
-                ax.text(0.02 * bound, k, note, va="center", fontsize=7)
+                ax.text(0.02 * bound, k, note, va="center", fontsize=7,
+                        bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.6})
         ax.axvline(bound, color="k", ls="--", lw=0.8)
         ax.set_xlim(0.0, 1.15 * bound)
         ax.set_yticks(y, [fit_text(nm, label_pt, size) for nm in names])
