@@ -356,3 +356,25 @@ def test_dwell_table_in_strides_for_long_alignments(monkeypatch):
     s = Schedule.from_angles([0.0], [175.0], p.mechanism)
     assert_allclose(model.static_heading_variance(p.attitude.mat_nb, 175),
                     covariance.predict(p, s).attitude_sigma[-1][2] ** 2, rtol=1e-8)
+
+
+def test_the_designers_update_is_the_kernels_information_form():
+    # The sub-step update (the information of f h measurements) is schedopt.kalman.update on
+    # symbols; numerically it equals (P^-1 + w H^T R^-1 H)^-1, and w whole updates in a row.
+    from schedopt import kalman
+    rng = np.random.default_rng(8)
+    n = 12
+    a = rng.normal(size=(n, n))
+    p = a @ a.T + n * np.eye(n)
+    r = np.diag(rng.uniform(0.5, 2.0, 3))
+    q = ca.SX.sym("q", n, n)
+    w = ca.SX.sym("w")
+    fn = ca.Function("update", [q, w], [sy._update(q, w, r)])
+    h = np.hstack([np.eye(3), np.zeros((3, n - 3))])
+    for weight in (0.0, 0.37, 1.0, 3.0):
+        want = np.linalg.inv(np.linalg.inv(p) + weight * h.T @ np.linalg.inv(r) @ h)
+        assert_allclose(np.array(fn(p, weight)), want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    three = p
+    for _ in range(3):
+        three = kalman.update(three, h, r)
+    assert_allclose(np.array(fn(p, 3.0)), three, rtol=1e-10, atol=1e-12 * np.abs(three).max())

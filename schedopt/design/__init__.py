@@ -39,6 +39,18 @@ Objective terms, all dimensionless and combinable with weights
 ``objective.drift_residual_max`` and ``objective.heading_sigma_max`` turn terms into
 epsilon constraints; :func:`design_pareto` sweeps them into a Pareto front.
 
+Over what the user does not know (:mod:`.scenarios`; the scenarios of the problem's
+``[uncertainty]`` section, each a matched filter): ``robust_heading`` minimises the
+worst predicted heading 1-sigma over the scenarios (epigraph form, by constraint
+generation), ``expected_heading`` their mean. ``objective.min_time`` (``design(...,
+min_time=True, heading_target=...)``) designs instead the shortest fine alignment, at
+most ``alignment.fine_time``, whose heading 1-sigma meets ``objective.heading_target``:
+nominally, in every scenario or on their mean; ``infeasible`` with the best sigma
+reachable when no time up to the bound meets it. These results carry
+:attr:`DesignResult.robustness`: the sigma of the designed plan, the nominal design and
+the standard plans in every scenario with their regret, and the sensitivities of the
+designed plan to the uncertain parameters (:mod:`schedopt.sensitivity`).
+
 Global search: IPOPT from deterministic starts (equal spacing, back-and-forth half
 turns), from the convex allocations on the angle grid (:mod:`.convex`) and from
 ``solver.starts`` seeded random starts (:mod:`.starts`); the best converged local
@@ -68,7 +80,7 @@ Status: ``optimal`` only with a certificate, else ``locally_optimal``:
 * observability on a single axis: the criterion attains the moment-relaxation
   bound of :func:`schedopt.design.convex.observability_bound`, valid for every
   number of positions, angle and rotation profile;
-* heading and weighted objectives have no certificate.
+* heading, weighted, robust, expected and minimum-time objectives have no certificate.
 
 ``infeasible`` when no schedule fits (dwells that do not fit the time, or an
 epsilon constraint out of reach; the message gives the least value reached);

@@ -194,15 +194,13 @@ def _start_plan(prob, seqs, extra, rng, first):
     return plan
 
 
-def _search(prob, setup, seqs, idx, mode, extra, state, bar, rng, first, level=None):
+def _search(prob, setup, seqs, idx, mode, extra, state, bar, rng, first):
     """Multi-start of the programme over the members ``idx``; returns ``(nlps, good)``."""
     from .designer import _multistart, _solved
 
     def make_nlp(seq, start_list):
         nlp = ScenarioNLP(prob, seq, setup.members(idx), mode, setup.href,
                           rule="mean" if setup.rule == "mean" else "worst")
-        if level is not None:
-            nlp.level = level
         state["build_s"] += nlp.build_s
         return nlp
 
@@ -547,9 +545,17 @@ def _instants(prob, setup, core, schedule, target):
 
 def _calibrate(nlp, idx, sol, core, setup, target, runs, report):
     """Minimum-time calibration: each member's level matched to the core at the point, re-solved
-    until the time settles; returns the core-feasible points found (candidate dicts), the point
-    itself and its ends at the neighbouring measurement instants."""
-    out = []
+    until the time settles.
+
+    Returns
+    -------
+    points : list of dict
+        The core-feasible points found (candidate dicts): the calibrated points and their
+        ends at the neighbouring measurement instants.
+    violators : list of int
+        Scenarios outside the members that miss the target where the members meet it.
+    """
+    out, violators = [], []
     n = nlp.n
     prob = nlp.problem
     x2 = nlp.x2_of(sol.angles, sol.dwells)
@@ -563,6 +569,8 @@ def _calibrate(nlp, idx, sol, core, setup, target, runs, report):
         met = _feasible(setup, sig, target)
         if met:
             out.append({"schedule": sch, "sigmas": sig, "axes": nlp.axes})
+        elif setup.rule == "worst" and np.all(sig[idx] <= target * (1 + rb.TARGET_RTOL)):
+            violators += [int(i) for i in np.flatnonzero(sig > target * (1 + rb.TARGET_RTOL)) if i not in idx]
         ends = _instants(prob, setup, core, sch, target)
         out += ends
         # Missed here but met at the next measurement: the time of this pattern is found
@@ -580,7 +588,7 @@ def _calibrate(nlp, idx, sol, core, setup, target, runs, report):
         x2 = nlp.x2_of(new.angles, new.dwells)
     nlp.set_corrections()
     report.append({"axes": list(nlp.axes), "members": [setup.scenarios[i].name for i in idx], "trace": trace})
-    return out
+    return out, sorted(set(violators))
 
 
 def design_min_time(prob, seqs, state, progress=None):
@@ -609,7 +617,7 @@ def design_min_time(prob, seqs, state, progress=None):
     details = state["details"]
     # The best plan at the bound: no shorter alignment meets a target that it misses.
     if kind in SCENARIO_OBJECTIVES:
-        best_b, setup, nominal_res, standard, idx, _ = _fixed_time(at_bound, seqs, state, progress)
+        best_b, setup, nominal_res, standard, _, _ = _fixed_time(at_bound, seqs, state, progress)
     else:
         nominal_res = _nominal_design(at_bound, progress)
         setup = _Setup(prob, "nominal")
@@ -618,8 +626,6 @@ def design_min_time(prob, seqs, state, progress=None):
         if nominal_res.schedule is not None:
             best_b = {"schedule": nominal_res.schedule, "axes": tuple(nominal_res.schedule.axes),
                       "sigmas": rb.scenario_sigmas(setup.problems, nominal_res.schedule)}
-        idx = [0]
-        state["runs"] += []
         details["design_at_bound"] = {"status": nominal_res.status, "runs": nominal_res.solver["ipopt_runs"]}
     objective = {"kind": obj.kind, "min_time": True, "heading_kind": kind, "rule": setup.rule,
                  "heading_target_arcsec": target / units.ARCSEC, "time_bound_s": bound, "value": None, "unit": "s"}
@@ -688,27 +694,22 @@ def design_min_time(prob, seqs, state, progress=None):
             before = len(state["runs"])
             nlps = _multistart(plan, make_nlp, state["runs"], bar)
             good = [s for s in state["runs"][before:] if np.isfinite(s.objective) and s.violation <= 1e-6]
-            for s in _distinct(good, 2):
-                for c in _calibrate(nlps[s.axes], idx, s, core, setup, target, state["runs"], calib):
-                    cands.add(f"round {r + 1}: calibrated", c["axes"], c["schedule"], c["sigmas"])
-            check()
-            best = min((c for c in cands.items if feasible(c)), key=lambda c: c["schedule"].total)
-            rounds.append({"round": r + 1, "members": [setup.scenarios[i].name for i in idx],
-                           "best_total_s": float(best["schedule"].total)})
-            if setup.rule != "worst":
-                break
-            # Scenarios the members leave unmet at the best calibrated points join the set.
             new = []
-            for c in cands.items:
-                if c["label"].startswith(f"round {r + 1}") and not feasible(c):
-                    i = int(np.argmax(c["sigmas"]))
-                    if i not in idx and i not in new:
-                        new.append(i)
-            pts = [c for c in cands.items if c["label"].startswith(f"round {r + 1}")]
-            unmet = [c for c in pts if not feasible(c)]
-            if not new or not unmet:
+            for s in _distinct(good, 2):
+                pts, missed = _calibrate(nlps[s.axes], idx, s, core, setup, target, state["runs"], calib)
+                for c in pts:
+                    cands.add(f"round {r + 1}: calibrated", c["axes"], c["schedule"], c["sigmas"])
+                new += [i for i in missed if i not in new]
+            check()
+            rounds.append({"round": r + 1, "members": [setup.scenarios[i].name for i in idx],
+                           "missed_by": [setup.scenarios[i].name for i in new]})
+            # Scenarios that miss the target where the members meet it join the set.
+            if setup.rule != "worst" or not new:
                 break
             idx += new[:ADD_PER_ROUND]
+    if not any(feasible(c) for c in cands.items):
+        return _result(prob, state, "failed", "no shortened or calibrated plan met the target on the analysis core",
+                       objective=objective)
     best = min((c for c in cands.items if feasible(c)), key=lambda c: c["schedule"].total)
     sch = best["schedule"]
     # The time is a sum of dwells and rotations: rounded, a whole number of measurement
