@@ -19,9 +19,10 @@ analysis core's (:func:`schedopt.covariance.predict`).
     pattern (its angles and axes, its dwells in the same proportions, its rotations) meets
     a heading target: nominally, in every scenario, or on the mean. The filter measures
     at ``dt, 2 dt, ...``; between two measurements the heading 1-sigma only grows, so the
-    shortest time meeting a target is a measurement instant. Found by bisection over the
-    measurement instants, taking the sigma to fall with the alignment time (checked at
-    the two ends of the bisection).
+    shortest time meeting a target is a measurement instant. Found over the measurement
+    instants by regula falsi in (log time, log sigma), safeguarded by bisection, taking the
+    sigma to fall with the alignment time: the result meets the target and the instant
+    before it does not.
 """
 
 from dataclasses import replace

@@ -172,7 +172,7 @@ def test_minimum_time_meets_its_target_and_no_plan_meets_it_much_sooner(long_pap
     assert t_star < 600.0 and s.dwells.min() >= 10.0
     # A grid over the family's angles and dwells at 0.95 T*: no plan meets the target.
     t = 0.95 * t_star
-    step_a, step_d = (4.0, 3.0) if FULL else (12.0, 12.0)
+    step_a, step_d = (3.0, 2.0) if FULL else (12.0, 12.0)
     best = np.inf
     for a in np.arange(-360.0, 360.0 + 1e-9, step_a):
         rot = long_paper.mechanism.rotation_time(np.radians(a))

@@ -229,7 +229,7 @@ class ScenarioNLP:
         return np.append(r, np.inf) if self.mode == "worst" else r
 
     # -- solving -------------------------------------------------------------------------
-    def solve(self, x0, origin="", max_iter=None, known=None, **_):
+    def solve(self, x0, origin="", max_iter=None, known=None):
         """Run IPOPT from ``x0`` (clipped into the bounds) -> :class:`LocalSolution`.
 
         ``max_iter`` caps the iterations of this run; ``known`` (K, nx) are solutions found
