@@ -952,3 +952,46 @@ def robustness(problem, results, sensitivities=True):
         if keys:
             out["sensitivities"] = {"plan": name, **heading_sensitivities(problem, plan.schedule, keys).to_dict()}
     return out
+
+
+def format_robustness(rob):
+    """The robustness section (:func:`robustness`) as text: the scenarios, the heading 1-sigma of
+    every plan in each, the minimum times and the sensitivities.
+
+    Parameters
+    ----------
+    rob : dict
+        :attr:`Comparison.robustness`.
+
+    Returns
+    -------
+    str
+    """
+    plans = rob.get("plans") or []
+    if not plans:
+        return "robustness: no plan evaluated under the main problem"
+    names = [p["name"] for p in plans]
+    w = max(8, *(len(n) for n in names))
+    out = [f"heading 1-sigma [arcsec] in {len(rob['scenarios'])} scenarios (each filter matched to its scenario; "
+           f"rule: {rob['rule']}):",
+           "  " + f"{'scenario':14s} " + " ".join(f"{n:>{w}s}" for n in names) + "  values"]
+    for i, sc in enumerate(rob["scenarios"]):
+        vals = ", ".join(f"{k} = {v:g}" for k, v in sc["values"].items()) or "(nominal)"
+        cells = " ".join(f"{p['heading_sigma_arcsec'][i]:{w}.2f}" for p in plans)
+        out.append(f"  {sc['name']:14s} {cells}  {vals}")
+    mt = rob.get("min_time")
+    if mt:
+        out.append(f"minimum time for {mt['target_arcsec']:g} arcsec ({mt['rule']} heading 1-sigma, bound "
+                   f"{mt['bound_s']:g} s):")
+        for name, v in mt["plans"].items():
+            out.append(f"  {name:{w}s} " + (f"{v['min_time_s']:g} s" if v["feasible"] else f"- ({v.get('reason', '')})"))
+    sens = rob.get("sensitivities")
+    if sens:
+        out.append(f"sensitivities of {sens['plan']} (heading 1-sigma {sens['sigma_arcsec']:.4f} arcsec), "
+                   "d sigma / d p [arcsec per unit] and the swing over the range:")
+        for i in sens["items"]:
+            check = "" if i.get("fd_agrees") is None else ("  (agrees with the core's differences)" if i["fd_agrees"]
+                                                            else "  (DIFFERS from the core's differences)")
+            swing = "" if i.get("swing_arcsec") is None else f"  swing {i['swing_arcsec']:.3f} arcsec"
+            out.append(f"  {i['key']:30s} {i['derivative']:12.6g} arcsec/{i['unit'] or '1'}{swing}{check}")
+    return "\n".join(out)

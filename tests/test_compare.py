@@ -382,6 +382,9 @@ def test_robustness_section_is_there_only_with_an_uncertainty_set():
     assert all(i["fd_agrees"] for i in sens["items"])
     text = C.format_table(comp.rows)
     assert "worst sigma heading [arcsec]" in text and "min time [s]" in text
+    text = C.format_robustness(rob)
+    assert "in 8 scenarios" in text and "minimum time for 150 arcsec" in text and "sensitivities of 0/180/0" in text
+    assert text.count("vertex ") == 8 and "DIFFERS" not in text
 
 
 def test_cli_compare_json_carries_the_robustness_section(tmp_path, capsys):
