@@ -661,6 +661,8 @@ def test_report_has_a_robustness_section_with_heat_map_tornado_and_minimum_times
                            C.collect_plans(load_problem(PROBLEMS / "paper_two_position.toml"), design_positions=()),
                            simulate=False)
     assert "robustness" not in plain.data["comparison"] and "Robustness" not in plain.markdown.read_text()
+    off = R.build_report(p, tmp_path / "s", C.collect_plans(p, design_positions=()), simulate=False, robust=False)
+    assert "robustness" not in off.data["comparison"]
 
 
 @pytest.mark.parametrize("n_plans", [1, 3, 12])

@@ -514,7 +514,7 @@ def _schedules(results):
 
 
 def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=0, workers=1, sort=None,
-                 descending=False, progress=None, title=None, command=None):
+                 descending=False, progress=None, title=None, command=None, robust=None):
     """Evaluate plans and write a report folder atomically.
 
     Parameters
@@ -538,6 +538,10 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         Report title (default from the problem name).
     command : str, optional
         Command line recorded in the report.
+    robust : bool or None
+        The robustness section (:func:`schedopt.compare.robustness`): None where the
+        problem has an ``[uncertainty]`` section or a heading target, True always, False
+        never.
 
     Returns
     -------
@@ -589,7 +593,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     if not plans.plans:
         raise ProblemError(problem.source or problem.name, "plans", "nothing to report", "at least one plan")
     comparison = compare(problem, plans, simulate=simulate, runs=runs, seed=seed, workers=workers, sort=sort,
-                         descending=descending, progress=progress)
+                         descending=descending, progress=progress, robust=robust)
     results = comparison.results
     histories = {r.plan.name: predict(r.plan.problem, r.plan.schedule) for r in results}
     observability = {r.plan.name: analyze(r.plan.problem, r.plan.schedule, history=histories[r.plan.name])
