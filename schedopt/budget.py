@@ -121,7 +121,15 @@ def simulate(problem, schedule, runs, workers=1):
     return Estimate(f"simulate: {runs} runs x {samples} IMU samples", e["seconds"], e["bytes"])
 
 
-def design(problem, positions=None, starts=None):
+#: Scenarios an epigraph (robust) design carries at once, typically (constraint generation
+#: adds the worst one after each solve).
+ROBUST_HELD_SCENARIOS = 3
+#: Core evaluations per scenario and plan of a minimum-time design (the search over the
+#: measurement instants), for the designed plan and the standard plans.
+MIN_TIME_CORE_EVALUATIONS = 10 * 6
+
+
+def design(problem, positions=None, starts=None, objective=None, min_time=None):
     """Cost of one design (:func:`schedopt.design.design`).
 
     Parameters
@@ -131,19 +139,39 @@ def design(problem, positions=None, starts=None):
         Number of positions (default the family's).
     starts : int, optional
         Seeded starts per axis sequence (default the solver's).
+    objective : str, optional
+        Objective kind (default the problem's). Over the ``S`` scenarios of an
+        ``[uncertainty]`` section, ``expected_heading`` carries all of them in every
+        iteration (``S`` times the cost), ``robust_heading`` about
+        :data:`ROBUST_HELD_SCENARIOS` plus the core's evaluation of every scenario.
+    min_time : bool, optional
+        A minimum-time design (default the problem's ``objective.min_time``): adds
+        :data:`MIN_TIME_CORE_EVALUATIONS` core evaluations per scenario.
     """
     from .schedule import Schedule
     n = positions or problem.family.positions
     k = starts or problem.solver.starts
+    kind = objective or problem.objective.kind
+    min_time = problem.objective.min_time if min_time is None else min_time
     sequences = len(problem.family.axes) ** max(n - 1, 0)
     runs = sequences * (k + 5)
     seconds = runs * DESIGN_SECONDS_PER_RUN * max(n, 2) / 2.0
     probe = Schedule.from_angles([0.0], [problem.alignment.fine_time], problem.mechanism,
                                  [problem.family.axes[0]])
     core = predict(problem, probe)
-    seconds += DESIGN_CORE_EVALUATIONS * core.seconds
+    n_scen = 1
+    if problem.uncertainty is not None and (kind in ("robust_heading", "expected_heading") or min_time):
+        from .uncertainty import scenarios
+        n_scen = len(scenarios(problem))
+    factor = {"expected_heading": n_scen, "robust_heading": min(n_scen, ROBUST_HELD_SCENARIOS)}.get(kind, 1)
+    seconds *= factor
+    evaluations = DESIGN_CORE_EVALUATIONS * (n_scen if factor > 1 else 1) \
+        + (MIN_TIME_CORE_EVALUATIONS * n_scen if min_time else 0)
+    seconds += evaluations * core.seconds
     what = f"design: {sequences} axis sequence{'s' if sequences > 1 else ''} x {k + 5} IPOPT starts, N = {n}"
-    return Estimate(what, seconds, core.bytes + 2e8)
+    if n_scen > 1:
+        what += f", {n_scen} scenarios"
+    return Estimate(what, seconds, core.bytes * max(1, factor) + 2e8)
 
 
 def study(study, workers=None, sample=16):

@@ -346,6 +346,10 @@ def _build(t, src):
         except SpecError as e:
             k = SCHEMA["uncertainty"].get(e.key)
             raise ProblemError(src, f"uncertainty.{e.key}", e.message, k.allowed if k else "") from None
+    if objective.kind in ("robust_heading", "expected_heading") and uncertainty is None:
+        raise ProblemError(src, "objective.kind", f"{objective.kind!r} is taken over the scenarios of an "
+                           "[uncertainty] section, and the file has none",
+                           "an [uncertainty] section, or another objective kind")
     meta = fields.get("", {})
     name = meta.get("name", Path(src).stem if src else "problem")
     try:

@@ -3,7 +3,7 @@
 import argparse
 
 from .. import budget
-from ..compare import DEFAULT_DESIGN_POSITIONS, collect_plans, compare, format_table
+from ..compare import DEFAULT_DESIGN_POSITIONS, collect_plans, compare, format_robustness, format_table
 from ..problem import ProblemError, load_problem
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, print_json
 
@@ -61,6 +61,16 @@ def add_plan_args(p):
                    help="treat rotations as instantaneous, as the paper does")
     g.add_argument("--design-seed", type=int, metavar="S",
                    help="seed of the designer's starts (default: the problem's)")
+
+
+def add_robust_args(p):
+    """``--robust`` / ``--no-robust``: the robustness section (default: where the problem has
+    an ``[uncertainty]`` section or a heading target)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--robust", dest="robust", action="store_true", default=None,
+                   help="add the robustness section (sigma per scenario, regret, minimum time, sensitivities); "
+                        "default: where the problem has [uncertainty] or objective.heading_target_arcsec")
+    g.add_argument("--no-robust", dest="robust", action="store_false", help="leave the robustness section out")
 
 
 def add_rank_args(p):
@@ -126,6 +136,7 @@ def register(sub):
     p.add_argument("--simulate", action="store_true", help="run a Monte Carlo simulation of every plan")
     add_mc_args(p)
     add_rank_args(p)
+    add_robust_args(p)
     add_progress_args(p)
     add_force_arg(p)
     add_json_arg(p)
@@ -140,7 +151,7 @@ def run(args):
         enforce_simulations(plans, args)
     result = compare(problem, plans, simulate=args.simulate, runs=args.runs, seed=args.seed,
                      workers=args.workers, sort=args.sort, descending=args.descending,
-                     progress=args.progress)
+                     progress=args.progress, robust=args.robust)
     if args.json:
         print_json(result.to_dict())
         return 0
@@ -150,6 +161,8 @@ def run(args):
     print(format_table(result.rows))
     for s in result.skipped:
         print(f"skipped {s['name']} ({s['source']}): {s['reason']}")
+    if result.robustness is not None:
+        print(format_robustness(result.robustness))
     for w in result.warnings:
         print(f"warning ({', '.join(w['plans'])}): {w['message']} [{w['code']}]")
     return 0

@@ -116,7 +116,8 @@ def run(args):
         check_out_path(args.out, "dir")
     problem = load_problem(args.problem)
     try:
-        est = budget.design(problem, args.positions, args.starts)
+        est = budget.design(problem, args.positions, args.starts, objective=args.objective,
+                            min_time=True if args.min_time else None)
         if args.pareto:
             est = budget.Estimate(f"{est.what}, {args.pareto + 1} designs", est.seconds * (args.pareto + 1), est.bytes)
         budget.enforce(est, args.force)

@@ -5,7 +5,8 @@ import sys
 
 from ..report import build_report
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
-from .compare import add_mc_args, add_plan_args, add_rank_args, check_mc_args, enforce_simulations, plans_from_args
+from .compare import (add_mc_args, add_plan_args, add_rank_args, add_robust_args, check_mc_args, enforce_simulations,
+                      plans_from_args)
 
 
 def register(sub):
@@ -21,6 +22,7 @@ def register(sub):
     p.add_argument("--no-simulate", action="store_true", help="no Monte Carlo runs (no histogram figure)")
     add_mc_args(p)
     add_rank_args(p)
+    add_robust_args(p)
     p.add_argument("--title", help="report title")
     add_progress_args(p)
     add_force_arg(p)
@@ -40,7 +42,7 @@ def run(args):
     command = "schedopt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["report"] else None
     rep = build_report(problem, args.out, plans, simulate=not args.no_simulate, runs=args.runs, seed=args.seed,
                        workers=args.workers, sort=args.sort, descending=args.descending,
-                       progress=args.progress, title=args.title, command=command)
+                       progress=args.progress, title=args.title, command=command, robust=args.robust)
     files = {"html": str(rep.html), "markdown": str(rep.markdown), "results": str(rep.results)}
     if args.json:
         print_json({"out": str(rep.out_dir), "files": files, "figures": [str(f) for f in rep.figures],
