@@ -10,6 +10,7 @@ that may have swallowed it (every IPOPT solve, every Monte Carlo chunk).
 """
 
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 
@@ -53,6 +54,24 @@ def _handler(signum, frame):
     raise Interrupted(signum)
 
 
+def _unraisable(hook):
+    """A :data:`sys.unraisablehook` that keeps an interrupt raised in a C callback quiet.
+
+    A signal that arrives while Python code runs as a callback from C (llvmlite's
+    object cache while numba compiles, a ctypes callback) raises :class:`Interrupted`
+    where it cannot propagate; Python would print it as an ignored exception with its
+    traceback. The signal is already recorded, so the next :func:`check` raises it;
+    every other unraisable exception goes to ``hook``.
+    """
+
+    def quiet(unraisable):
+        if isinstance(unraisable.exc_value, Interrupted):
+            return
+        hook(unraisable)
+
+    return quiet
+
+
 @contextmanager
 def handling(signals=(signal.SIGINT, signal.SIGTERM)):
     """Turn SIGINT and SIGTERM into :class:`Interrupted` inside the block.
@@ -65,12 +84,15 @@ def handling(signals=(signal.SIGINT, signal.SIGTERM)):
         yield
         return
     old = {s: signal.signal(s, _handler) for s in signals}
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(old_hook)
     _received = None
     try:
         yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        sys.unraisablehook = old_hook
         _received = None
 
 

@@ -136,3 +136,36 @@ def test_a_signal_while_numba_builds_its_generator_list_does_not_crash(delay):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 130, (out.returncode, out.stdout, out.stderr[-2000:])
     assert "stopped Interrupted" in out.stdout
+
+
+_CALLBACK_CHILD = """
+import ctypes, os, signal, sys
+from schedopt import _interrupt
+
+@ctypes.CFUNCTYPE(ctypes.c_int)
+def callback():                        # Python called from C, as llvmlite does while numba compiles
+    os.kill(os.getpid(), signal.SIGINT)
+    for _ in range(1000):              # the handler runs here and raises inside the callback
+        pass
+    return 0
+
+try:
+    with _interrupt.handling():
+        callback()                     # through the C thunk: its exception cannot propagate
+        print("after the callback", flush=True)
+        _interrupt.check()
+        print("not stopped", flush=True)
+except KeyboardInterrupt as e:
+    print("stopped", type(e).__name__, flush=True)
+    sys.exit(e.exit_status)
+"""
+
+
+def test_an_interrupt_inside_a_c_callback_is_quiet_and_still_stops():
+    """A signal handled inside a callback from C cannot propagate: it must not print a traceback,
+    and the next check() must still stop the command."""
+    proc = subprocess.run([sys.executable, "-c", _CALLBACK_CHILD], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 130, (proc.stdout, proc.stderr)
+    assert "after the callback" in proc.stdout and "stopped Interrupted" in proc.stdout, proc.stdout
+    assert "not stopped" not in proc.stdout
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
