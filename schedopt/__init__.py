@@ -6,7 +6,7 @@ Frames
     ``n``  navigation frame, local geographic East-North-Up (ENU).
     ``b``  body (carrier) frame: x right, y forward, z up.
     ``s``  IMU frame. It turns relative to ``b`` on a gimbal mechanism; at the
-           reference (all gimbal angles zero) ``s`` coincides with ``b``.
+    reference (all gimbal angles zero) ``s`` coincides with ``b``.
     ``e``/``i`` Earth-fixed and inertial frames.
 Direction cosine matrices
     ``mat_ab`` (written ``C_b^a`` in the literature) maps vectors resolved in
