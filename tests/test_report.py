@@ -687,3 +687,26 @@ def test_robustness_figures_are_legible_for_1_3_and_12_plans(n_plans):
         assert fig.get_figheight() < 14.0, name
     assert len(figs["regret"].axes[0].get_yticklabels()) == n_plans
     assert "arcsec" in figs["tornado"].axes[0].get_xlabel() and "[s]" in figs["min_time"].axes[0].get_xlabel()
+
+
+def test_the_report_keeps_the_comparisons_covariance_and_observability(tmp_path, monkeypatch):
+    """compare() evaluates each plan once; the report draws its figures from those results
+    instead of predicting and analysing every plan again."""
+    prob = load_problem(PROBLEMS / "paper_two_position.toml")
+    plans = C.standard_plans(prob).plans[:2]
+    kept = C.compare(prob, plans, simulate=False)
+    for r in kept.results:
+        assert r.metrics.covariance is not None and r.metrics.observability is not None
+
+    def again(*args, **kwargs):
+        raise AssertionError("the report evaluated a plan again")
+
+    monkeypatch.setattr(R, "predict", again)
+    monkeypatch.setattr(R, "analyze", again)
+    rep = R.build_report(prob, tmp_path / "kept", plans, simulate=False)
+    data = json.loads((tmp_path / "kept" / "results.json").read_text())
+    assert sorted(p["name"] for p in data["plans"]) == sorted(p.name for p in plans)
+    ranks = {r.plan.name: r.metrics.observability.rank for r in kept.results}
+    for plan in data["plans"]:
+        assert plan["observability"]["rank"] == ranks[plan["name"]]
+    assert rep.html.exists()

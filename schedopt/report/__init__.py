@@ -595,9 +595,16 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     comparison = compare(problem, plans, simulate=simulate, runs=runs, seed=seed, workers=workers, sort=sort,
                          descending=descending, progress=progress, robust=robust)
     results = comparison.results
-    histories = {r.plan.name: predict(r.plan.problem, r.plan.schedule) for r in results}
-    observability = {r.plan.name: analyze(r.plan.problem, r.plan.schedule, history=histories[r.plan.name])
-                     for r in results}
+    # compare() keeps each plan's covariance history and observability on its metrics; a
+    # result that crossed a process boundary carries the figures only and is evaluated again.
+    histories, observability = {}, {}
+    for r in results:
+        hist = getattr(r.metrics, "covariance", None)
+        obs = getattr(r.metrics, "observability", None)
+        if hist is None or obs is None:
+            hist = predict(r.plan.problem, r.plan.schedule)
+            obs = analyze(r.plan.problem, r.plan.schedule, history=hist)
+        histories[r.plan.name], observability[r.plan.name] = hist, obs
     others = {}
     for r in results:
         q = r.plan.problem
