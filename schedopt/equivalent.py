@@ -50,6 +50,7 @@ def time_nodes(schedule):
     Parameters
     ----------
     schedule : Schedule
+        The schedule to cover.
 
     Returns
     -------
@@ -75,7 +76,22 @@ def time_nodes(schedule):
 
 
 def mat_ns(schedule, mat_nb, t):
-    """``C_s^n = C_b^n C_s^b(t)`` at times ``t`` [s], shape (..., 3, 3)."""
+    """``C_s^n = C_b^n C_s^b(t)`` at times ``t`` [s], shape (..., 3, 3).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Gives ``C_s^b(t)``.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    t : array_like
+        Times from the start of the schedule [s].
+
+    Returns
+    -------
+    ndarray, shape t.shape + (3, 3)
+        ``C_s^n`` at every time.
+    """
     return np.asarray(mat_nb) @ schedule.mat_bs(t)
 
 
@@ -85,6 +101,7 @@ def drift_integral_matrix(schedule, mat_nb):
     Parameters
     ----------
     schedule : Schedule
+        The schedule to integrate over.
     mat_nb : array_like, shape (3, 3)
         Attitude ``C_b^n``.
 
@@ -110,6 +127,11 @@ def horizontal_drift_residual(drift_matrix, total_time):
         ``M`` [s].
     total_time : float
         ``T`` [s].
+
+    Returns
+    -------
+    float
+        ``r`` [-], in [0, 1] when ``T`` is the schedule duration.
     """
     m = np.asarray(drift_matrix)
     return float(np.linalg.norm(m[:2, :]) / (total_time * np.sqrt(2.0)))
@@ -125,13 +147,49 @@ def _sensor_matrix(scale_factor, misalignment):
 
 
 def rate_is_s(schedule, mat_nb, rate_ie_n, t):
-    """Angular rate of s relative to inertial space, resolved in s [rad/s], (..., 3)."""
+    """Angular rate of s relative to inertial space, resolved in s [rad/s], (..., 3).
+
+    ``w_is^s = C_n^s w_ie^n + w_bs^s`` on the static base.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Gives ``C_s^b(t)`` and the gimbal rate ``w_bs^s(t)``.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    rate_ie_n : array_like, shape (3,)
+        Earth rate in n [rad/s].
+    t : array_like
+        Times from the start of the schedule [s].
+
+    Returns
+    -------
+    ndarray, shape t.shape + (3,)
+        ``w_is^s`` [rad/s].
+    """
     c_ns = mat_ns(schedule, mat_nb, t)
     return np.einsum("...ji,j->...i", c_ns, rate_ie_n) + schedule.rate_bs_s(t)
 
 
 def specific_force_s(schedule, mat_nb, gravity_n, t):
-    """Specific force sensed on the static base, resolved in s [m/s^2], (..., 3)."""
+    """Specific force sensed on the static base, resolved in s [m/s^2], (..., 3).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Gives ``C_s^b(t)``.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    gravity_n : array_like, shape (3,)
+        Gravity vector in n (pointing down, ``[0, 0, -g]``) [m/s^2].
+    t : array_like
+        Times from the start of the schedule [s].
+
+    Returns
+    -------
+    ndarray, shape t.shape + (3,)
+        ``f^s = -C_n^s gravity_n`` [m/s^2].
+    """
     c_ns = mat_ns(schedule, mat_nb, t)
     return np.einsum("...ji,j->...i", c_ns, -np.asarray(gravity_n))
 
@@ -142,17 +200,24 @@ def equivalent_gyro_drift(schedule, mat_nb, rate_ie_n, t, bias, scale_factor=(0,
     Parameters
     ----------
     schedule : Schedule
+        Gives ``C_s^b(t)`` and the gimbal rate.
     mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
     rate_ie_n : array_like, shape (3,)
         Earth rate in n [rad/s].
     t : array_like
-        Times [s].
+        Times from the start of the schedule [s].
     bias : array_like, shape (3,)
         Constant drift in s [rad/s].
     scale_factor : array_like, shape (3,) or (3, 3)
-        Scale-factor errors [-].
+        Scale-factor errors [-]: the diagonal, or a full matrix.
     misalignment : array_like, shape (3, 3), optional
-        Misalignment matrix (zero diagonal) [rad].
+        Misalignment matrix (zero diagonal) [rad]; None: no misalignment.
+
+    Returns
+    -------
+    ndarray, shape t.shape + (3,)
+        ``dw^n = C_s^n [(dKg + dG) w_is^s + eps^s]`` [rad/s], rows E, N, U.
     """
     e = _sensor_matrix(scale_factor, misalignment)
     w = rate_is_s(schedule, mat_nb, rate_ie_n, t)
@@ -165,6 +230,28 @@ def equivalent_accel_bias(schedule, mat_nb, gravity_n, t, bias, scale_factor=(0,
 
     Same parameters as :func:`equivalent_gyro_drift` with ``gravity_n`` [m/s^2]
     and the bias in [m/s^2].
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Gives ``C_s^b(t)``.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    gravity_n : array_like, shape (3,)
+        Gravity vector in n (``[0, 0, -g]``) [m/s^2].
+    t : array_like
+        Times from the start of the schedule [s].
+    bias : array_like, shape (3,)
+        Constant accelerometer bias in s [m/s^2].
+    scale_factor : array_like, shape (3,) or (3, 3)
+        Scale-factor errors [-]: the diagonal, or a full matrix.
+    misalignment : array_like, shape (3, 3), optional
+        Misalignment matrix (zero diagonal) [rad]; None: no misalignment.
+
+    Returns
+    -------
+    ndarray, shape t.shape + (3,)
+        ``df^n = C_s^n [(dKa + dA) f^s + nabla^s]`` [m/s^2], rows E, N, U.
     """
     e = _sensor_matrix(scale_factor, misalignment)
     f = specific_force_s(schedule, mat_nb, gravity_n, t)
@@ -173,25 +260,87 @@ def equivalent_accel_bias(schedule, mat_nb, gravity_n, t, bias, scale_factor=(0,
 
 
 def integrate(schedule, func):
-    """Exact time integral over the schedule of ``func(t)`` -> (K, ...) arrays."""
+    """Exact time integral over the schedule of ``func(t)`` -> (K, ...) arrays.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        Gives the quadrature nodes (:func:`time_nodes`).
+    func : callable
+        ``func(t)`` for node times ``t`` (K,) [s], returning an array (K, ...).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``sum_k w_k func(t)[k]``: the integral, in the unit of ``func`` times [s].
+    """
     t, w = time_nodes(schedule)
     return np.tensordot(w, func(t), axes=(0, 0))
 
 
 def integrated_gyro_drift(schedule, mat_nb, rate_ie_n, bias, scale_factor=(0, 0, 0), misalignment=None):
-    """``int dw^n dt`` over the schedule [rad], shape (3,)."""
+    """``int dw^n dt`` over the schedule [rad], shape (3,).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The schedule to integrate over.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    rate_ie_n : array_like, shape (3,)
+        Earth rate in n [rad/s].
+    bias : array_like, shape (3,)
+        Constant drift in s [rad/s].
+    scale_factor : array_like, shape (3,) or (3, 3)
+        Scale-factor errors [-].
+    misalignment : array_like, shape (3, 3), optional
+        Misalignment matrix (zero diagonal) [rad]; None: no misalignment.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Integral of :func:`equivalent_gyro_drift` [rad], rows E, N, U.
+    """
     return integrate(schedule, lambda t: equivalent_gyro_drift(
         schedule, mat_nb, rate_ie_n, t, bias, scale_factor, misalignment))
 
 
 def integrated_accel_bias(schedule, mat_nb, gravity_n, bias, scale_factor=(0, 0, 0), misalignment=None):
-    """``int df^n dt`` over the schedule [m/s], shape (3,)."""
+    """``int df^n dt`` over the schedule [m/s], shape (3,).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The schedule to integrate over.
+    mat_nb : array_like, shape (3, 3)
+        Attitude ``C_b^n``.
+    gravity_n : array_like, shape (3,)
+        Gravity vector in n (``[0, 0, -g]``) [m/s^2].
+    bias : array_like, shape (3,)
+        Constant accelerometer bias in s [m/s^2].
+    scale_factor : array_like, shape (3,) or (3, 3)
+        Scale-factor errors [-].
+    misalignment : array_like, shape (3, 3), optional
+        Misalignment matrix (zero diagonal) [rad]; None: no misalignment.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Integral of :func:`equivalent_accel_bias` [m/s], rows E, N, U.
+    """
     return integrate(schedule, lambda t: equivalent_accel_bias(
         schedule, mat_nb, gravity_n, t, bias, scale_factor, misalignment))
 
 
 def drift_summary(schedule, problem):
     """Drift matrix, residual and totals of a schedule for a problem.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The schedule to summarise.
+    problem : Problem
+        Gives the attitude, the site and the IMU's 1-sigma errors.
 
     Returns
     -------
@@ -229,6 +378,14 @@ def bias_normalisers(problem):
     Parameters
     ----------
     problem : Problem
+        Gives the IMU's 1-sigma errors and the site.
+
+    Returns
+    -------
+    b_g : float
+        Gyro normaliser [rad/s].
+    b_a : float
+        Accelerometer normaliser [m/s^2].
     """
     site = problem.site
     g, a = problem.imu.gyro, problem.imu.accel
@@ -239,7 +396,19 @@ def bias_normalisers(problem):
 
 
 def drift_rows(problem):
-    """Number of rows of the generalised drift vector of a problem [-]: 6, 12 or 18."""
+    """Number of rows of the generalised drift vector of a problem [-]: 6, 12 or 18.
+
+    Parameters
+    ----------
+    problem : Problem
+        Gives the IMU's scale-factor errors.
+
+    Returns
+    -------
+    int
+        6, plus 6 if any gyro scale-factor error is positive, plus 6 if any
+        accelerometer scale-factor error is.
+    """
     g, a = problem.imu.gyro, problem.imu.accel
     return 6 + 6 * bool(np.any(g.scale_factor > 0)) + 6 * bool(np.any(a.scale_factor > 0))
 
@@ -250,6 +419,7 @@ def generalised_drift_rate(problem, mat_ns, rate_bs_s=None, xp=NP):
     Parameters
     ----------
     problem : Problem
+        Gives the site, the IMU's scale-factor errors and the normalisers.
     mat_ns : array_like (..., 3, 3) or CasADi (3, 3)
         ``C_s^n``.
     rate_bs_s : array_like (..., 3) or CasADi (3, 1), optional
@@ -302,10 +472,17 @@ def generalised_drift_vector(problem, schedule, rotations_only=False):
     Parameters
     ----------
     problem : Problem
+        Gives the attitude, the site and the IMU's errors.
     schedule : Schedule
+        The schedule to integrate over.
     rotations_only : bool
         Integrate over the rotations only (the dwells' part, ``sum_k tau_k
         rate(C_k)``, is affine in the dwells and is left to the caller).
+
+    Returns
+    -------
+    ndarray, shape (R,)
+        ``v`` [s], ``R = drift_rows(problem)``.
     """
     mat_nb = problem.attitude.mat_nb
     t, w = time_nodes(schedule)
@@ -327,7 +504,14 @@ def generalised_drift_residual(problem, schedule):
     Parameters
     ----------
     problem : Problem
+        Gives the attitude, the site and the IMU's errors.
     schedule : Schedule
+        The schedule to evaluate.
+
+    Returns
+    -------
+    float
+        ``r_g`` [-].
     """
     v = generalised_drift_vector(problem, schedule)
     return float(np.linalg.norm(v) / (schedule.total * np.sqrt(2.0)))

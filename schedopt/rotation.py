@@ -11,7 +11,18 @@ import numpy as np
 
 
 def skew(v):
-    """Cross-product matrix ``[v x]``, shape ``(..., 3, 3)``, of ``v`` (..., 3)."""
+    """Cross-product matrix ``[v x]``, shape ``(..., 3, 3)``, of ``v`` (..., 3).
+
+    Parameters
+    ----------
+    v : array_like, shape (..., 3)
+        Vector(s) ``v``, any unit.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Skew-symmetric ``[v x]`` with ``[v x] @ u == cross(v, u)``, unit of ``v``.
+    """
     v = np.asarray(v, dtype=float)
     o = np.zeros(v.shape[:-1])
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
@@ -34,17 +45,50 @@ def _elementary(angle, i, j):
 
 
 def rot_x(angle):
-    """Counter-clockwise rotation about x by ``angle`` [rad], shape (..., 3, 3)."""
+    """Counter-clockwise rotation about x by ``angle`` [rad], shape (..., 3, 3).
+
+    Parameters
+    ----------
+    angle : float or array_like, shape (...)
+        Rotation angle [rad], positive counter-clockwise (right-handed).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``Rx(angle)`` (package docstring, rotation sense).
+    """
     return _elementary(angle, 1, 2)
 
 
 def rot_y(angle):
-    """Counter-clockwise rotation about y by ``angle`` [rad], shape (..., 3, 3)."""
+    """Counter-clockwise rotation about y by ``angle`` [rad], shape (..., 3, 3).
+
+    Parameters
+    ----------
+    angle : float or array_like, shape (...)
+        Rotation angle [rad], positive counter-clockwise (right-handed).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``Ry(angle)`` (package docstring, rotation sense).
+    """
     return _elementary(angle, 2, 0)
 
 
 def rot_z(angle):
-    """Counter-clockwise rotation about z by ``angle`` [rad], shape (..., 3, 3)."""
+    """Counter-clockwise rotation about z by ``angle`` [rad], shape (..., 3, 3).
+
+    Parameters
+    ----------
+    angle : float or array_like, shape (...)
+        Rotation angle [rad], positive counter-clockwise (right-handed).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``Rz(angle)`` (package docstring, rotation sense).
+    """
     return _elementary(angle, 0, 1)
 
 
@@ -68,6 +112,17 @@ def euler_from_mat(mat_nb):
     """Pitch, roll and heading [rad] of ``mat_nb`` (..., 3, 3).
 
     Heading is returned in [0, 2 pi), pitch in [-pi/2, pi/2], roll in (-pi, pi].
+
+    Parameters
+    ----------
+    mat_nb : array_like, shape (..., 3, 3)
+        Attitude matrix ``C_b^n`` (n = ENU).
+
+    Returns
+    -------
+    pitch, roll, heading : ndarray, shape (...)
+        Pitch about x, roll about y, heading clockwise from north [rad]; the
+        inverse of :func:`mat_from_euler` away from pitch = +-pi/2.
     """
     m = np.asarray(mat_nb, dtype=float)
     pitch = np.arcsin(np.clip(m[..., 2, 1], -1.0, 1.0))
@@ -77,7 +132,18 @@ def euler_from_mat(mat_nb):
 
 
 def quat_from_mat(mat):
-    """Unit quaternion (..., 4), scalar first with non-negative scalar, of a DCM."""
+    """Unit quaternion (..., 4), scalar first with non-negative scalar, of a DCM.
+
+    Parameters
+    ----------
+    mat : array_like, shape (..., 3, 3)
+        Direction cosine matrix ``mat_ab`` (orthonormal, determinant +1).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``q_ab`` ``[w, x, y, z]`` with ``w >= 0`` (Shepperd's method).
+    """
     m = np.asarray(mat, dtype=float)
     tr = np.trace(m, axis1=-2, axis2=-1)
     cand = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
@@ -103,7 +169,18 @@ def quat_from_mat(mat):
 
 
 def mat_from_quat(q):
-    """DCM (..., 3, 3) of a quaternion (..., 4), normalised first."""
+    """DCM (..., 3, 3) of a quaternion (..., 4), normalised first.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Quaternion ``q_ab``, scalar first, any non-zero norm.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Direction cosine matrix ``mat_ab``.
+    """
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -115,7 +192,18 @@ def mat_from_quat(q):
 
 
 def quat_multiply(p, q):
-    """Hamilton product ``p * q`` of quaternions (..., 4)."""
+    """Hamilton product ``p * q`` of quaternions (..., 4).
+
+    Parameters
+    ----------
+    p, q : array_like, shape (..., 4)
+        Quaternions, scalar first; batch dimensions broadcast.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``p * q``, scalar first (``q_ab * q_bc = q_ac``); not renormalised.
+    """
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
     pw, pv = p[..., :1], p[..., 1:]
@@ -126,7 +214,18 @@ def quat_multiply(p, q):
 
 
 def quat_from_rotvec(rv):
-    """Quaternion (..., 4) of a rotation vector (..., 3) [rad], exact for any size."""
+    """Quaternion (..., 4) of a rotation vector (..., 3) [rad], exact for any size.
+
+    Parameters
+    ----------
+    rv : array_like, shape (..., 3)
+        Rotation vector: axis times angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Unit quaternion ``[cos(a/2), sin(a/2) rv/a]``, scalar first (``a = |rv|``).
+    """
     rv = np.asarray(rv, dtype=float)
     a2 = np.sum(rv * rv, -1, keepdims=True)
     a = np.sqrt(a2)
@@ -138,12 +237,34 @@ def quat_from_rotvec(rv):
 
 
 def mat_from_rotvec(rv):
-    """DCM (..., 3, 3) of a rotation vector (..., 3) [rad] (Rodrigues)."""
+    """DCM (..., 3, 3) of a rotation vector (..., 3) [rad] (Rodrigues).
+
+    Parameters
+    ----------
+    rv : array_like, shape (..., 3)
+        Rotation vector: axis times angle [rad].
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``exp([rv x])``; ``I + [rv x]`` to first order.
+    """
     return mat_from_quat(quat_from_rotvec(rv))
 
 
 def rotvec_from_mat(mat):
-    """Rotation vector (..., 3) [rad] of a DCM, angle in [0, pi]."""
+    """Rotation vector (..., 3) [rad] of a DCM, angle in [0, pi].
+
+    Parameters
+    ----------
+    mat : array_like, shape (..., 3, 3)
+        Direction cosine matrix.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Rotation vector ``rv`` with ``mat = exp([rv x])`` and ``|rv|`` in [0, pi] [rad].
+    """
     q = quat_from_mat(mat)
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -157,6 +278,17 @@ def small_angle_from_mat(mat_true, mat_computed):
 
     For ``mat_nb`` pairs this is the attitude error in the navigation frame with the
     sign of the package convention (``mat_n'b = (I - [phi x]) mat_nb``).
+
+    Parameters
+    ----------
+    mat_true, mat_computed : array_like, shape (..., 3, 3)
+        True and computed direction cosine matrices (e.g. ``mat_nb`` and ``mat_n'b``).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``phi`` [rad], the rotation vector of ``mat_true @ mat_computed.T``; exact for
+        any size, equal to the small-angle misalignment to first order.
     """
     d = np.asarray(mat_true) @ np.swapaxes(np.asarray(mat_computed), -1, -2)
     return rotvec_from_mat(d)

@@ -22,7 +22,17 @@ _AXIS_INDEX = {a: i for i, a in enumerate(GIMBAL_AXES)}
 
 @dataclass(frozen=True)
 class Position:
-    """One IMU position: gimbal ``axis`` at ``angle`` [rad] for ``dwell`` [s]."""
+    """One IMU position: gimbal ``axis`` at ``angle`` [rad] for ``dwell`` [s].
+
+    Parameters
+    ----------
+    axis : str
+        Gimbal the position sets, one of :data:`schedopt.spec.GIMBAL_AXES`.
+    angle : float
+        Angle of that gimbal [rad]; the other gimbals keep theirs.
+    dwell : float
+        Time held at the position [s], >= 0.
+    """
 
     axis: str
     angle: float
@@ -33,7 +43,7 @@ class Position:
 class Phase:
     """A piece of the schedule's time line on which the gimbal acceleration is constant.
 
-    Attributes
+    Parameters
     ----------
     kind : str
         ``"dwell"`` or one of the rotation phases ``"accel"``, ``"cruise"``, ``"decel"``.
@@ -85,6 +95,12 @@ class Phase:
         ----------
         t : array_like
             Times from the start of the schedule [s], within ``[start, end]``.
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3,)
+            Gimbal angles (z, x, y) [rad]; the constant-acceleration law of the phase
+            (not clipped to ``[start, end]``).
         """
         tau = np.asarray(t, dtype=float) - self.start
         out = np.broadcast_to(self.gimbal, tau.shape + (3,)).copy()
@@ -98,6 +114,11 @@ class Phase:
         ----------
         t : array_like
             Times from the start of the schedule [s], within ``[start, end]``.
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3,)
+            Gimbal rates (z, x, y) [rad/s]; only the component of ``axis`` is non-zero.
         """
         tau = np.asarray(t, dtype=float) - self.start
         out = np.zeros(tau.shape + (3,))
@@ -109,7 +130,7 @@ class Phase:
 class Transition:
     """A rest-to-rest rotation of one gimbal.
 
-    Attributes
+    Parameters
     ----------
     axis : str
         Gimbal that turns.
@@ -145,14 +166,32 @@ class Transition:
 
     def phases(self):
         """The phases as ``(duration [s], start rate [rad/s], acceleration [rad/s^2])``
-        with signs applied, in time order."""
+        with signs applied, in time order.
+
+        Returns
+        -------
+        list of tuple of float
+            Three ``(duration [s], start rate [rad/s], acceleration [rad/s^2])``:
+            acceleration, cruise, deceleration; zero-duration phases included.
+        """
         s = self.direction
         return [(self.accel_time, 0.0, s * self.accel),
                 (self.cruise_time, s * self.peak_rate, 0.0),
                 (self.accel_time, s * self.peak_rate, -s * self.accel)]
 
     def angle(self, tau):
-        """Gimbal angle [rad] at time ``tau`` [s] after the start (array)."""
+        """Gimbal angle [rad] at time ``tau`` [s] after the start (array).
+
+        Parameters
+        ----------
+        tau : array_like
+            Time from the start of the rotation [s]; clipped to ``[0, duration]``.
+
+        Returns
+        -------
+        ndarray, shape of ``tau``
+            Gimbal angle [rad]: ``start_angle`` before, ``end_angle`` after the rotation.
+        """
         tau = np.clip(np.asarray(tau, dtype=float), 0.0, self.duration)
         s = self.direction
         ta, tc, w, a = self.accel_time, self.cruise_time, self.peak_rate, self.accel
@@ -163,7 +202,18 @@ class Transition:
         return self.start_angle + s * d
 
     def rate(self, tau):
-        """Gimbal rate [rad/s] at ``tau`` [s] after the start (array)."""
+        """Gimbal rate [rad/s] at ``tau`` [s] after the start (array).
+
+        Parameters
+        ----------
+        tau : array_like
+            Time from the start of the rotation [s].
+
+        Returns
+        -------
+        ndarray, shape of ``tau``
+            Signed gimbal rate [rad/s]; 0 outside ``[0, duration]``.
+        """
         tau = np.asarray(tau, dtype=float)
         s = self.direction
         ta, tc, w, a = self.accel_time, self.cruise_time, self.peak_rate, self.accel
@@ -183,6 +233,13 @@ def make_transition(axis, start_angle, end_angle, mechanism):
         Angles [rad].
     mechanism : Mechanism
         Rate [rad/s] and acceleration [rad/s^2] limits; ``ideal`` gives zero duration.
+
+    Returns
+    -------
+    Transition
+        The fastest profile: trapezoidal at the rate limit when ``|end - start| >=
+        max_rate^2 / max_accel``, triangular otherwise; zero durations for an ideal
+        mechanism or no angle change.
     """
     d = abs(end_angle - start_angle)
     w, a = mechanism.max_rate, mechanism.max_accel
@@ -212,12 +269,23 @@ def timed_transition(axis, start_angle, end_angle, duration, peak_rate=None):
     Parameters
     ----------
     axis : str
+        Gimbal axis.
     start_angle, end_angle : float
         Angles [rad].
     duration : float
         Duration [s], > 0.
     peak_rate : float, optional
-        Cruise rate [rad/s].
+        Cruise rate [rad/s]; None (or <= 0) gives the triangular profile.
+
+    Returns
+    -------
+    Transition
+        Profile of total duration ``duration`` [s] that sweeps ``end_angle - start_angle``.
+
+    Raises
+    ------
+    SpecError
+        If ``duration`` is not finite and > 0.
     """
     d = abs(end_angle - start_angle)
     duration = float(duration)
@@ -258,6 +326,17 @@ class Schedule:
         ``(duration [s], cruise rate [rad/s])`` of every rotation as it was run (a
         recorded turntable, :func:`timed_transition`) instead of the mechanism's fastest
         rest-to-rest profile.
+
+    Attributes
+    ----------
+    transitions : tuple of Transition
+        The N - 1 rotations, in time order.
+    gimbal_angles : ndarray, shape (N, 3)
+        Gimbal angles (z, x, y) at every position [rad].
+    dwell_starts : ndarray, shape (N,)
+        Start time of every dwell from the start of the schedule [s].
+    total : float
+        Schedule duration, dwells and rotations [s].
     """
 
     def __init__(self, positions, mechanism, initial_gimbal=(0.0, 0.0, 0.0), timing=None):
@@ -307,7 +386,24 @@ class Schedule:
     # -- construction -----------------------------------------------------------
     @classmethod
     def from_angles(cls, angles, dwells, mechanism, axes=None):
-        """Build from angles [rad], dwells [s] and axes (default: all ``"z"``)."""
+        """Build from angles [rad], dwells [s] and axes (default: all ``"z"``).
+
+        Parameters
+        ----------
+        angles : sequence of float, length N
+            Gimbal angle of every position [rad].
+        dwells : sequence of float, length N
+            Dwell of every position [s].
+        mechanism : Mechanism
+            Rotation limits.
+        axes : sequence of str, length N, optional
+            Gimbal set by every position; None: ``"z"`` for all.
+
+        Returns
+        -------
+        Schedule
+            With zero initial gimbal angles and the mechanism's fastest rotations.
+        """
         angles = list(angles)
         dwells = list(dwells)
         if len(angles) != len(dwells):
@@ -321,6 +417,7 @@ class Schedule:
 
     @property
     def n_positions(self):
+        """Number of positions N [-]."""
         return len(self.positions)
 
     @property
@@ -335,6 +432,7 @@ class Schedule:
 
     @property
     def axes(self):
+        """Gimbal set by every position, tuple of str of length N."""
         return tuple(p.axis for p in self.positions)
 
     @property
@@ -343,13 +441,33 @@ class Schedule:
         return float(sum(t.duration for t in self.transitions))
 
     def with_mechanism(self, mechanism):
-        """Same positions and dwells with other rotation limits (and the fastest profiles)."""
+        """Same positions and dwells with other rotation limits (and the fastest profiles).
+
+        Parameters
+        ----------
+        mechanism : Mechanism
+            The new rotation limits.
+
+        Returns
+        -------
+        Schedule
+            A new schedule; recorded ``timing`` is dropped and the initial gimbal
+            angles are reset to zero.
+        """
         return Schedule(self.positions, mechanism)
 
     # -- time line --------------------------------------------------------------
     def segments(self):
         """Time line as a list of ``(kind, index, t_start [s], t_end [s])``,
-        ``kind`` being ``"dwell"`` or ``"rotation"``."""
+        ``kind`` being ``"dwell"`` or ``"rotation"``.
+
+        Returns
+        -------
+        list of tuple
+            ``(kind, index, t_start [s], t_end [s])`` in time order, 2N - 1 entries;
+            ``index`` is the position index of a dwell, the transition index of a
+            rotation (rotation ``k`` leads from position ``k`` to ``k + 1``, 0-based).
+        """
         out = []
         for k, p in enumerate(self.positions):
             t0 = self.dwell_starts[k]
@@ -399,6 +517,16 @@ class Schedule:
         """Gimbal angles (z, x, y) [rad] at times ``t`` [s], shape (..., 3).
 
         Times before 0 or after the end hold the first or last position.
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s].
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3,)
+            Gimbal angles (z, x, y) [rad].
         """
         t = np.asarray(t, dtype=float)
         out = np.broadcast_to(self.gimbal_angles[0], t.shape + (3,)).copy()
@@ -412,7 +540,18 @@ class Schedule:
         return out
 
     def gimbal_rate(self, t):
-        """Gimbal rates (z, x, y) [rad/s] at times ``t`` [s], shape (..., 3)."""
+        """Gimbal rates (z, x, y) [rad/s] at times ``t`` [s], shape (..., 3).
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s].
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3,)
+            Gimbal rates (z, x, y) [rad/s]; 0 on dwells and outside ``[0, total]``.
+        """
         t = np.asarray(t, dtype=float)
         out = np.zeros(t.shape + (3,))
         for k, tr in enumerate(self.transitions):
@@ -422,16 +561,49 @@ class Schedule:
         return out
 
     def mat_bs(self, t):
-        """IMU orientation ``C_s^b`` at times ``t`` [s], shape (..., 3, 3)."""
+        """IMU orientation ``C_s^b`` at times ``t`` [s], shape (..., 3, 3).
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s].
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3, 3)
+            ``mat_bs`` (:func:`mat_bs_from_gimbal` of :meth:`gimbal`).
+        """
         return mat_bs_from_gimbal(self.gimbal(t))
 
     def rate_bs_s(self, t):
-        """Angular rate of s relative to b, resolved in s [rad/s], shape (..., 3)."""
+        """Angular rate of s relative to b, resolved in s [rad/s], shape (..., 3).
+
+        Parameters
+        ----------
+        t : array_like
+            Times from the start of the schedule [s].
+
+        Returns
+        -------
+        ndarray, shape t.shape + (3,)
+            ``w_bs^s`` [rad/s] (:func:`rate_bs_s_from_gimbal`).
+        """
         return rate_bs_s_from_gimbal(self.gimbal(t), self.gimbal_rate(t))
 
     # -- serialisation ----------------------------------------------------------
     def to_dict(self):
-        """JSON-ready dictionary (engineering units plus exact SI copies)."""
+        """JSON-ready dictionary (engineering units plus exact SI copies).
+
+        Returns
+        -------
+        dict
+            ``positions`` (``axis``, ``angle_deg``, ``dwell_s``, ``angle_rad``),
+            ``transitions`` (``axis``, ``from_deg``, ``to_deg``, ``direction``,
+            ``duration_s``; ``timed`` and ``cruise_rate_rad_s`` for a timed schedule),
+            ``total_s``, ``rotation_s`` and ``mechanism`` (``axes``, ``ideal``,
+            ``max_rate_dps``, ``max_accel_dps2``, ``max_rate_rad_s``, ``max_accel_rad_s2``).
+            The initial gimbal angles are not stored.
+        """
         m = self.mechanism
         return {
             "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell,
@@ -451,7 +623,18 @@ class Schedule:
         }
 
     def to_json(self, indent=2):
-        """The schedule as JSON text (see :meth:`to_dict`)."""
+        """The schedule as JSON text (see :meth:`to_dict`).
+
+        Parameters
+        ----------
+        indent : int or None
+            Indentation passed to :func:`json.dumps`; None: one line.
+
+        Returns
+        -------
+        str
+            JSON text of :meth:`to_dict`.
+        """
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod
@@ -461,6 +644,28 @@ class Schedule:
         ``mechanism`` overrides the one stored in ``data``; ``default_mechanism`` is
         used when ``data`` stores none. Bad content raises :class:`SpecError` naming
         ``source`` and the key.
+
+        Parameters
+        ----------
+        data : dict
+            Output of :meth:`to_dict` (or JSON with the same keys); angles are read
+            from ``angle_rad`` or else ``angle_deg``, axis defaults to ``"z"``.
+        mechanism : Mechanism, optional
+            Rotation limits to use; None: the ones stored in ``data``.
+        source : str
+            Name of the data in error messages (a file name).
+        default_mechanism : Mechanism, optional
+            Used when neither ``mechanism`` nor ``data`` gives one.
+
+        Returns
+        -------
+        Schedule
+            With the stored timing when every transition is marked ``timed``.
+
+        Raises
+        ------
+        SpecError
+            On missing, unknown or malformed keys.
         """
         try:
             if not isinstance(data, dict) or "positions" not in data:
@@ -513,6 +718,25 @@ class Schedule:
         A file holding a design result (with a ``schedule`` key) is accepted too.
         ``mechanism`` overrides the stored rotation mechanism; ``default_mechanism``
         serves files that store none.
+
+        Parameters
+        ----------
+        path : str or path-like
+            JSON file.
+        mechanism : Mechanism, optional
+            Rotation limits to use; None: the ones stored in the file.
+        default_mechanism : Mechanism, optional
+            Used when neither ``mechanism`` nor the file gives one.
+
+        Returns
+        -------
+        Schedule
+            As :meth:`from_dict` builds it.
+
+        Raises
+        ------
+        SpecError
+            If the file cannot be read, is not JSON or holds no valid schedule.
         """
         try:
             with open(path) as f:
@@ -526,7 +750,13 @@ class Schedule:
         return cls.from_dict(data, mechanism, source=str(path), default_mechanism=default_mechanism)
 
     def save(self, path):
-        """Write JSON atomically (temporary file, then rename)."""
+        """Write JSON atomically (temporary file, then rename).
+
+        Parameters
+        ----------
+        path : str or path-like
+            Destination file; the text is :meth:`to_json`.
+        """
         from ._io import atomic_write_text
         atomic_write_text(path, self.to_json())
 
@@ -542,7 +772,18 @@ class Schedule:
 
 
 def mat_bs_from_gimbal(gimbal):
-    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad], shape (..., 3, 3)."""
+    """``C_s^b = Rz(a_z) Rx(a_x) Ry(a_y)`` for gimbal angles (..., 3) [rad], shape (..., 3, 3).
+
+    Parameters
+    ----------
+    gimbal : array_like, shape (..., 3)
+        Gimbal angles ``(a_z, a_x, a_y)`` [rad].
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        IMU orientation ``mat_bs``.
+    """
     g = np.asarray(gimbal, dtype=float)
     return _xp.mat_bs((g[..., 0], g[..., 1], g[..., 2]))
 
@@ -551,6 +792,18 @@ def rate_bs_s_from_gimbal(gimbal, gimbal_rate):
     """Rate of s relative to b resolved in s [rad/s] from gimbal angles and rates (..., 3).
 
     See :func:`schedopt._xp.rate_bs_s` (the same expression serves the CasADi designer).
+
+    Parameters
+    ----------
+    gimbal : array_like, shape (..., 3)
+        Gimbal angles ``(a_z, a_x, a_y)`` [rad].
+    gimbal_rate : array_like, shape (..., 3)
+        Gimbal rates ``(dz, dx, dy)`` [rad/s].
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``w_bs^s`` [rad/s].
     """
     g = np.asarray(gimbal, dtype=float)
     r = np.asarray(gimbal_rate, dtype=float)

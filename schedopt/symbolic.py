@@ -85,7 +85,20 @@ _GROUP = {"eps": "g", "kg": "g", "mg": "g", "nabla": "a", "ka": "a", "ma": "a"}
 
 # -- rotations ----------------------------------------------------------------------
 def smooth_abs(x, eps=SMOOTH_ABS_EPS):
-    """Smooth magnitude ``sqrt(x^2 + eps^2)`` [rad] (``>= |x|``, error ``eps^2 / 2|x|``)."""
+    """Smooth magnitude ``sqrt(x^2 + eps^2)`` [rad] (``>= |x|``, error ``eps^2 / 2|x|``).
+
+    Parameters
+    ----------
+    x : SX or float
+        Signed angle [rad].
+    eps : float
+        Smoothing [rad].
+
+    Returns
+    -------
+    SX or float
+        ``sqrt(x^2 + eps^2)`` [rad].
+    """
     return ca.sqrt(x * x + eps * eps)
 
 
@@ -123,7 +136,22 @@ def rotation_profile(d, mechanism, eps=SMOOTH_ABS_EPS):
 
 
 def rotation_duration(d, mechanism, eps=SMOOTH_ABS_EPS):
-    """Smooth duration of a rotation by ``d`` [rad] -> [s] (see :func:`rotation_profile`)."""
+    """Smooth duration of a rotation by ``d`` [rad] -> [s] (see :func:`rotation_profile`).
+
+    Parameters
+    ----------
+    d : SX or float
+        Signed angle change [rad].
+    mechanism : Mechanism
+        Rate [rad/s] and acceleration [rad/s^2] limits.
+    eps : float
+        Smoothing of ``|d|`` [rad].
+
+    Returns
+    -------
+    SX, DM or float
+        Duration [s] (``DM`` for a float ``d``; 0 for an ideal mechanism).
+    """
     return rotation_profile(d, mechanism, eps)["duration"]
 
 
@@ -152,6 +180,23 @@ def gauss_nodes_for_sweep(sweep, tol=1e-14):
     Tested on ``cos`` of a linear and of a quadratic phase (cruise and
     acceleration) at several offsets against a 96-node reference (exact to
     rounding for sweeps up to several turns); two nodes are added as a margin.
+
+    Parameters
+    ----------
+    sweep : float
+        Angle swept by the phase [rad]; its sign is ignored.
+    tol : float
+        Absolute quadrature tolerance on the test integrands [-].
+
+    Returns
+    -------
+    int
+        Number of Gauss-Legendre nodes (margin included).
+
+    Raises
+    ------
+    ValueError
+        If more than 120 nodes would be needed.
     """
     return _gauss_nodes(float(abs(sweep)), float(tol))
 
@@ -166,6 +211,22 @@ def node_counts(mechanism, max_change, cruise_pieces=1, tol=1e-14):
 
     ``cruise_pieces`` equal pieces share the cruise; ``tol`` is the quadrature
     tolerance (:func:`gauss_nodes_for_sweep`).
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+        Rate [rad/s] and acceleration [rad/s^2] limits.
+    max_change : float
+        Largest angle change of a rotation [rad].
+    cruise_pieces : int
+        Equal pieces of the cruise phase.
+    tol : float
+        Quadrature tolerance [-].
+
+    Returns
+    -------
+    n_accel, n_cruise : int
+        Nodes of the acceleration (and deceleration) phase and of one cruise piece.
     """
     w, a = mechanism.max_rate, mechanism.max_accel
     accel_sweep = min(0.5 * max_change, 0.5 * w * w / a) + SMOOTH_ABS_EPS
@@ -252,6 +313,10 @@ def node_sum(fn, weights, *mapped, extra=()):
         stacked), the rest (``extra``) are shared.
     weights : SX (K, w)
         Node weights; each column gives one sum.
+    *mapped : SX or DM
+        Per-node inputs of ``fn``, the nodes stacked horizontally (K blocks).
+    extra : tuple
+        Inputs of ``fn`` shared by every node.
 
     Returns
     -------
@@ -300,6 +365,9 @@ class SymbolicSchedule:
         :data:`RICCATI_NODE_TOL`.
     rotation_time, total : SX
         Time spent rotating and schedule duration [s].
+    nodes, riccati_nodes : tuple of int
+        Gauss-Legendre nodes ``(accel/decel phase, cruise piece)`` of ``pieces`` and of
+        ``riccati_pieces`` (:func:`node_counts`); ``(0, 0)`` for an ideal mechanism.
     """
 
     def __init__(self, angles, dwells, axes, mechanism, max_change, initial_gimbal=(0.0, 0.0, 0.0),
@@ -356,6 +424,12 @@ class SymbolicSchedule:
             ``(C_s^n (3, 3), rate_bs_s (3, 1)) -> matrix``.
         mat_nb : ndarray (3, 3)
             Attitude ``C_b^n``.
+
+        Returns
+        -------
+        SX
+            The integral, shaped as ``fn``'s output, in its unit times [s]: every
+            dwell times ``fn`` at rest plus the quadrature over the rotations.
         """
         c_nb = ca.DM(np.asarray(mat_nb))
         zero = ca.DM.zeros(3, 1)
@@ -373,6 +447,18 @@ def drift_matrix(ss, mat_nb):
     """``M = int C_s^n dt`` over the schedule (3 x 3) [s], rows E, N, U; columns IMU x, y, z.
 
     Same quantity as :func:`schedopt.equivalent.drift_integral_matrix`.
+
+    Parameters
+    ----------
+    ss : SymbolicSchedule
+        The schedule.
+    mat_nb : ndarray (3, 3)
+        Attitude ``C_b^n``.
+
+    Returns
+    -------
+    SX (3, 3)
+        ``M`` [s].
     """
     c = ca.SX.sym("c", 3, 3)
     w = ca.SX.sym("w", 3)
@@ -386,12 +472,32 @@ def _drift_rate_function(problem):
 
 
 def drift_vector(ss, problem):
-    """Generalised drift vector ``v`` [s] (:func:`schedopt.equivalent.generalised_drift_vector`)."""
+    """Generalised drift vector ``v`` [s] (:func:`schedopt.equivalent.generalised_drift_vector`).
+
+    Parameters
+    ----------
+    ss : SymbolicSchedule
+        The schedule.
+    problem : Problem
+        Gives the attitude, the site and the IMU's errors.
+
+    Returns
+    -------
+    SX (R, 1)
+        ``v`` [s], ``R = drift_rows(problem)`` (:func:`schedopt.equivalent.drift_rows`).
+    """
     return ss.integral(_drift_rate_function(problem), problem.attitude.mat_nb)
 
 
 def drift_objective_terms(ss, problem):
     """Drift-objective terms of a problem.
+
+    Parameters
+    ----------
+    ss : SymbolicSchedule
+        The schedule.
+    problem : Problem
+        Gives the attitude, the site and the IMU's errors.
 
     Returns
     -------
@@ -414,6 +520,18 @@ def drift_lower_bound(problem, axes):
     (bound attained when the other two columns cancel). With two or more axes in use
     the bound is 0. Only valid for ``r`` (not for ``r_g``, whose extra terms are
     >= 0, so it bounds ``r_g`` too).
+
+    Parameters
+    ----------
+    problem : Problem
+        Gives the attitude ``C_b^n``.
+    axes : sequence of str
+        Gimbal axes the schedules turn.
+
+    Returns
+    -------
+    float
+        Lower bound of ``r`` [-].
     """
     used = sorted(set(axes))
     if len(used) > 1:
@@ -428,13 +546,41 @@ def drift_lower_bound(problem, axes):
 def quasi_static_information(ss, problem, m=None):
     """Scaled posterior information (9 x 9) over the schedule (:func:`schedopt.quasistatic.information`),
     from its drift matrix ``m`` (computed if not given) and duration
-    (:func:`schedopt.quasistatic.information_from_drift_matrix`)."""
+    (:func:`schedopt.quasistatic.information_from_drift_matrix`).
+
+    Parameters
+    ----------
+    ss : SymbolicSchedule
+        The schedule.
+    problem : Problem
+        Gives the attitude, the site, the noise and the priors.
+    m : SX (3, 3), optional
+        Drift matrix ``M`` [s] (:func:`drift_matrix`); None: computed here.
+
+    Returns
+    -------
+    SX (9, 9)
+        Scaled information of ``[phi, eps, nabla]`` [-].
+    """
     m = drift_matrix(ss, problem.attitude.mat_nb) if m is None else m
     return qs.information_from_drift_matrix(problem, m, ss.total, casadi_namespace())
 
 
 def observability_criterion(info, states=qs.ATTITUDE):
-    """D_s criterion of ``states`` for a symbolic information (:func:`schedopt.quasistatic.criterion`)."""
+    """D_s criterion of ``states`` for a symbolic information (:func:`schedopt.quasistatic.criterion`).
+
+    Parameters
+    ----------
+    info : SX (9, 9)
+        Scaled posterior information (:func:`quasi_static_information`).
+    states : sequence of int
+        Indices into ``[phi, eps, nabla]`` of the states of interest (default: attitude).
+
+    Returns
+    -------
+    SX
+        ``(1 / n_s) log det`` of the scaled posterior covariance of ``states`` [-].
+    """
     return qs.criterion(info, states, casadi_namespace())
 
 
@@ -513,6 +659,16 @@ def compose(t1, t2):
     A1^T G2 W A1``, ``H = H2 + A2 W H1 A2^T``. ``I + H1 G2`` has eigenvalues >= 1
     (``H1, G2 >= 0``), so the composition is well conditioned however much
     information it carries.
+
+    Parameters
+    ----------
+    t1, t2 : tuple of ndarray (n, n)
+        Maps ``(A, G, H)``, applied ``t1`` first.
+
+    Returns
+    -------
+    tuple of ndarray (n, n)
+        ``(A, G, H)`` of the composition, ``G`` and ``H`` symmetrised.
     """
     a1, g1, h1 = t1
     a2, g2, h2 = t2
@@ -524,7 +680,20 @@ def compose(t1, t2):
 
 
 def apply(t, p):
-    """``H + A (P^-1 + G)^-1 A^T`` of a map ``t`` for a covariance ``p`` (NumPy)."""
+    """``H + A (P^-1 + G)^-1 A^T`` of a map ``t`` for a covariance ``p`` (NumPy).
+
+    Parameters
+    ----------
+    t : tuple of ndarray (n, n)
+        Map ``(A, G, H)`` (:func:`compose`).
+    p : ndarray (n, n)
+        Covariance before the map (need not be invertible).
+
+    Returns
+    -------
+    ndarray (n, n)
+        Covariance after the map, symmetrised.
+    """
     a, g, h = t
     x = np.linalg.solve(np.eye(p.shape[0]) + p @ g, p)
     out = h + a @ x @ a.T
@@ -594,7 +763,21 @@ class DwellTable:
 
     def unpack(self, v, symbolic=False):
         """``(A, G, H)`` from a packed vector: full n x n (NumPy) or ``(A_y (6 x n), G,
-        H_yy)`` (CasADi)."""
+        H_yy)`` (CasADi).
+
+        Parameters
+        ----------
+        v : ndarray (L,) or MX (L, 1)
+            Packed map (a row of ``values`` or an interpolated one).
+        symbolic : bool
+            ``v`` is a CasADi expression; return the CasADi blocks.
+
+        Returns
+        -------
+        tuple
+            NumPy: ``(A, G, H)``, each ndarray (n, n). CasADi: ``(A_y (6, n), G (n, n),
+            H_yy (6, 6))``.
+        """
         n = self.n
         k = 6 * n
         ng = len(self._iu[0])
@@ -617,7 +800,19 @@ class DwellTable:
         return ay, g, h
 
     def evaluate(self, u):
-        """Interpolated packed map at ``u`` steps (NumPy)."""
+        """Interpolated packed map at ``u`` steps (NumPy).
+
+        Parameters
+        ----------
+        u : float
+            Position in the table, in table entries (strides of ``stride`` filter
+            steps); whole numbers give the tabulated maps.
+
+        Returns
+        -------
+        ndarray (L,)
+            Packed map (:meth:`unpack`).
+        """
         k = int(np.clip(np.floor(u), 0, self.count - 1))
         s = u - k
         c = self.cells[k].reshape(4, -1)
@@ -629,6 +824,11 @@ class DwellTable:
         The cell's coefficients come from a linear interpolant evaluated at the
         integer ``floor(u)``, i.e. used as an exact lookup table (it keeps its data,
         where a constant matrix would be copied at every evaluation).
+
+        Returns
+        -------
+        casadi.Function
+            ``u`` (in table entries, as :meth:`evaluate`) -> ``(A_y, G, H_yy)``; built once.
         """
         if self._function is None:
             lookup = ca.interpolant("dwell_cells", "linear", [np.arange(self.count, dtype=float)],
@@ -700,6 +900,7 @@ class RiccatiModel:
     Parameters
     ----------
     problem : Problem
+        Gives the site, the IMU, the attitude and the alignment filter settings.
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     h_max : float, optional
@@ -800,7 +1001,20 @@ class RiccatiModel:
 
     def sensor_transform(self, c_ns, xp=None):
         """``M(C)`` ((n - 6) x (n - 6)): the model's sensor coordinates from the error states
-        (``self.source`` order) at a static orientation ``c_ns`` (NumPy or CasADi)."""
+        (``self.source`` order) at a static orientation ``c_ns`` (NumPy or CasADi).
+
+        Parameters
+        ----------
+        c_ns : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the dwell.
+        xp : namespace, optional
+            :data:`schedopt._xp.NP` (default) or the CasADi namespace.
+
+        Returns
+        -------
+        ndarray or CasADi ((n - 6), (n - 6))
+            ``M(C)``, unscaled.
+        """
         from ._xp import NP
 
         xp = NP if xp is None else xp
@@ -821,7 +1035,24 @@ class RiccatiModel:
     def coupling(self, c_ns, rate_s, c_ref, xp):
         """Coupling ``B'`` (6 x (n - 6), unscaled) of the model's sensor coordinates of a
         dwell at ``c_ref`` into velocity and attitude at orientation ``c_ns`` turning at
-        ``rate_s`` (CasADi 3-column)."""
+        ``rate_s`` (CasADi 3-column).
+
+        Parameters
+        ----------
+        c_ns : ndarray or CasADi (3, 3)
+            ``C_s^n`` at the instant.
+        rate_s : sequence of 3 or (3, 1)
+            Gimbal rate ``w_bs^s`` [rad/s].
+        c_ref : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the dwell whose coordinates the state is in.
+        xp : namespace
+            :data:`schedopt._xp.NP` or the CasADi namespace.
+
+        Returns
+        -------
+        ndarray or CasADi (6, n - 6)
+            ``B'``: rows velocity (E, N, U) then attitude, unscaled.
+        """
         w_s, f_s = self._inputs(c_ns, [rate_s[0], rate_s[1], rate_s[2]], xp)
         w_r, f_r = self._inputs(c_ref, None, xp)
         lg, la = self._xi_blocks(c_ns, w_s, f_s, xp)
@@ -850,7 +1081,20 @@ class RiccatiModel:
 
     def transform(self, c_from, c_to, xp):
         """Change of the sensor coordinates from a dwell at ``c_from`` to one at ``c_to``
-        ((n - 6) x (n - 6), unscaled)."""
+        ((n - 6) x (n - 6), unscaled).
+
+        Parameters
+        ----------
+        c_from, c_to : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the two dwells.
+        xp : namespace
+            :data:`schedopt._xp.NP` or the CasADi namespace.
+
+        Returns
+        -------
+        ndarray or CasADi (n - 6, n - 6)
+            ``T`` with ``xi' = T xi``.
+        """
         w1, f1 = self._inputs(c_from, None, xp)
         w2, f2 = self._inputs(c_to, None, xp)
         lg1, la1 = self._xi_blocks(c_from, w1, f1, xp)
@@ -872,7 +1116,21 @@ class RiccatiModel:
         return xp.block(rows)
 
     def initial(self, c_ns, xp):
-        """Scaled prior (n x n) in the model's coordinates of a first dwell at ``c_ns``."""
+        """Scaled prior (n x n) in the model's coordinates of a first dwell at ``c_ns``.
+
+        Parameters
+        ----------
+        c_ns : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the first dwell.
+        xp : namespace
+            :data:`schedopt._xp.NP` or the CasADi namespace.
+
+        Returns
+        -------
+        ndarray or DM (n, n)
+            Scaled prior covariance [-]: identity velocity/attitude block, sensor block
+            ``M(C) P0 M(C)^T`` (:meth:`sensor_transform`) divided by the scales.
+        """
         msn = self.sensor_transform(c_ns, xp)
         d = 1.0 / self.scale[6:]
         if xp.name == "numpy":
@@ -885,7 +1143,25 @@ class RiccatiModel:
 
     def drift_jacobian(self, c_ns, xp):
         """Rows (3 x n) of ``eps`` (unscaled, s frame) in the scaled model coordinates of a
-        dwell at ``c_ns``: ``eps = C^T xi_g - (scale-factor and misalignment terms)``."""
+        dwell at ``c_ns``: ``eps = C^T xi_g - (scale-factor and misalignment terms)``.
+
+        Parameters
+        ----------
+        c_ns : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the dwell.
+        xp : namespace
+            :data:`schedopt._xp.NP` or the CasADi namespace.
+
+        Returns
+        -------
+        ndarray or CasADi (3, n)
+            ``J`` with ``eps = J x~`` [rad/s] for the scaled state ``x~``.
+
+        Raises
+        ------
+        ValueError
+            If the problem estimates no gyro error.
+        """
         if not self.use_gyro:
             raise ValueError("the problem estimates no gyro error")
         w_s, f_s = self._inputs(c_ns, None, xp)
@@ -929,7 +1205,13 @@ class RiccatiModel:
         return (b"".join(np.ascontiguousarray(v, dtype=float).tobytes() for v in parts),) + extra
 
     def dwell_function(self):
-        """MX Function ``(P~, tau) -> P~`` of a dwell of ``tau`` [s] (scaled covariance)."""
+        """MX Function ``(P~, tau) -> P~`` of a dwell of ``tau`` [s] (scaled covariance).
+
+        Returns
+        -------
+        casadi.Function
+            ``(P~ (n, n), tau [s]) -> P~ (n, n)``, shared between models with the same numbers.
+        """
         if "dwell" not in self._functions:
             key = self._key("dwell", self.table.count)
             if key not in _SHARED:
@@ -965,7 +1247,13 @@ class RiccatiModel:
         mat_ns : ndarray (3, 3)
             ``C_s^n`` of the position.
         steps : int
-            Number of measurement intervals (at most :attr:`DwellTable.count`).
+            Number of measurement intervals (at most ``count * stride`` of the table;
+            exact when a multiple of its ``stride``).
+
+        Returns
+        -------
+        float
+            Heading-error variance [rad^2].
         """
         from ._xp import NP
 
@@ -981,6 +1269,17 @@ class RiccatiModel:
         terms ``sum_j A^j / j! M_j`` use the exact moments ``M_j = int (h - s)^j B~(s) ds``
         of the scaled coupling (:meth:`scaled_coupling`) and the rest the mean coupling
         ``M0 / h``; then an update with the information of ``f h`` measurements.
+
+        Parameters
+        ----------
+        h_max : float
+            Longest sub-step the power series must cover [s].
+
+        Returns
+        -------
+        casadi.Function
+            ``(P~ (n, n), h [s], M0, M1, M2 (6, n - 6)) -> P~ (n, n)``, shared between
+            models with the same numbers.
         """
         key = self._key("substep", float(h_max))
         if key not in _SHARED:
@@ -1008,11 +1307,30 @@ class RiccatiModel:
         return _SHARED[key]
 
     def transform_function(self):
-        """SX Function ``(P~, T~) -> P~`` changing the sensor coordinates (scaled ``T~``)."""
+        """SX Function ``(P~, T~) -> P~`` changing the sensor coordinates (scaled ``T~``).
+
+        Returns
+        -------
+        casadi.Function
+            ``(P~ (n, n), T~ (n - 6, n - 6)) -> P~ (n, n)``.
+        """
         return _transform_function(self.n)
 
     def scaled_transform(self, c_from, c_to, xp=None):
-        """:meth:`transform` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP)."""
+        """:meth:`transform` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP).
+
+        Parameters
+        ----------
+        c_from, c_to : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the two dwells.
+        xp : namespace, optional
+            :data:`schedopt._xp.NP` for NumPy; None: CasADi.
+
+        Returns
+        -------
+        ndarray or CasADi (n - 6, n - 6)
+            Scaled ``T~``.
+        """
         if xp is not None and xp.name == "numpy":
             ds = self.scale[6:]
             return self.transform(c_from, c_to, xp) * np.outer(1.0 / ds, ds)
@@ -1025,13 +1343,36 @@ class RiccatiModel:
         return self._functions["scaled_transform"](c_from, c_to)
 
     def scaled_coupling(self, c_ns, rate_s, c_ref, xp=None):
-        """:meth:`coupling` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP)."""
+        """:meth:`coupling` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP).
+
+        Parameters
+        ----------
+        c_ns : ndarray or CasADi (3, 3)
+            ``C_s^n`` at the instant.
+        rate_s : sequence of 3 or (3, 1)
+            Gimbal rate ``w_bs^s`` [rad/s].
+        c_ref : ndarray or CasADi (3, 3)
+            ``C_s^n`` of the reference dwell.
+        xp : namespace, optional
+            :data:`schedopt._xp.NP` for NumPy; None: CasADi.
+
+        Returns
+        -------
+        ndarray or CasADi (6, n - 6)
+            Scaled ``B~`` [1/s].
+        """
         if xp is not None and xp.name == "numpy":
             return self.coupling(c_ns, rate_s, c_ref, xp) * np.outer(1.0 / self.scale[:6], self.scale[6:])
         return self.scaled_coupling_function()(c_ns, rate_s, c_ref)
 
     def scaled_coupling_function(self):
-        """SX Function ``(C_s^n, rate_bs_s, C_ref) -> B~`` of :meth:`scaled_coupling`."""
+        """SX Function ``(C_s^n, rate_bs_s, C_ref) -> B~`` of :meth:`scaled_coupling`.
+
+        Returns
+        -------
+        casadi.Function
+            ``(C_s^n (3, 3), rate_bs_s (3, 1), C_ref (3, 3)) -> B~ (6, n - 6)``; built once.
+        """
         if "scaled_coupling" not in self._functions:
             c = ca.SX.sym("c", 3, 3)
             w = ca.SX.sym("w", 3)
@@ -1044,6 +1385,15 @@ class RiccatiModel:
 
 def riccati_segments(ss, problem, model):
     """The schedule as Riccati pieces.
+
+    Parameters
+    ----------
+    ss : SymbolicSchedule
+        The schedule.
+    problem : Problem
+        Gives the attitude ``C_b^n``.
+    model : RiccatiModel
+        The filter model.
 
     Returns
     -------
@@ -1081,7 +1431,22 @@ def riccati_segments(ss, problem, model):
 
 
 def riccati_from_segments(model, p0, segments):
-    """Final scaled covariance (model coordinates) after the segments; SX or MX inputs."""
+    """Final scaled covariance (model coordinates) after the segments; SX or MX inputs.
+
+    Parameters
+    ----------
+    model : RiccatiModel
+        The filter model.
+    p0 : SX or MX (n, n)
+        Scaled prior (:func:`riccati_segments`).
+    segments : list
+        Segments of :func:`riccati_segments`, in time order.
+
+    Returns
+    -------
+    MX (n, n)
+        Scaled covariance in the model coordinates of the last dwell.
+    """
     dwell = model.dwell_function()
     tr = model.transform_function()
     p = p0
@@ -1101,7 +1466,9 @@ def riccati(ss, problem, states=None, model=None):
     Parameters
     ----------
     ss : SymbolicSchedule
+        The schedule.
     problem : Problem
+        Gives the attitude and the filter model.
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
     model : RiccatiModel, optional
@@ -1112,6 +1479,7 @@ def riccati(ss, problem, states=None, model=None):
     p : MX (n, n)
         Scaled covariance in the model coordinates of the last dwell.
     model : RiccatiModel
+        The model used (``model`` or the one built here).
     c_last : SX (3, 3)
         ``C_s^n`` of the last dwell (for :meth:`RiccatiModel.drift_jacobian`).
     """
@@ -1121,7 +1489,22 @@ def riccati(ss, problem, states=None, model=None):
 
 
 def attitude_variance(p, model, mat_nb):
-    """Variances of (pitch, roll, heading) errors [rad^2] from a scaled model covariance."""
+    """Variances of (pitch, roll, heading) errors [rad^2] from a scaled model covariance.
+
+    Parameters
+    ----------
+    p : MX or SX (n, n)
+        Scaled model covariance (:func:`riccati`).
+    model : RiccatiModel
+        Gives the scale of the attitude states.
+    mat_nb : ndarray (3, 3)
+        Attitude ``C_b^n``.
+
+    Returns
+    -------
+    pitch, roll, heading : MX or SX
+        Variances [rad^2].
+    """
     jac = em.euler_error_jacobian(np.asarray(mat_nb)) * model.scale[3:6][None, :]
     var = kalman.attitude_variance(p, ca.DM(jac), casadi_namespace())
     return var[0], var[1], var[2]
@@ -1136,8 +1519,14 @@ def drift_criterion(p, model, c_last):
     p : MX or SX (n, n)
         Scaled model covariance at the end (:func:`riccati`).
     model : RiccatiModel
+        The model of ``p`` (:func:`riccati`).
     c_last : SX or DM (3, 3)
         ``C_s^n`` of the last dwell.
+
+    Returns
+    -------
+    MX or SX
+        Criterion [-].
     """
     idx = drift_states(model.problem, model.constants)
     jac = model.drift_jacobian(c_last, casadi_namespace())[idx, :]
@@ -1148,7 +1537,25 @@ def drift_criterion(p, model, c_last):
 
 
 def drift_states(problem, constants=None):
-    """Indices (0, 1, 2 for x, y, z) of the gyro drifts with a positive prior."""
+    """Indices (0, 1, 2 for x, y, z) of the gyro drifts with a positive prior.
+
+    Parameters
+    ----------
+    problem : Problem
+        Gives the priors.
+    constants : ModelConstants, optional
+        Error-model constants; None: :func:`schedopt.errormodel.constants` of the problem.
+
+    Returns
+    -------
+    list of int
+        Indices of the drifts in ``[eps_x, eps_y, eps_z]``.
+
+    Raises
+    ------
+    ValueError
+        If every gyro drift has a zero prior.
+    """
     c = constants or em.constants(problem)
     p0 = em.initial_covariance(problem, c)
     idx = [i for i in range(3) if p0[6 + i, 6 + i] > 0]
