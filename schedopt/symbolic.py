@@ -518,8 +518,8 @@ def drift_lower_bound(problem, axes):
     gimbal ``a`` turning (the others at zero), the column of ``M`` along ``a`` is ``T
     C_b^n e_a`` whatever the schedule, and ``r >= ||(C_b^n e_a)[E, N]|| / sqrt 2``
     (bound attained when the other two columns cancel). With two or more axes in use
-    the bound is 0. Only valid for ``r`` (not for ``r_g``, whose extra terms are
-    >= 0, so it bounds ``r_g`` too).
+    the bound is 0. It is derived for ``r``; the generalised residual ``r_g`` only
+    adds terms that are >= 0, so it bounds ``r_g`` too.
 
     Parameters
     ----------
