@@ -52,20 +52,23 @@ GRAVITY_RANGE = (earth.GAMMA_E, earth.GAMMA_P)
 class CheckResult:
     """Outcome of one check.
 
-    Attributes
+    Parameters
     ----------
     name : str
         ``gravity``, ``earth_rate``, ``earth_rate_vertical``, ``static_gyro``,
         ``static_accel`` or ``lead_in``.
     position : int or None
-        1-based position (dwell) checked.
+        1-based position (dwell) checked; None for the whole-recording checks.
     passed : bool
+        True when the check passed.
     value, expected, tolerance : float
-        Measured value, expected value and accepted deviation, SI.
+        Measured value, expected value and accepted deviation, SI: [m/s^2] for
+        ``gravity`` and the Allan deviations of ``static_accel``, [rad/s] for the
+        Earth-rate checks and ``static_gyro``, [s] for ``lead_in``.
     message : str
         What was found and, on failure, the likely cause.
     span : tuple of float or None
-        Time span [s] checked.
+        Time span ``(start, end)`` [s] checked; None for ``lead_in``.
     """
 
     name: str
@@ -78,7 +81,13 @@ class CheckResult:
     span: tuple = None
 
     def to_dict(self):
-        """JSON-ready (SI values)."""
+        """JSON-ready (SI values).
+
+        Returns
+        -------
+        dict
+            The fields by name, ``span`` as ``span_s`` (a list ``[start, end]`` [s] or None).
+        """
         return {"name": self.name, "position": self.position, "passed": self.passed, "value": self.value,
                 "expected": self.expected, "tolerance": self.tolerance, "message": self.message,
                 "span_s": None if self.span is None else list(self.span)}
@@ -88,12 +97,15 @@ class CheckResult:
 class CheckReport:
     """All checks of a recording.
 
-    Attributes
+    Parameters
     ----------
     results : tuple of CheckResult
-    detected : DetectedSchedule
-        The dwells the checks ran on.
+        The checks in the order they ran.
+    detected : DetectedSchedule or None
+        The dwells the checks ran on; None when a whole-recording check failed before
+        the schedule was detected.
     source : str
+        File (or other origin) of the recording.
     """
 
     results: tuple
@@ -111,14 +123,26 @@ class CheckReport:
         return tuple(r for r in self.results if not r.passed)
 
     def raise_if_failed(self):
-        """Raise :class:`RecordingError` for the first failed check."""
+        """Raise :class:`RecordingError` for the first failed check.
+
+        Raises
+        ------
+        RecordingError
+            Keyed ``check <name> (position <k>)`` or ``(whole recording)``, with the check's message.
+        """
         for r in self.results:
             if not r.passed:
                 where = f"position {r.position}" if r.position else "whole recording"
                 raise RecordingError(self.source, f"check {r.name} ({where})", r.message)
 
     def to_dict(self):
-        """JSON-ready."""
+        """JSON-ready.
+
+        Returns
+        -------
+        dict
+            ``passed`` (bool) and ``results`` (list of :meth:`CheckResult.to_dict`).
+        """
         return {"passed": self.passed, "results": [r.to_dict() for r in self.results]}
 
 
@@ -165,6 +189,7 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
     Parameters
     ----------
     recording : Recording
+        The data to check.
     site : Site, optional
         Latitude and height of the test (default: the recording's own ``site``, if any).
     detected : DetectedSchedule, optional
@@ -200,6 +225,13 @@ def check_recording(recording, site=None, detected=None, lead_in_s=None, gravity
     Returns
     -------
     CheckReport
+        Every check that ran; when the whole-recording gravity or Earth-rate check fails
+        the report holds only those and ``detected`` is None.
+
+    Raises
+    ------
+    RecordingError
+        For the first failed check, when ``raise_on_failure``.
     """
     rec = recording
     site = rec.site if site is None else site

@@ -31,7 +31,9 @@ class CsvSource:
     Parameters
     ----------
     path : str or os.PathLike
+        The CSV file.
     description : Description
+        Its layout (columns, delimiter, comment, header).
     source : str
         File named in errors.
     """
@@ -95,7 +97,28 @@ class CsvSource:
                        "gimbal": name(cols[-1]) if self._has_gimbal else None}
 
     def blocks(self, size):
-        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` lines."""
+        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` lines.
+
+        Parameters
+        ----------
+        size : int
+            Lines read per block (blank and comment lines count; a block of those only
+            yields nothing).
+
+        Yields
+        ------
+        time : ndarray, shape (n,) or None
+            Time column in the file's unit; None without a time column.
+        gyro, accel : ndarray, shape (n, 3)
+            Gyro and accelerometer columns in the file's units and axes.
+        gimbal : ndarray, shape (n,) or None
+            Turntable column in the file's unit; None without one.
+
+        Raises
+        ------
+        RecordingError
+            A line that cannot be parsed, naming the line and the column.
+        """
         d = self.d
         first = self._pending
         self._pending = None
@@ -164,9 +187,11 @@ def write_csv(path, columns, description, metadata, digits=17):
     Parameters
     ----------
     path : str or os.PathLike
+        Output file.
     columns : dict
         ``time``, ``gyro``, ``accel``, ``gimbal`` in the file's units.
     description : Description
+        Layout: column names or indices, delimiter, comment, header.
     metadata : dict
         JSON-ready metadata for the first comment line.
     digits : int

@@ -333,12 +333,36 @@ class Description:
         return axes_matrix(self.axes)
 
     def replace(self, **changes):
-        """Copy with some fields changed (validated again)."""
+        """Copy with some fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes : dict
+            New values of fields by field name (``sample_interval``, not the
+            ``sample_interval_s`` key), in the fields' own form and units.
+
+        Returns
+        -------
+        Description
+            The new description.
+
+        Raises
+        ------
+        schedopt.problem.ProblemError
+            A changed value is invalid or inconsistent with the others.
+        """
         return replace(self, **changes)
 
     def to_dict(self):
         """The description as ``[data]`` keys (engineering units), accepted by
-        :func:`description_from_dict`."""
+        :func:`description_from_dict`.
+
+        Returns
+        -------
+        dict
+            One key per field (``sample_interval_s``, ``start_time_s`` [s]); tuples as
+            lists; a missing time column as ``"none"``; the other None fields left out.
+        """
         out = {}
         for f in fields(self):
             v = getattr(self, f.name)
@@ -376,6 +400,14 @@ def schedopt_layout(format, kind="increments"):
     Returns
     -------
     Description
+        CSV: named columns ``time_s``, ``dtheta_x_rad``, ... (``rate_x_radps``,
+        ``force_x_mps2`` for rates); NPZ/HDF5: arrays ``time``, ``dtheta`` (N, 3),
+        ``dvel`` (N, 3); MAT: the PSINS preset.
+
+    Raises
+    ------
+    schedopt.problem.ProblemError
+        Unknown ``format``.
     """
     units_ = {"increments": ("rad", "m/s"), "rates": ("rad/s", "m/s^2")}[kind]
     base = dict(format=format, kind=kind, gyro_unit=units_[0], accel_unit=units_[1])
@@ -400,6 +432,11 @@ def psins_preset():
     Angle increments [rad], velocity increments [m/s], right-forward-up axes, time [s]
     at the end of each interval, attitude ``[pitch roll yaw]`` with yaw counter-clockwise
     from north.
+
+    Returns
+    -------
+    Description
+        Format ``psins-mat``, dataset ``imu``, columns 0-2 gyro, 3-5 accelerometer, 6 time.
     """
     return Description(format="psins-mat", kind="increments", gyro_unit="rad", accel_unit="m/s",
                        gyro_columns=(0, 1, 2), accel_columns=(3, 4, 5), time_column=6, time_unit="s",
@@ -420,6 +457,13 @@ def default_description(path):
     Returns
     -------
     Description
+        :func:`psins_preset` for ``.mat``, else :func:`schedopt_layout` of the format
+        (``.txt`` is read as CSV).
+
+    Raises
+    ------
+    schedopt.problem.ProblemError
+        The extension names no known format.
     """
     name = str(path).lower()
     for ext, fmt in ((".mat", "psins-mat"), (".csv", "csv"), (".txt", "csv"), (".npz", "npz"),
@@ -475,6 +519,7 @@ def description_from_dict(mapping, source="data"):
     Returns
     -------
     Description
+        The validated layout (``sample_interval``, ``start_time`` [s]).
 
     Raises
     ------

@@ -48,10 +48,11 @@ _MAD = 1.4826
 class DetectedTransition:
     """One detected turn.
 
-    Attributes
+    Parameters
     ----------
     axis : str
-        Gimbal that turned (``"z"``, ``"x"``, ``"y"``).
+        Gimbal that turned (``"z"``, ``"x"``, ``"y"``); empty for an ignored motion
+        (not attributed to a gimbal).
     imu_axis : str
         Nearest IMU-frame axis of the rotation, with sign (``"+z"``, ``"-x"``, ...).
     axis_vector : ndarray, shape (3,)
@@ -59,7 +60,8 @@ class DetectedTransition:
     start, end : float
         Time span [s] in the recording's time.
     angle : float
-        Signed change of the gimbal angle [rad].
+        Signed change of the gimbal angle [rad]; for an ignored motion the magnitude of
+        its rotation vector.
     peak_rate : float
         Largest smoothed rate about the axis [rad/s].
     first, stop : int
@@ -82,7 +84,16 @@ class DetectedTransition:
         return self.end - self.start
 
     def to_dict(self):
-        """Engineering units."""
+        """Engineering units.
+
+        Returns
+        -------
+        dict
+            ``axis``, ``imu_axis``, ``start_s``, ``end_s``, ``duration_s`` [s],
+            ``angle_deg`` [deg], ``peak_rate_dps`` [deg/s], and ``timed`` (True) with
+            ``cruise_rate_rad_s`` [rad/s] as :meth:`schedopt.schedule.Schedule.from_dict`
+            reads a rotation with its own timing.
+        """
         return {"axis": self.axis, "imu_axis": self.imu_axis, "start_s": self.start, "end_s": self.end,
                 "duration_s": self.duration, "angle_deg": self.angle / units.DEG,
                 "peak_rate_dps": self.peak_rate / units.DPS,
@@ -94,7 +105,7 @@ class DetectedTransition:
 class DetectedPosition:
     """One detected position (a static stretch between turns).
 
-    Attributes
+    Parameters
     ----------
     axis : str
         Gimbal of the position (that of the turn leading to it; position 1 takes the
@@ -126,10 +137,12 @@ class DetectedPosition:
 class DetectedSchedule:
     """Schedule found in a recording (see :func:`detect_schedule`).
 
-    Attributes
+    Parameters
     ----------
     positions : tuple of DetectedPosition
+        The positions in time order, position 1 first.
     transitions : tuple of DetectedTransition
+        The turns between them (one fewer than the positions).
     ignored : tuple of DetectedTransition
         Motions of less than ``min_angle`` (not position changes).
     first_static : float
@@ -141,6 +154,7 @@ class DetectedSchedule:
     threshold : float
         Rate above which a sample counted as moving [rad/s].
     source : str
+        File (or other origin) of the recording.
     """
 
     positions: tuple
@@ -173,6 +187,12 @@ class DetectedSchedule:
         The rate limit is the largest peak rate; the acceleration solves the
         trapezoid's duration ``T = d / w + w / a`` for each turn (median over turns).
         Without turns: 10 deg/s and 10 deg/s^2.
+
+        Returns
+        -------
+        schedopt.spec.Mechanism
+            The gimbals of the positions (``("z",)`` without any), ``max_rate`` [rad/s]
+            and ``max_accel`` [rad/s^2].
         """
         axes = tuple(a for a in GIMBAL_AXES if a in set(self.axes)) or ("z",)
         if not self.transitions:
@@ -200,6 +220,12 @@ class DetectedSchedule:
             takes as long as the turn did, :func:`schedopt.schedule.timed_transition`),
             so that the schedule's time line is the recording's; False: the mechanism's
             fastest profile.
+
+        Returns
+        -------
+        schedopt.schedule.Schedule
+            One position per detected position (gimbal, angle [rad], dwell [s]); the
+            mechanism gains any gimbal of a position it lacks.
         """
         mechanism = self.mechanism() if mechanism is None else mechanism
         axes = tuple(a for a in self.axes if a not in mechanism.axes)
@@ -212,7 +238,14 @@ class DetectedSchedule:
     def to_dict(self):
         """Engineering units (with exact SI copies); ``positions`` and ``mechanism`` as
         :meth:`schedopt.schedule.Schedule.from_dict` reads them, so the dictionary is a
-        schedule file's content."""
+        schedule file's content.
+
+        Returns
+        -------
+        dict
+            ``positions``, ``transitions``, ``dwell_spans``, ``ignored``, ``lead_in_s``,
+            ``first_static_s``, ``mechanism``, ``gyro_noise_dps`` and ``threshold_dps``.
+        """
         m = self.mechanism()
         return {
             "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell, "angle_rad": p.angle}
@@ -258,6 +291,7 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
     Parameters
     ----------
     recording : Recording
+        The data; only the gyros (and the turntable log, when present) are used.
     lead_in_s : float, optional
         Static time at position 1 reserved for the coarse alignment [s] (the problem's
         ``alignment.coarse_s``); subtracted from position 1's dwell. Default: none.
@@ -286,11 +320,14 @@ def detect_schedule(recording, lead_in_s=None, smooth_s=0.05, min_rate=0.1 * uni
     Returns
     -------
     DetectedSchedule
+        Positions, turns and ignored motions, with the noise and threshold estimates.
 
     Raises
     ------
     RecordingError
         A turn about no gimbal axis, or a first turn before the lead-in ends.
+    ValueError
+        ``gimbals`` is empty or names an unknown gimbal.
     """
     unknown = [g for g in gimbals if g not in GIMBAL_AXES]
     if unknown or not gimbals:

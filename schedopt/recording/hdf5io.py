@@ -32,8 +32,11 @@ class Hdf5Source:
     Parameters
     ----------
     path : str or os.PathLike
+        The file.
     description : Description
+        Its layout (columns or arrays, dataset, units).
     source : str
+        File named in errors.
     transposed : bool
         Tables are stored one sample per column (MATLAB v7.3 MAT files).
     """
@@ -74,7 +77,22 @@ class Hdf5Source:
         self.labels = self._plan["labels"]
 
     def blocks(self, size):
-        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows."""
+        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows.
+
+        Parameters
+        ----------
+        size : int
+            Rows (samples) per block; the last block may be shorter.
+
+        Yields
+        ------
+        time : ndarray, shape (n,) or None
+            Time column in the file's unit; None without a time column.
+        gyro, accel : ndarray, shape (n, 3)
+            Gyro and accelerometer columns in the file's units and axes.
+        gimbal : ndarray, shape (n,) or None
+            Turntable column in the file's unit; None without one.
+        """
         done = 0
         while done < self.n:
             k = min(size, self.n - done)
@@ -108,9 +126,11 @@ def write_hdf5(path, columns, description, metadata):
     Parameters
     ----------
     path : str or os.PathLike
+        Output file.
     columns : dict
         ``time``, ``gyro``, ``accel``, ``gimbal`` in the file's units.
     description : Description
+        Layout: array names, or the dataset and its column indices.
     metadata : dict
         JSON-ready metadata, stored as the root attribute ``schedopt_metadata``.
     """

@@ -155,6 +155,7 @@ def read(path, description=None, source=None, progress=False):
     Returns
     -------
     Recording
+        All samples, with the file's metadata (JSON lists turned back into arrays).
 
     Raises
     ------
@@ -235,6 +236,7 @@ def write(recording, path, description=None, compress=False, digits=17):
     Parameters
     ----------
     recording : Recording
+        The data to write.
     path : str or os.PathLike
         Output file.
     description : Description, optional
@@ -252,6 +254,8 @@ def write(recording, path, description=None, compress=False, digits=17):
     schedopt.problem.ProblemError
         The description cannot be written (trapezoid rates, a turntable column the
         recording does not have).
+    ValueError
+        ``digits`` is not an integer from 1 to 17.
     """
     d = _describe(path, description)
     if isinstance(digits, bool) or not isinstance(digits, int) or not 1 <= digits <= 17:
@@ -281,7 +285,18 @@ def write(recording, path, description=None, compress=False, digits=17):
 
 
 def metadata_json(recording):
-    """The recording's metadata as JSON text (arrays as lists, non-finite numbers as null)."""
+    """The recording's metadata as JSON text (arrays as lists, non-finite numbers as null).
+
+    Parameters
+    ----------
+    recording : Recording
+        Its ``metadata`` is serialised.
+
+    Returns
+    -------
+    str
+        JSON text of ``recording.metadata``.
+    """
     return json.dumps(jsonable(recording.metadata))
 
 

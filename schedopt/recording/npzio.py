@@ -80,8 +80,11 @@ class NpzSource:
     Parameters
     ----------
     path : str or os.PathLike
+        The file.
     description : Description
+        Its layout (columns or arrays, dataset, units).
     source : str
+        File named in errors.
     """
 
     def __init__(self, path, description, source):
@@ -114,7 +117,22 @@ class NpzSource:
         self.labels = self._plan["labels"]
 
     def blocks(self, size):
-        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows."""
+        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows.
+
+        Parameters
+        ----------
+        size : int
+            Rows (samples) per block; the last block may be shorter.
+
+        Yields
+        ------
+        time : ndarray, shape (n,) or None
+            Time column in the file's unit; None without a time column.
+        gyro, accel : ndarray, shape (n, 3)
+            Gyro and accelerometer columns in the file's units and axes.
+        gimbal : ndarray, shape (n,) or None
+            Turntable column in the file's unit; None without one.
+        """
         plan = self._plan
         done = 0
         while done < self.n:
@@ -139,15 +157,25 @@ def plan_columns(d, member, source):
     Parameters
     ----------
     d : Description
+        The file's layout.
     member : callable
-        ``member(key, name)`` returns an object with ``name`` and ``shape``.
+        ``member(key, name)`` returns an object with ``name`` and ``shape`` for the
+        array ``name`` of the file, ``key`` the description key named in errors.
     source : str
+        File named in errors.
 
     Returns
     -------
     dict
         ``n`` samples, ``labels`` and, for each of ``gyro``, ``accel``, ``time``,
-        ``gimbal``, a list of ``(array name, column index or None)``.
+        ``gimbal``, a list of ``(array name, column index or None)`` (None for
+        ``time`` and ``gimbal`` when the file has no such column).
+
+    Raises
+    ------
+    RecordingError
+        A missing array, a column outside the table, a wrong shape or arrays of
+        different lengths.
     """
     plan = {"labels": {}}
     if d.dataset is not None:
@@ -204,7 +232,24 @@ def plan_columns(d, member, source):
 
 
 def assemble(plan, got):
-    """Raw ``(time, gyro, accel, gimbal)`` of one block from the arrays read for it."""
+    """Raw ``(time, gyro, accel, gimbal)`` of one block from the arrays read for it.
+
+    Parameters
+    ----------
+    plan : dict
+        Column plan of :func:`plan_columns`.
+    got : dict
+        The block's rows of each array, by array name: shape (n,) or (n, k).
+
+    Returns
+    -------
+    time : ndarray, shape (n,) or None
+        Time column in the file's unit; None without one.
+    gyro, accel : ndarray, shape (n, 3)
+        Sensor columns in the file's units and axes.
+    gimbal : ndarray, shape (n,) or None
+        Turntable column in the file's unit; None without one.
+    """
     def pick(entries):
         cols = [got[name] if c is None else got[name][:, c] for name, c in entries]
         return cols
@@ -231,9 +276,11 @@ def write_npz(path, columns, description, metadata, compress=False):
     Parameters
     ----------
     path : str or os.PathLike
+        Output file.
     columns : dict
         ``time``, ``gyro``, ``accel``, ``gimbal`` in the file's units.
     description : Description
+        Layout: array names, or the dataset and its column indices.
     metadata : dict
         JSON-ready metadata, stored as text in ``schedopt_metadata``.
     compress : bool
@@ -247,7 +294,22 @@ def write_npz(path, columns, description, metadata, compress=False):
 
 
 def layout_arrays(columns, d):
-    """Arrays to store for the columns in a description's layout (NPZ, HDF5, MAT)."""
+    """Arrays to store for the columns in a description's layout (NPZ, HDF5, MAT).
+
+    Parameters
+    ----------
+    columns : dict
+        ``time``, ``gyro`` (N, 3), ``accel`` (N, 3), ``gimbal`` in the file's units
+        (``time`` and ``gimbal`` may be None when the layout has no such column).
+    d : Description
+        The layout: named arrays, or one 2-D ``dataset`` addressed by column indices.
+
+    Returns
+    -------
+    dict
+        Array name to ndarray: with a ``dataset``, that one (N, k) table (unused columns
+        zero); otherwise one array per named column, (N, 3) for a single triad name.
+    """
     n = columns["gyro"].shape[0]
     if d.dataset is not None:
         placed = list(zip(d.gyro_columns, columns["gyro"].T)) + list(zip(d.accel_columns, columns["accel"].T))

@@ -70,7 +70,7 @@ def euler_to_psins(euler):
     Returns
     -------
     ndarray, shape (..., 3)
-        [rad]
+        Pitch, roll, yaw (counter-clockwise from north) [rad].
     """
     a = np.array(euler, dtype=float)
     yaw = np.mod(-a[..., 2] + np.pi, 2 * np.pi) - np.pi
@@ -166,8 +166,11 @@ class MatSource:
     Parameters
     ----------
     path : str or os.PathLike
+        The MAT file (version 5/7, or 7.3 read through h5py).
     description : Description
+        Its layout (dataset, column indices, units, Euler convention).
     source : str
+        File named in errors.
     """
 
     def __init__(self, path, description, source):
@@ -225,7 +228,22 @@ class MatSource:
             self.metadata = metadata_from_psins(truth, avp, d.euler)
 
     def blocks(self, size):
-        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows."""
+        """Yield ``(time, gyro, accel, gimbal)`` raw blocks of up to ``size`` rows.
+
+        Parameters
+        ----------
+        size : int
+            Rows (samples) per block; the last block may be shorter.
+
+        Yields
+        ------
+        time : ndarray, shape (n,) or None
+            Time column in the file's unit; None without a time column.
+        gyro, accel : ndarray, shape (n, 3)
+            Gyro and accelerometer columns in the file's units and axes.
+        gimbal : ndarray, shape (n,) or None
+            Turntable column in the file's unit; None without one.
+        """
         if self._h5 is not None:
             yield from self._h5.blocks(size)
             return
@@ -254,9 +272,11 @@ def write_mat(path, columns, description, metadata, plain_metadata):
     Parameters
     ----------
     path : str or os.PathLike
+        Output file.
     columns : dict
         ``time``, ``gyro``, ``accel``, ``gimbal`` in the file's units.
     description : Description
+        Layout (dataset, columns) and the Euler convention of the ``avp`` table.
     metadata : dict
         The recording's metadata (arrays allowed).
     plain_metadata : dict

@@ -26,6 +26,19 @@ class RecordingError(ProblemError):
     ``key`` names the place (``data.<key>`` of the description, ``sample 123``, a column,
     a check); the CLI turns it into exit status 2 like every :class:`ProblemError`.
 
+    Parameters
+    ----------
+    source : str
+        File (or other origin) of the bad data.
+    key : str
+        Place of the error: ``data.<key>``, ``sample 123``, a column or a check name.
+    message : str
+        What is wrong.
+    allowed : str, optional
+        What the place accepts; empty (the default) leaves it out of the message.
+    sample : int or None, optional
+        0-based index of the offending sample; None when the error is not tied to one.
+
     Attributes
     ----------
     sample : int or None
@@ -41,7 +54,9 @@ class RecordingError(ProblemError):
 class Chunk:
     """A block of consecutive samples (SI, schedopt IMU frame), as the chunk iterator yields it.
 
-    Attributes
+    The arrays may be read-only views of the block just read; copy them to change them.
+
+    Parameters
     ----------
     start : int
         Index of the first sample in the whole recording.
@@ -55,8 +70,6 @@ class Chunk:
         Turntable angle at ``times`` [rad], when the file logs it.
     sample_interval : float
         Nominal sample interval [s].
-
-    The arrays may be read-only views of the block just read; copy them to change them.
     """
 
     start: int
@@ -163,29 +176,80 @@ class Recording:
         return float(self.times[-1] - self.start_time)
 
     def intervals(self):
-        """Length of each sample interval [s], shape (N,); the first is the nominal one."""
+        """Length of each sample interval [s], shape (N,); the first is the nominal one.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ``diff(times)`` with ``times[0] - start_time`` (the nominal interval) first [s].
+        """
         return np.diff(self.times, prepend=self.start_time)
 
     def rates(self):
-        """Mean angular rate over each interval [rad/s], shape (N, 3)."""
+        """Mean angular rate over each interval [rad/s], shape (N, 3).
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            ``dtheta`` divided by :meth:`intervals`, IMU frame [rad/s].
+        """
         return self.dtheta / self.intervals()[:, None]
 
     def specific_force(self):
-        """Mean specific force over each interval [m/s^2], shape (N, 3)."""
+        """Mean specific force over each interval [m/s^2], shape (N, 3).
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            ``dvel`` divided by :meth:`intervals`, IMU frame [m/s^2].
+        """
         return self.dvel / self.intervals()[:, None]
 
     def index(self, t):
-        """Index of the sample whose interval holds time ``t`` [s] (clipped to [0, N-1])."""
+        """Index of the sample whose interval holds time ``t`` [s] (clipped to [0, N-1]).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        int
+            First ``i`` with ``times[i] >= t``, clipped to ``0 .. N-1``.
+        """
         return int(np.clip(np.searchsorted(self.times, t, side="left"), 0, len(self) - 1))
 
     def slice(self, start, stop):
-        """Samples ``start:stop`` as a new Recording (same source, metadata shared)."""
+        """Samples ``start:stop`` as a new Recording (same source, metadata shared).
+
+        Parameters
+        ----------
+        start, stop : int or None
+            Python slice bounds on the sample index (negative counts from the end).
+
+        Returns
+        -------
+        Recording
+            The selected samples; the metadata dict is the same object, not a copy.
+        """
         g = None if self.gimbal is None else self.gimbal[start:stop]
         return Recording(self.times[start:stop], self.dtheta[start:stop], self.dvel[start:stop],
                          self.sample_interval, self.source, self.format, g, self.metadata)
 
     def chunks(self, size):
-        """Consecutive :class:`Chunk` views of ``size`` samples (the last may be shorter)."""
+        """Consecutive :class:`Chunk` views of ``size`` samples (the last may be shorter).
+
+        Parameters
+        ----------
+        size : int
+            Samples per chunk, > 0.
+
+        Yields
+        ------
+        Chunk
+            Views of the recording's arrays, ``start`` the index of their first sample.
+        """
         for i in range(0, len(self), size):
             g = None if self.gimbal is None else self.gimbal[i:i + size]
             yield Chunk(i, self.times[i:i + size], self.dtheta[i:i + size], self.dvel[i:i + size], g,
@@ -210,8 +274,14 @@ class Recording:
         Returns
         -------
         times : ndarray, shape (M,)
-            [s]
+            Times of the attitude samples [s].
         mat_ns : ndarray, shape (M, 3, 3)
+            ``C_s^n`` at each time, from the pitch, roll, heading in ``metadata["attitude"]``.
+
+        Raises
+        ------
+        RecordingError
+            When the metadata holds no ``attitude``.
         """
         a = self.metadata.get("attitude")
         if not a:
@@ -230,7 +300,9 @@ def check_finite(values, source, names, start=0, times=None):
     Parameters
     ----------
     values : ndarray, shape (n, k)
+        Samples, one column per component.
     source : str
+        File (or other origin) of the data, for the message.
     names : sequence of str
         Name of each of the ``k`` columns.
     start : int
@@ -252,8 +324,9 @@ def check_increasing(times, source, start=0, previous=None):
     Parameters
     ----------
     times : ndarray, shape (n,)
-        [s]
+        Sample times [s].
     source : str
+        File (or other origin) of the data, for the message.
     start : int
         Index of ``times[0]`` in the whole recording.
     previous : float, optional
@@ -285,6 +358,7 @@ def check_steps(times, sample_interval, tolerance, source, start=0, previous=Non
     tolerance : float
         Accepted relative deviation [-].
     source : str
+        File (or other origin) of the data, for the message.
     start : int
         Index of ``times[0]`` in the whole recording.
     previous : float, optional
