@@ -31,7 +31,24 @@ class SerialBackend:
     workers = 1
 
     def map_unordered(self, fn, tasks):
-        """Yield ``fn(task)`` for every task, in completion order."""
+        """Yield ``fn(task)`` for every task, in completion order.
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(task)`` returns the task's result (:func:`schedopt.study.point.run_task`).
+        tasks : iterable of dict
+            The tasks (:meth:`schedopt.study.spec.Study.task`).
+
+        Yields
+        ------
+        task : dict
+            The task that finished.
+        result : object or None
+            ``fn(task)``; None when it raised.
+        error : Exception or None
+            What ``fn(task)`` raised; None on success.
+        """
         for task in tasks:
             try:
                 yield task, fn(task), None
@@ -39,7 +56,14 @@ class SerialBackend:
                 yield task, None, e
 
     def close(self, abort=False):
-        """Release the backend; ``abort`` drops work not yet started."""
+        """Release the backend; ``abort`` drops work not yet started.
+
+        Parameters
+        ----------
+        abort : bool
+            Accepted for the common interface; tasks run only inside
+            :meth:`map_unordered`, so there is nothing left to drop.
+        """
         pass
 
 
@@ -113,7 +137,26 @@ class ProcessBackend:
                                          initializer=_worker_init, initargs=(os.getpid(),))
 
     def map_unordered(self, fn, tasks):
-        """Yield ``fn(task)`` for every task, in completion order."""
+        """Yield ``fn(task)`` for every task, in completion order.
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(task)`` returns the task's result (:func:`schedopt.study.point.run_task`).
+        tasks : iterable of dict
+            The tasks (:meth:`schedopt.study.spec.Study.task`); all are submitted to
+            the pool at once.
+
+        Yields
+        ------
+        task : dict
+            The task that finished.
+        result : object or None
+            ``fn(task)``; None when it raised.
+        error : Exception or None
+            What ``fn(task)`` raised, or the pool error of a worker that died; None
+            on success.
+        """
         with _worker_env():  # spawned workers (no fork server) start here
             futures = {self._pool.submit(fn, t): t for t in tasks}
         try:
@@ -128,7 +171,14 @@ class ProcessBackend:
                 fut.cancel()
 
     def close(self, abort=False):
-        """Shut the pool down; ``abort`` ends running tasks instead of waiting for them."""
+        """Shut the pool down; ``abort`` ends running tasks instead of waiting for them.
+
+        Parameters
+        ----------
+        abort : bool
+            True: stop the worker processes now (running tasks are lost); False: wait
+            for running tasks and cancel the queued ones.
+        """
         if abort:
             # Running points are lost anyway (they are not recorded); end them now
             # rather than at interpreter exit, which would wait for them.
@@ -180,7 +230,25 @@ class DaskBackend:
         self.workers = len(self.client.scheduler_info().get("workers", {}))
 
     def map_unordered(self, fn, tasks):
-        """Yield ``fn(task)`` for every task, in completion order."""
+        """Yield ``fn(task)`` for every task, in completion order.
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(task)`` returns the task's result (:func:`schedopt.study.point.run_task`).
+        tasks : iterable of dict
+            The tasks (:meth:`schedopt.study.spec.Study.task`), each with its ``id``,
+            used in the Dask task key.
+
+        Yields
+        ------
+        task : dict
+            The task that finished.
+        result : object or None
+            ``fn(task)``; None when it raised.
+        error : Exception or None
+            What ``fn(task)`` raised, or the error of a lost worker; None on success.
+        """
         tag = uuid.uuid4().hex[:8]
         futures = {}
         for t in tasks:
@@ -199,7 +267,15 @@ class DaskBackend:
                 self.client.cancel([f for f, _ in futures.values()])
 
     def close(self, abort=False):
-        """Release the backend; ``abort`` drops work not yet started."""
+        """Release the backend; ``abort`` drops work not yet started.
+
+        Parameters
+        ----------
+        abort : bool
+            Accepted for the common interface and not used here: the queued tasks are
+            cancelled when the :meth:`map_unordered` generator is closed. A client the
+            backend created is closed; one passed in is left open.
+        """
         if self._own:
             self.client.close()
 
@@ -217,6 +293,18 @@ def make_backend(workers=None, scheduler=None, client=None, pending=None):
         Existing Dask client; selects the Dask backend.
     pending : int, optional
         Number of tasks; no more processes than tasks are started.
+
+    Returns
+    -------
+    SerialBackend, ProcessBackend or DaskBackend
+        Serial when ``pending`` is 0 or at most one process would run; Dask when
+        ``scheduler`` or ``client`` is given; otherwise a pool of
+        ``min(workers, pending)`` processes.
+
+    Raises
+    ------
+    schedopt.problem.ProblemError
+        Dask distributed is not installed, or the scheduler cannot be reached.
     """
     if pending == 0:
         return SerialBackend()  # nothing to compute: no pool, no cluster connection

@@ -43,7 +43,19 @@ _FAILED = ("failed", ERROR, "infeasible")
 
 
 def axis_label(axis):
-    """Axis label with unit for a sweep axis."""
+    """Axis label with unit for a sweep axis.
+
+    Parameters
+    ----------
+    axis : Axis
+        A sweep axis of the study.
+
+    Returns
+    -------
+    str
+        The problem key's label from :data:`schedopt.keys.BY_PATH` (``"IMU grade"`` for
+        the grade axis), else ``"<key> [<unit>]"`` or the bare key without a unit.
+    """
     if axis.key in _LABELS:
         return _LABELS[axis.key]
     k = BY_PATH.get(axis.key)
@@ -163,7 +175,26 @@ def _orientation(angle_deg):
 
 
 def heading_figure(study, records, x_axis, path):
-    """Heading 1-sigma against one axis; returns the path or None when not drawn."""
+    """Heading 1-sigma against one axis; returns the path or None when not drawn.
+
+    Parameters
+    ----------
+    study : Study
+        The study (axes, marks, ``simulate``, ``runs``, ``name``).
+    records : list of dict
+        Journal records (:func:`schedopt.study.runner.run_study`); failed points leave gaps.
+    x_axis : Axis
+        Sweep axis on the horizontal axis; the other axes with more than one value
+        (but ``family.positions``, one line per value) make the panels.
+    path : str or Path
+        PNG file to write (atomically).
+
+    Returns
+    -------
+    str or Path or None
+        ``path``; None when the figure is not drawn (more than :data:`MAX_PANELS`
+        panels).
+    """
     others, combos = _panels(study, x_axis)
     if len(combos) > MAX_PANELS:
         return None
@@ -214,7 +245,26 @@ def heading_figure(study, records, x_axis, path):
 
 
 def schedule_figure(study, records, x_axis, path):
-    """Designed angles and dwells against one axis; returns the path or None when not drawn."""
+    """Designed angles and dwells against one axis; returns the path or None when not drawn.
+
+    Parameters
+    ----------
+    study : Study
+        The study (axes, marks, ``simulate``, ``runs``, ``name``).
+    records : list of dict
+        Journal records (:func:`schedopt.study.runner.run_study`); failed points leave gaps.
+    x_axis : Axis
+        Sweep axis on the horizontal axis; the other axes with more than one value
+        (but ``family.positions``, one line per value) make the panels.
+    path : str or Path
+        PNG file to write (atomically).
+
+    Returns
+    -------
+    str or Path or None
+        ``path``; None when the figure is not drawn (more than ``MAX_PANELS // 2``
+        rows of panels, or no schedule of two or more positions).
+    """
     others, combos = _panels(study, x_axis)
     if len(combos) > MAX_PANELS // 2:
         return None
@@ -263,7 +313,26 @@ def _min_time(rec):
 
 
 def min_time_figure(study, records, x_axis, path):
-    """Minimum alignment time against one axis; returns the path or None when not drawn."""
+    """Minimum alignment time against one axis; returns the path or None when not drawn.
+
+    Parameters
+    ----------
+    study : Study
+        The study (axes, marks, ``simulate``, ``runs``, ``name``).
+    records : list of dict
+        Journal records (:func:`schedopt.study.runner.run_study`); failed points leave gaps.
+    x_axis : Axis
+        Sweep axis on the horizontal axis; the other axes with more than one value
+        (but ``family.positions``, one line per value) make the panels.
+    path : str or Path
+        PNG file to write (atomically).
+
+    Returns
+    -------
+    str or Path or None
+        ``path``; None when the figure is not drawn (more than :data:`MAX_PANELS`
+        panels, or no minimum-time result to show).
+    """
     others, combos = _panels(study, x_axis)
     if len(combos) > MAX_PANELS:
         return None
@@ -313,9 +382,16 @@ def write_figures(study, records, out_dir):
     Parameters
     ----------
     study : Study
+        The study.
     records : list of dict
         Journal records in sweep order.
     out_dir : Path
+        Existing folder the PNG files are written to.
+
+    Returns
+    -------
+    list of Path
+        The figures written, in drawing order (empty when none could be drawn).
     """
     paths = []
     candidates = [a for a in study.axes if a.key != POSITIONS_AXIS and len(a.values) > 1]

@@ -68,6 +68,7 @@ class Journal:
         Returns
         -------
         records : list of dict
+            The valid records (JSON objects with a string ``id``); empty without a file.
         ignored : int
             Lines that were not valid records (a truncated tail included).
         """
@@ -100,7 +101,13 @@ class Journal:
         return records, ignored
 
     def append(self, record):
-        """Append one record durably (flush and fsync before returning)."""
+        """Append one record durably (flush and fsync before returning).
+
+        Parameters
+        ----------
+        record : dict
+            JSON-ready point record (no NaN or infinity), written as one line.
+        """
         if self._file is None:
             new = not self.path.exists()
             self._file = open(self.path, "a", encoding="utf-8")
@@ -162,10 +169,12 @@ class _Lock:
 class StudyResult:
     """Outcome of :func:`run_study`.
 
-    Attributes
+    Parameters
     ----------
     study : Study
+        The study that was run.
     out_dir : Path
+        Output folder.
     records : list of dict
         One journal record per point, in sweep order.
     computed : int
@@ -177,6 +186,7 @@ class StudyResult:
     backend : str
         ``serial``, ``process`` or ``dask``.
     workers : int
+        Workers of the backend (Dask: workers connected to the scheduler).
     wall_s : float
         Wall time of the run [s].
     files : dict
@@ -203,7 +213,15 @@ class StudyResult:
         return dict(sorted(out.items()))
 
     def to_dict(self):
-        """JSON summary (what ``schedopt study --json`` prints)."""
+        """JSON summary (what ``schedopt study --json`` prints).
+
+        Returns
+        -------
+        dict
+            ``study`` (file), ``name``, ``out``, ``points``, ``finished`` (computed),
+            ``skipped``, ``failed``, ``status`` (:attr:`status_counts`), ``backend``,
+            ``workers``, ``files`` (paths as strings) and ``wall_s`` [s].
+        """
         return {"study": self.study.path, "name": self.study.name, "out": str(self.out_dir),
                 "points": len(self.records), "finished": self.computed, "skipped": self.skipped,
                 "failed": self.failed, "status": self.status_counts, "backend": self.backend,
@@ -245,12 +263,13 @@ def run_study(study, out_dir, workers=None, scheduler=None, client=None, progres
     Returns
     -------
     StudyResult
+        All points' records in sweep order and the files written.
 
     Raises
     ------
     ProblemError
         The folder holds results of a different study (another fingerprint), or
-        another run is writing to it.
+        another run is writing to it, or both ``scheduler`` and ``client`` are given.
     """
     if scheduler is not None and client is not None:
         raise ProblemError("command line", "--scheduler", "give a scheduler address or a client, not both")
@@ -325,7 +344,20 @@ def _min_time_study(study):
 
 def columns(study):
     """Columns of ``results.csv``: ``[(name, unit, description)]``; a study of minimum-time
-    designs also has ``min_time_s`` and ``best_at_bound_arcsec``."""
+    designs also has ``min_time_s`` and ``best_at_bound_arcsec``.
+
+    Parameters
+    ----------
+    study : Study
+        The study: its axes, largest number of positions and ``simulate`` decide the
+        columns.
+
+    Returns
+    -------
+    list of tuple of str
+        ``(name, unit, description)`` in table order; the unit is ``""`` for
+        dimensionless or text columns.
+    """
     cols = [("point", "", "index of the point in sweep order"),
             ("id", "", "stable point id (hash of the point's problem changes)")]
     for a in study.axes:
@@ -383,6 +415,22 @@ def row(study, rec, max_positions=None):
     """One table row ``{column: value}`` from a journal record.
 
     ``max_positions`` (the number of angle/dwell columns) defaults to the study's largest N.
+
+    Parameters
+    ----------
+    study : Study
+        The study the record belongs to.
+    rec : dict
+        Journal record of one point.
+    max_positions : int, optional
+        Number of ``angle_<i>_deg`` / ``dwell_<i>_s`` columns; None: the study's
+        largest number of positions.
+
+    Returns
+    -------
+    dict
+        ``{column name: value}`` for the columns of :func:`columns`, in the table's
+        units (angles [deg], times [s], sigmas [arcsec]); None for a missing value.
     """
     sched = rec.get("schedule") or {}
     pos = sched.get("positions", [])
@@ -434,7 +482,20 @@ def _csv_text(header, rows):
 
 
 def table_text(study, records):
-    """``results.csv`` content for records in sweep order."""
+    """``results.csv`` content for records in sweep order.
+
+    Parameters
+    ----------
+    study : Study
+        The study the records belong to.
+    records : list of dict
+        Journal records in sweep order.
+
+    Returns
+    -------
+    str
+        CSV text: a header line of :func:`columns` names, then one line per record.
+    """
     cols = [c[0] for c in columns(study)]
     k = _max_positions(study)
     return _csv_text(cols, [row(study, r, k) for r in records])
@@ -450,7 +511,24 @@ def _timing_text(records):
 
 
 def write_outputs(study, records, out_dir):
-    """Write ``results.csv``, ``timing.csv`` and the figures; returns ``{role: path}``."""
+    """Write ``results.csv``, ``timing.csv`` and the figures; returns ``{role: path}``.
+
+    Parameters
+    ----------
+    study : Study
+        The study the records belong to.
+    records : list of dict
+        Journal records in sweep order.
+    out_dir : str or Path
+        Output folder (existing).
+
+    Returns
+    -------
+    dict
+        ``{role: Path}``: ``journal``, ``table``, ``timing``, ``metadata`` and
+        ``figure_1``, ``figure_2``, ...; the journal and metadata files are listed
+        but not written here.
+    """
     from .figures import write_figures
     out = Path(out_dir)
     files = {"journal": out / JOURNAL, "table": out / TABLE, "timing": out / TIMING,
@@ -463,7 +541,15 @@ def write_outputs(study, records, out_dir):
 
 
 def versions():
-    """Versions of schedopt, Python and the numerical libraries."""
+    """Versions of schedopt, Python and the numerical libraries.
+
+    Returns
+    -------
+    dict
+        ``{name: version string}`` for schedopt, Python and those of numpy, scipy,
+        casadi, cvxpy, matplotlib, dask and distributed that import (None when a
+        module has no ``__version__``).
+    """
     out = {"schedopt": __version__, "python": platform.python_version()}
     for mod in ("numpy", "scipy", "casadi", "cvxpy", "matplotlib", "dask", "distributed"):
         m = sys.modules.get(mod)

@@ -77,13 +77,34 @@ def key_unit(key):
     ----------
     key : str
         Dotted problem key, e.g. ``"site.latitude_deg"``.
+
+    Returns
+    -------
+    str
+        The key's unit from :data:`schedopt.keys.BY_PATH` (``"deg"``, ``"s"``, ...) or ``""``.
     """
     k = BY_PATH.get(key)
     return k.unit if k is not None else ""
 
 
 def canonical_json(obj):
-    """JSON text that depends only on the value: sorted keys, no spaces."""
+    """JSON text that depends only on the value: sorted keys, no spaces.
+
+    Parameters
+    ----------
+    obj : object
+        JSON-serialisable value (no NaN or infinity).
+
+    Returns
+    -------
+    str
+        Compact JSON with sorted keys.
+
+    Raises
+    ------
+    ValueError
+        ``obj`` holds NaN or infinity.
+    """
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
@@ -95,7 +116,7 @@ def _digest(obj):
 class Axis:
     """One swept problem key.
 
-    Attributes
+    Parameters
     ----------
     key : str
         Dotted problem key (or :data:`GRADE_AXIS`).
@@ -114,9 +135,10 @@ class Axis:
 class Mark:
     """A published value drawn as a marker on the heading-sigma figure.
 
-    Attributes
+    Parameters
     ----------
     label : str
+        Legend label of the marker.
     axis : str
         Sweep axis the marker's ``x`` is a value of.
     x : float
@@ -124,7 +146,8 @@ class Mark:
     heading_sigma_arcsec : float
         Heading 1-sigma [arcsec].
     positions : int or None
-        Number of positions it belongs to (colour of its line).
+        Number of positions it belongs to (colour of its line); None, or a number that
+        is not a ``family.positions`` value of the sweep, draws it black.
     """
 
     label: str
@@ -138,7 +161,7 @@ class Mark:
 class StudyPoint:
     """One point of a study.
 
-    Attributes
+    Parameters
     ----------
     index : int
         Position in the sweep order (row of the result table).
@@ -164,15 +187,18 @@ class StudyPoint:
 class Study:
     """A parsed, validated study.
 
-    Attributes
+    Parameters
     ----------
     path : str
         Study file.
     name, description : str
+        ``study.name`` (default: the study file's stem) and ``study.description``
+        (default ``""``).
     base_path : str
         Base problem file.
     base_data : dict
-        Base problem TOML data with ``[set]`` applied and ``[reference]`` removed.
+        Base problem TOML data with ``[set]`` applied, ``[reference]`` removed and
+        the study's ``[uncertainty]`` table, if any, in place of the base's.
     seed : int
         Study seed.
     simulate : bool
@@ -186,6 +212,7 @@ class Study:
     grades : dict
         ``{grade name: {problem key: value}}``.
     marks : tuple of Mark
+        ``[[marks]]`` published values for the figures.
     points : Points
         The Cartesian product of the axes, in sweep order: a sequence built on demand
         (``len``, iteration, indexing), so a study of millions of points costs no memory
@@ -193,7 +220,7 @@ class Study:
     fingerprint : str
         Hash of everything but the sweep that decides a point's result (base data,
         ``[set]``, study seed, simulation settings): results recorded under
-        another fingerprint belong to another study.
+        another fingerprint belong to another study (16 hex digits).
     """
 
     path: str
@@ -222,10 +249,12 @@ class Study:
         Parameters
         ----------
         point : StudyPoint
+            A point of this study.
 
         Returns
         -------
         dict
+            A deep copy of :attr:`base_data` with the point's overrides applied.
         """
         data = copy.deepcopy(self.base_data)
         for key, value in point.overrides.items():
@@ -233,13 +262,36 @@ class Study:
         return data
 
     def problem(self, point):
-        """The validated :class:`~schedopt.spec.Problem` of a point."""
+        """The validated :class:`~schedopt.spec.Problem` of a point.
+
+        Parameters
+        ----------
+        point : StudyPoint
+            A point of this study.
+
+        Returns
+        -------
+        schedopt.spec.Problem
+            :func:`schedopt.problem.parse_problem` of :meth:`point_data` (SI inside).
+        """
         return parse_problem(self.point_data(point), self.base_path)
 
     def task(self, point):
         """Picklable, self-contained description of a point's work (sent to workers).
 
         Workers need schedopt importable but no access to the study or problem files.
+
+        Parameters
+        ----------
+        point : StudyPoint
+            A point of this study.
+
+        Returns
+        -------
+        dict
+            ``index``, ``id``, ``seed``, ``data`` (:meth:`point_data`), ``source`` (the
+            base problem file, for messages), ``simulate`` and ``runs``: the input of
+            :func:`schedopt.study.point.run_task`.
         """
         return {"index": point.index, "id": point.id, "seed": point.seed,
                 "data": self.point_data(point), "source": self.base_path,
@@ -259,14 +311,15 @@ class Points:
     Parameters
     ----------
     axes : tuple of Axis
+        Swept keys, outermost first.
     grades : dict
         ``{grade name: {problem key: value}}``.
     seed : int
         Study seed.
     origin : dict
         ``{problem key: study key}`` of the ``[set]`` changes (named in error messages).
-    source : str
-        Study file (named in error messages).
+    source : str, optional
+        Study file (named in error messages; default ``"study"``).
     check : callable, optional
         ``check(point, where)`` validates a point (raises ProblemError); called when a
         point is built by :meth:`validated`.
@@ -294,7 +347,21 @@ class Points:
         return tuple(reversed(out))
 
     def build(self, index):
-        """Point ``index`` and where each of its values was set (for error messages)."""
+        """Point ``index`` and where each of its values was set (for error messages).
+
+        Parameters
+        ----------
+        index : int
+            Position in the sweep order, ``0 <= index < len(self)`` (not checked here).
+
+        Returns
+        -------
+        point : StudyPoint
+            The point, with its id and seed.
+        where : dict
+            ``{problem key: study key}`` of every change, ``[set]`` changes included
+            (``sweep.<key>``, ``set.<key>``, ``grades.<name>.<key>``).
+        """
         combo = self._combo(index)
         params = dict(zip((a.key for a in self._axes), combo))
         overrides, where = {}, dict(self._origin)
@@ -325,7 +392,13 @@ class Points:
     def validated(self):
         """Iterate the points, validating each with the problem parser and checking that no two
         points are the same problem; raises :class:`~schedopt.problem.ProblemError` naming the
-        study key and the point."""
+        study key and the point.
+
+        Yields
+        ------
+        StudyPoint
+            Each point in sweep order, once it has passed the checks.
+        """
         first = {}
         for i in range(self._len):
             point, where = self.build(i)
@@ -539,6 +612,8 @@ def parse_study(data, source, base_dir=None):
     Returns
     -------
     Study
+        The validated study; up to :data:`EAGER_POINTS` points are all checked by the
+        problem parser, larger studies only their first point.
 
     Raises
     ------
@@ -660,6 +735,7 @@ def load_study(path):
     Returns
     -------
     Study
+        As :func:`parse_study`.
 
     Raises
     ------
