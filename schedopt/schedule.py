@@ -329,6 +329,8 @@ class Schedule:
 
     Attributes
     ----------
+    initial_gimbal : tuple of float
+        Gimbal angles (z, x, y) before position 1 [rad], as given.
     transitions : tuple of Transition
         The N - 1 rotations, in time order.
     gimbal_angles : ndarray, shape (N, 3)
@@ -357,6 +359,9 @@ class Schedule:
         if self.timing is not None and len(self.timing) != len(positions) - 1:
             raise SpecError("timing", f"needs {len(positions) - 1} rotations, got {len(self.timing)}")
         g = np.array(initial_gimbal, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise SpecError("initial_gimbal", "must be three finite angles (z, x, y) [rad]")
+        self.initial_gimbal = tuple(float(v) for v in g)
         gimbals = []
         transitions = []
         for k, p in enumerate(positions):
@@ -451,10 +456,10 @@ class Schedule:
         Returns
         -------
         Schedule
-            A new schedule; recorded ``timing`` is dropped and the initial gimbal
-            angles are reset to zero.
+            A new schedule with the same initial gimbal angles; recorded ``timing``
+            is dropped.
         """
-        return Schedule(self.positions, mechanism)
+        return Schedule(self.positions, mechanism, initial_gimbal=self.initial_gimbal)
 
     # -- time line --------------------------------------------------------------
     def segments(self):
@@ -601,10 +606,11 @@ class Schedule:
             ``transitions`` (``axis``, ``from_deg``, ``to_deg``, ``direction``,
             ``duration_s``; ``timed`` and ``cruise_rate_rad_s`` for a timed schedule),
             ``total_s``, ``rotation_s`` and ``mechanism`` (``axes``, ``ideal``,
-            ``max_rate_dps``, ``max_accel_dps2``, ``max_rate_rad_s``, ``max_accel_rad_s2``).
-            The initial gimbal angles are not stored.
+            ``max_rate_dps``, ``max_accel_dps2``, ``max_rate_rad_s``, ``max_accel_rad_s2``);
+            ``initial_gimbal_rad`` (z, x, y) when any initial gimbal angle is not zero.
         """
         m = self.mechanism
+        extra = {"initial_gimbal_rad": list(self.initial_gimbal)} if any(self.initial_gimbal) else {}
         return {
             "positions": [{"axis": p.axis, "angle_deg": p.angle / units.DEG, "dwell_s": p.dwell,
                            "angle_rad": p.angle} for p in self.positions],
@@ -620,6 +626,7 @@ class Schedule:
                           "max_rate_dps": m.max_rate / units.DPS,
                           "max_accel_dps2": m.max_accel / units.DPS2,
                           "max_rate_rad_s": m.max_rate, "max_accel_rad_s2": m.max_accel},
+            **extra,
         }
 
     def to_json(self, indent=2):
@@ -705,7 +712,10 @@ class Schedule:
             if tr and all(isinstance(t, dict) and t.get("timed") for t in tr):
                 # Turns as a turntable ran them (a recorded schedule): keep their timing.
                 timing = [(float(t["duration_s"]), t.get("cruise_rate_rad_s")) for t in tr]
-            return cls(pos, mechanism, timing=timing)
+            initial = data.get("initial_gimbal_rad", (0.0, 0.0, 0.0))
+            if not isinstance(initial, (list, tuple)) or len(initial) != 3:
+                raise SpecError("initial_gimbal_rad", "must be a list of three angles (z, x, y) [rad]")
+            return cls(pos, mechanism, initial_gimbal=[float(v) for v in initial], timing=timing)
         except SpecError as e:
             raise SpecError(f"{source}: {e.key}", e.message) from None
         except (TypeError, ValueError) as e:
@@ -762,7 +772,8 @@ class Schedule:
 
     def __eq__(self, other):
         return isinstance(other, Schedule) and self.positions == other.positions \
-            and self.mechanism == other.mechanism and self.timing == other.timing
+            and self.mechanism == other.mechanism and self.timing == other.timing \
+            and self.initial_gimbal == other.initial_gimbal
 
     __hash__ = None
 

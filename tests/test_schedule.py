@@ -84,6 +84,22 @@ def test_json_round_trip_is_exact(tmp_path):
     assert Schedule.load(f2) == s
 
 
+def test_initial_gimbal_angles_survive_json_and_a_new_mechanism():
+    """A dual-axis schedule that starts with its x gimbal at 90 deg and turns only z keeps that tilt
+    through to_dict/from_dict and with_mechanism."""
+    s = Schedule.from_angles([0.0, np.pi], [10.0, 10.0], MECH, axes=["z", "z"])
+    tilted = Schedule(s.positions, MECH, initial_gimbal=(0.0, np.pi / 2, 0.0))
+    assert_allclose(tilted.gimbal_angles[:, 1], np.pi / 2, rtol=0, atol=0)
+    assert tilted != s
+    back = Schedule.from_dict(json.loads(tilted.to_json()))
+    assert back == tilted
+    assert_allclose(back.mat_bs(0.0), tilted.mat_bs(0.0), rtol=0, atol=0)
+    assert tilted.with_mechanism(MECH).initial_gimbal == tilted.initial_gimbal
+    assert "initial_gimbal_rad" not in s.to_dict()            # the usual zero start writes nothing new
+    with pytest.raises(SpecError, match="initial_gimbal_rad"):
+        Schedule.from_dict(dict(s.to_dict(), initial_gimbal_rad=[0.0, 1.0]))
+
+
 @pytest.mark.parametrize("data,key", [
     ({}, "positions"),
     ({"positions": [{"axis": "z", "dwell_s": 1}]}, "angle_deg"),
