@@ -2,7 +2,7 @@
 
 With the mean specific force ``f`` and angular rate ``w`` sensed in ``s`` over the coarse
 period, and their known navigation-frame values ``f^n = [0, 0, g]`` and ``w_ie^n``, the
-orthonormal triads
+orthonormal triads::
 
     e1 = f / |f|,   e2 = (f x w) / |f x w|,   e3 = e1 x e2
 

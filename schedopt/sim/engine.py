@@ -33,7 +33,18 @@ from . import coarse, kalman, strapdown, truth
 
 
 def compiled_module():
-    """:mod:`schedopt.sim._compiled`, or an ImportError that says what to do."""
+    """:mod:`schedopt.sim._compiled`, or an ImportError that says what to do.
+
+    Returns
+    -------
+    module
+        The compiled (numba) kernel module.
+
+    Raises
+    ------
+    ImportError
+        numba is missing or does not work with the installed NumPy.
+    """
     try:
         from . import _compiled
     except ImportError as e:                 # numba missing or built for another NumPy
@@ -46,7 +57,21 @@ OFF_ROW, OFF_COL = (list(v) for v in zip(*em.MISALIGNMENT_PAIRS))
 
 
 def sensor_inverse(scale, mis):
-    """``(I + dK + dM)^-1`` (R, 3, 3) from scale factors (3, R) and misalignments (6, R)."""
+    """``(I + dK + dM)^-1`` (R, 3, 3) from scale factors (3, R) and misalignments (6, R).
+
+    Parameters
+    ----------
+    scale : ndarray (3, R)
+        Scale-factor errors [-], the diagonal of ``dK``.
+    mis : ndarray (6, R)
+        Misalignments [rad], the off-diagonal elements of ``dM`` in the order of
+        :data:`schedopt.errormodel.MISALIGNMENT_PAIRS`.
+
+    Returns
+    -------
+    ndarray (R, 3, 3)
+        Inverse sensor matrix of every run [-].
+    """
     m = np.zeros((scale.shape[1], 3, 3))
     m[:, [0, 1, 2], [0, 1, 2]] = 1.0 + scale.T
     m[:, OFF_ROW, OFF_COL] = mis.T
@@ -57,17 +82,19 @@ def sensor_inverse(scale, mis):
 class Setup:
     """What the loop needs to know of an alignment (see :func:`setup`).
 
-    Attributes
+    Parameters
     ----------
     problem : Problem
         Site, IMU model and filter settings; ``problem.attitude`` is the filter's nominal
         attitude.
     schedule : Schedule
+        The fine-alignment schedule.
     opts : dict
         ``initial`` (``"coarse"`` or ``"sampled"``), ``filter_model``, ``segment``, ``kernel``.
     timeline : schedopt.sim.truth.Timeline
         Sample rate and the samples of the coarse period and of the fine alignment.
     plan : schedopt.sim.kalman.MeasurementPlan
+        Filter intervals on the fine-alignment samples.
     c : ModelConstants
         The filter's model.
     slices : dict
@@ -81,11 +108,16 @@ class Setup:
         ``filter_for(mat_nb_hat (R, 3, 3), start)`` builds the nominal filter about an
         estimated attitude when the filter starts (recorded data: the nominal attitude is
         the coarse or heading-free estimate).
-    stage, stage_bounds, n_coarse_intervals, handover
-        The heading-free first stage (:func:`schedopt.headingfree.build`), the sample
-        bounds of its intervals from the coarse start, the number of them in the coarse
-        period, and the fine interval after which the linear filter runs (None: never;
-        -1 without a stage).
+    stage : schedopt.headingfree.Stage or None
+        The heading-free first stage (:func:`schedopt.headingfree.build`); None: the
+        analytic coarse alignment (or a given start) instead.
+    stage_bounds : ndarray (G + 1,) of int or None
+        Sample bounds of the stage's intervals from the coarse start.
+    n_coarse_intervals : int
+        Number of the stage's intervals in the coarse period.
+    handover : int or None
+        The fine interval after which the linear filter runs (None: never; -1: from the
+        start of the fine alignment, always so without a stage).
     """
 
     problem: object
@@ -110,8 +142,12 @@ def setup(problem, schedule, timeline, opts, mat_bs_fine, nominal=True):
     Parameters
     ----------
     problem : Problem
+        Site, IMU model, alignment timing and filter settings; ``problem.attitude`` is the
+        filter's nominal attitude.
     schedule : Schedule
+        The fine-alignment schedule.
     timeline : schedopt.sim.truth.Timeline
+        Sample rate and the samples of the coarse period and of the fine alignment.
     opts : dict
         As in :class:`Setup`.
     mat_bs_fine : indexable
@@ -123,6 +159,14 @@ def setup(problem, schedule, timeline, opts, mat_bs_fine, nominal=True):
     Returns
     -------
     Setup
+        ``filt`` is set when ``nominal`` is True and the nominal filter runs
+        (``filter_model="nominal"``; with a heading-free stage, only if it hands over);
+        ``filter_for`` is left None for the caller to set.
+
+    Raises
+    ------
+    SpecError
+        The heading-free stage is needed and ``filter_model`` is not ``"nominal"``.
     """
     from .. import headingfree, validity
     from ..spec import SpecError
@@ -156,6 +200,15 @@ class Correction:
     The output model is ``(I + dK + dM) x + b dt``: the bias is removed, then the
     estimated sensor matrix undone (exactly with misalignments, by division with scale
     factors only).
+
+    Parameters
+    ----------
+    est : Estimates
+        The filter's accumulated sensor estimates at the interval start.
+    ext : bool
+        The model has scale-factor states.
+    mis : bool
+        The model has misalignment states.
     """
 
     def __init__(self, est, ext, mis):
@@ -166,7 +219,13 @@ class Correction:
         self.accel_inv = sensor_inverse(est.ka, est.ma) if mis else None
 
     def compiled(self):
-        """The :class:`schedopt.sim._compiled.Compensation` of the estimates."""
+        """The :class:`schedopt.sim._compiled.Compensation` of the estimates.
+
+        Returns
+        -------
+        schedopt.sim._compiled.Compensation
+            The same compensation for the compiled kernels.
+        """
         _compiled = compiled_module()
         if self.gyro_inv is not None:
             return _compiled.Compensation(self.eps, self.nab, gyro_inverse=self.gyro_inv, accel_inverse=self.accel_inv)
@@ -175,7 +234,20 @@ class Correction:
         return _compiled.Compensation(self.eps, self.nab)
 
     def apply(self, th, dv, dt):
-        """Compensated increments (3, n, R) of raw ones (NumPy reference)."""
+        """Compensated increments (3, n, R) of raw ones (NumPy reference).
+
+        Parameters
+        ----------
+        th, dv : ndarray (3, n, R)
+            Raw angle [rad] and velocity [m/s] increments.
+        dt : float
+            Sample interval [s].
+
+        Returns
+        -------
+        thc, dvc : ndarray (3, n, R)
+            Compensated angle [rad] and velocity [m/s] increments.
+        """
         thc = th - self.eps[:, None, :] * dt
         dvc = dv - self.nab[:, None, :] * dt
         if self.gyro_inv is not None:
@@ -214,6 +286,7 @@ class ModelFeed:
     Parameters
     ----------
     src : schedopt.sim.truth.ImuSource
+        The IMU model of the chunk of ``R`` runs, at the start of the coarse period.
     arrays : schedopt.sim._compiled.ImuArrays or None
         Compiled kernels over ``src`` (None: the NumPy reference, ``src.next``).
     """
@@ -223,7 +296,18 @@ class ModelFeed:
         self.runs = src.runs
 
     def sums(self, n):
-        """Sums (3, R) of the next ``n`` samples, and the last sample (3, R) [rad], [m/s]."""
+        """Sums (3, R) of the next ``n`` samples, and the last sample (3, R) [rad], [m/s].
+
+        Parameters
+        ----------
+        n : int
+            Samples [-], at least one.
+
+        Returns
+        -------
+        sum_dtheta, sum_dvel, last_dtheta, last_dvel : ndarray (3, R)
+            Summed and last angle [rad] and velocity [m/s] increments, raw (uncompensated).
+        """
         if self.arrays is not None:
             return compiled_module().imu_sums(self.arrays, n, _interrupt.check)
         s_th, s_dv = np.zeros((3, self.runs)), np.zeros((3, self.runs))
@@ -238,7 +322,19 @@ class ModelFeed:
         return s_th, s_dv, th[:, -1].copy(), dv[:, -1].copy()
 
     def navigate(self, n, corr, nav, st):
-        """Compensate and navigate the next ``n`` samples; ``nav`` is advanced."""
+        """Compensate and navigate the next ``n`` samples; ``nav`` is advanced.
+
+        Parameters
+        ----------
+        n : int
+            Samples [-].
+        corr : Correction
+            Sensor estimates that compensate the raw increments.
+        nav : Nav
+            Alignment state; ``q``, ``v``, ``prev_th`` and ``prev_dv`` are advanced.
+        st : Setup
+            Sample interval, site and ``opts["segment"]``.
+        """
         if self.arrays is not None:
             # q, v and the last increments are advanced in place.
             compiled_module().navigate_imu(self.arrays, _frames(n, st), corr.compiled(), nav.q, nav.v,
@@ -278,7 +374,18 @@ class GivenFeed:
                 np.ascontiguousarray(self.dvel[a:b].T)[:, :, None])
 
     def sums(self, n):
-        """Sums (3, 1) of the next ``n`` samples in sample order, and the last sample (3, 1)."""
+        """Sums (3, 1) of the next ``n`` samples in sample order, and the last sample (3, 1).
+
+        Parameters
+        ----------
+        n : int
+            Samples [-], at least one; the recording must hold that many more.
+
+        Returns
+        -------
+        sum_dtheta, sum_dvel, last_dtheta, last_dvel : ndarray (3, 1)
+            Summed and last angle [rad] and velocity [m/s] increments, raw (uncompensated).
+        """
         s_th, s_dv = np.zeros((3, 1)), np.zeros((3, 1))
         last = np.zeros((3, 1)), np.zeros((3, 1))
         done = 0
@@ -296,7 +403,19 @@ class GivenFeed:
         return s_th, s_dv, last[0], last[1]
 
     def navigate(self, n, corr, nav, st):
-        """Compensate and navigate the next ``n`` samples; ``nav`` is advanced."""
+        """Compensate and navigate the next ``n`` samples; ``nav`` is advanced.
+
+        Parameters
+        ----------
+        n : int
+            Samples [-].
+        corr : Correction
+            Sensor estimates that compensate the raw increments.
+        nav : Nav
+            Alignment state; ``q``, ``v``, ``prev_th`` and ``prev_dv`` are advanced.
+        st : Setup
+            Sample interval, site and ``opts["segment"]``.
+        """
         if self.kernel == "compiled":
             th, dv = self._take(n)
             compiled_module().navigate_given(th, dv, self.dt, _frames(n, st), corr.compiled(), nav.q, nav.v,
@@ -308,7 +427,28 @@ class GivenFeed:
 # -- the loop -----------------------------------------------------------------------------
 
 class Estimates:
-    """The filter's accumulated sensor estimates of ``R`` runs (closed loop)."""
+    """The filter's accumulated sensor estimates of ``R`` runs (closed loop).
+
+    Parameters
+    ----------
+    c : ModelConstants
+        The filter's model (whether it has Gauss-Markov states, their time constants).
+    slices : dict
+        State groups of the filter (:func:`schedopt.errormodel.state_slices`).
+    runs : int
+        Number of runs ``R``.
+
+    Attributes
+    ----------
+    eps, nab : ndarray (3, R)
+        Constant drift [rad/s] and bias [m/s^2] in ``s``.
+    kg, ka : ndarray (3, R)
+        Gyro and accelerometer scale factors [-] (zero without those states).
+    mg, ma : ndarray (6, R)
+        Gyro and accelerometer misalignments [rad] (zero without those states).
+    bg, ba : ndarray (3, R)
+        Gauss-Markov drift [rad/s] and bias [m/s^2] (zero without those states).
+    """
 
     def __init__(self, c, slices, runs):
         self.s = slices
@@ -325,22 +465,47 @@ class Estimates:
             self.tau = c.markov_tau
 
     def gyro_bias(self):
-        """Drift estimate that compensates the gyros [rad/s] (constant plus Gauss-Markov)."""
+        """Drift estimate that compensates the gyros [rad/s] (constant plus Gauss-Markov).
+
+        Returns
+        -------
+        ndarray (3, R)
+            ``eps + bg`` (``eps`` without Gauss-Markov states) [rad/s].
+        """
         return self.eps + self.bg if self.markov else self.eps
 
     def accel_bias(self):
-        """Bias estimate that compensates the accelerometers [m/s^2]."""
+        """Bias estimate that compensates the accelerometers [m/s^2].
+
+        Returns
+        -------
+        ndarray (3, R)
+            ``nab + ba`` (``nab`` without Gauss-Markov states) [m/s^2].
+        """
         return self.nab + self.ba if self.markov else self.nab
 
     def propagate(self, h):
-        """The Gauss-Markov estimates decay over ``h`` seconds (the state prediction of the filter)."""
+        """The Gauss-Markov estimates decay over ``h`` seconds (the state prediction of the filter).
+
+        Parameters
+        ----------
+        h : float
+            Time step [s].
+        """
         if self.markov:
             f = np.exp(-h / self.tau)
             self.bg = self.bg * f[:3, None]
             self.ba = self.ba * f[3:, None]
 
     def correct(self, dx):
-        """Add a correction ``dx`` (n, R) of the filter's states."""
+        """Add a correction ``dx`` (n, R) of the filter's states.
+
+        Parameters
+        ----------
+        dx : ndarray (n, R)
+            Filter correction in the state order of the model (SI); only the sensor
+            states are taken.
+        """
         s = self.s
         self.eps = self.eps + dx[s["drift"]]
         self.nab = self.nab + dx[s["bias"]]
@@ -355,7 +520,15 @@ class Estimates:
             self.ba = self.ba + dx[s["accel_markov"]]
 
     def to_dict(self):
-        """Final estimates (R, 3) / (R, 6), SI, keys as the simulator's ``truth``."""
+        """Final estimates (R, 3) / (R, 6), SI, keys as the simulator's ``truth``.
+
+        Returns
+        -------
+        dict
+            ``gyro_bias`` [rad/s], ``accel_bias`` [m/s^2], ``gyro_scale``,
+            ``accel_scale`` [-] (R, 3); ``gyro_misalignment``, ``accel_misalignment``
+            (R, 6) [rad]. The Gauss-Markov estimates are not included.
+        """
         return {"gyro_bias": self.eps.T, "accel_bias": self.nab.T, "gyro_scale": self.kg.T,
                 "accel_scale": self.ka.T, "gyro_misalignment": self.mg.T, "accel_misalignment": self.ma.T}
 
@@ -364,16 +537,17 @@ class Estimates:
 class Nav:
     """The state of an alignment in the loop.
 
-    Attributes
+    Parameters
     ----------
     est : Estimates
-    q : ndarray (4, R)
-        Navigated ``q_ns``.
-    v : ndarray (3, R)
-        Velocity [m/s].
+        The filter's accumulated sensor estimates.
+    q : ndarray (4, R) or None
+        Navigated ``q_ns`` (None until the fine alignment starts).
+    v : ndarray (3, R) or None
+        Navigated velocity in n [m/s].
     prev_th, prev_dv : ndarray (3, R)
-        Compensated increments of the last sample.
-    filt : NominalFilter or PerRunFilter
+        Compensated increments [rad], [m/s] of the last sample.
+    filt : NominalFilter or PerRunFilter or None
         The filter from its start on.
     x : ndarray (m, R) or None
         Estimates of the heading-free stage.
@@ -397,7 +571,13 @@ class Nav:
     k: int = 0
 
     def mat_ns(self):
-        """Navigated ``C_s^n`` (R, 3, 3)."""
+        """Navigated ``C_s^n`` (R, 3, 3).
+
+        Returns
+        -------
+        ndarray (R, 3, 3)
+            ``C_s^n`` of ``q`` for every run.
+        """
         return np.moveaxis(strapdown.mat_from_quat_c(self.q), -1, 0)
 
 
@@ -407,6 +587,7 @@ def run(st, feed, meas=None, start=None, on_stage=None, on_interval=None, tick=N
     Parameters
     ----------
     st : Setup
+        The alignment (see :func:`setup`).
     feed : ModelFeed or GivenFeed
         At the start of the coarse period.
     meas : ndarray (3, J, R), optional
@@ -427,6 +608,9 @@ def run(st, feed, meas=None, start=None, on_stage=None, on_interval=None, tick=N
     Returns
     -------
     Nav
+        The end state: ``q`` and ``v`` at the last fine sample ``k``, the estimates and
+        the filter; with ``stage_only`` (the heading-free stage never handed over) ``q``
+        and ``v`` stay None and ``x`` and ``handover`` hold the stage's result.
     """
     from .. import headingfree
     problem, opts = st.problem, st.opts

@@ -42,7 +42,7 @@ from .. import kalman
 class MeasurementPlan:
     """Filter intervals on the fine-alignment samples.
 
-    Attributes
+    Parameters
     ----------
     bounds : ndarray (J + 1,)
         Sample indices of the interval ends, ``bounds[0] == 0``.
@@ -76,7 +76,14 @@ def measurement_plan(n_fine, sample_rate, measurement_rate):
     n_fine : int
         Samples of the fine alignment.
     sample_rate, measurement_rate : float
-        [Hz]
+        IMU rate and zero-velocity update rate [Hz].
+
+    Returns
+    -------
+    MeasurementPlan
+        Intervals of about ``sample_rate / measurement_rate`` samples each, all ending
+        with an update, plus a trailing interval without update when the last update
+        falls short of ``n_fine``.
     """
     step = sample_rate / measurement_rate
     n_meas = int(np.floor(n_fine / step + 1e-9))
@@ -95,8 +102,11 @@ class NominalFilter:
     Parameters
     ----------
     problem : Problem
+        Site, IMU model, nominal attitude ``problem.attitude`` and filter settings.
     schedule : Schedule
+        Gimbal angles of the fine alignment.
     plan : MeasurementPlan
+        Filter intervals on the IMU samples.
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
     p0 : ndarray (n, n), optional
@@ -110,8 +120,9 @@ class NominalFilter:
     gains : ndarray (J, n, 3)
         Kalman gain of every interval (zero where there is no update).
     covariances : ndarray (J + 1, n, n)
-        ``P0`` then the covariance at every interval end (after its update).
-    start : int
+        ``P0`` then the covariance at every interval end (after its update) [SI^2].
+    per_run : bool
+        False: one gain for all runs (the interface flag :func:`schedopt.sim.engine.run` reads).
     """
 
     per_run = False
@@ -143,6 +154,11 @@ class NominalFilter:
             Interval index.
         mat_nb_hat : ignored
             Accepted for the interface of :class:`PerRunFilter`.
+
+        Returns
+        -------
+        ndarray (n, 3)
+            Kalman gain, zero where the interval has no update or lies before ``start``.
         """
         return self.gains[j]
 
@@ -153,6 +169,11 @@ class NominalFilter:
         ----------
         j : int
             Interval index.
+
+        Returns
+        -------
+        ndarray (n, n)
+            Error-state covariance after the update of interval ``j`` [SI^2].
         """
         return self.covariances[j + 1]
 
@@ -169,12 +190,22 @@ class PerRunFilter:
     Parameters
     ----------
     problem : Problem
+        Site, IMU model and filter settings (``P0``, measurement noise).
     schedule : Schedule
+        Gimbal angles of the fine alignment.
     plan : MeasurementPlan
+        Filter intervals on the IMU samples.
     runs : int
         Number of runs ``R``.
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
+
+    Attributes
+    ----------
+    history : list of ndarray (R, n, n)
+        ``P0`` then the covariances at the end of every interval reached so far [SI^2].
+    per_run : bool
+        True: one gain per run (the interface flag :func:`schedopt.sim.engine.run` reads).
     """
 
     per_run = True
@@ -224,7 +255,12 @@ class PerRunFilter:
         Parameters
         ----------
         j : int
-            Interval index.
+            Interval index (an interval :meth:`gain` has already been called for).
+
+        Returns
+        -------
+        ndarray (R, n, n)
+            Error-state covariance of every run after the update of interval ``j`` [SI^2].
         """
         return self.history[j + 1]
 
@@ -244,6 +280,7 @@ def nees(error, cov):
     Returns
     -------
     values : ndarray (R,)
+        NEES of every run [-].
     dof : int
         Number of states used.
     """
@@ -265,7 +302,25 @@ def nees(error, cov):
 
 
 def nees_bounds(dof, runs, level=0.95):
-    """Two-sided ``level`` bounds of the mean NEES of ``runs`` runs with ``dof`` states."""
+    """Two-sided ``level`` bounds of the mean NEES of ``runs`` runs with ``dof`` states.
+
+    The sum of the runs' NEES is chi-square with ``dof * runs`` degrees of freedom; the
+    bounds are its ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles divided by ``runs``.
+
+    Parameters
+    ----------
+    dof : int
+        States per run (the ``dof`` of :func:`nees`).
+    runs : int
+        Number of runs averaged.
+    level : float
+        Probability inside the bounds [-].
+
+    Returns
+    -------
+    lower, upper : float
+        Bounds of the mean NEES [-].
+    """
     from scipy.stats import chi2          # imported on use: scipy.stats is slow to import
     a = 0.5 * (1.0 - level)
     k = dof * runs

@@ -120,12 +120,13 @@ _ANGLES = ("pitch", "roll", "heading")
 class SimulationResult:
     """Outcome of :func:`simulate`.
 
-    Attributes
+    Parameters
     ----------
     runs, seed : int
+        Number of runs and the seed of the simulation.
     errors : ndarray (runs, 3)
-        Final pitch, roll, heading errors, computed minus true [rad]; heading wrapped to
-        (-pi, pi].
+        Final pitch, roll, heading errors, computed minus true [rad]; roll and heading
+        wrapped to (-pi, pi].
     predicted_sigma : ndarray (3,)
         Filter 1-sigma of pitch, roll, heading at the end [rad] (per-run model: RMS over runs).
     nees : dict
@@ -133,7 +134,7 @@ class SimulationResult:
         ``consistent`` and ``per_run`` (runs,) of the full error state at the end;
         ``attitude``: the same for the three misalignment states; ``groups``: the same
         for every group of :data:`NEES_GROUPS` that holds an estimated state (``velocity``,
-        ``attitude``, ``drift``, ``bias``, ``extras``), so an inconsistency can be traced
+        ``attitude``, ``drift``, ``bias``, ``extras``, ``markov``), so an inconsistency can be traced
         to its states; with ``record``, ``per_time`` (K,) and ``attitude_per_time`` (K,)
         run means.
     wall_s : float
@@ -149,8 +150,10 @@ class SimulationResult:
         :data:`schedopt.errormodel.MISALIGNMENT_PAIRS`.
     estimates : dict
         Final filter estimates per run, same keys and units as ``truth``.
-    covariance : ndarray (n, n)
-        Filter covariance of the error states at the end (SI; per-run model: mean over runs).
+    covariance : ndarray (n, n) or None
+        Filter covariance of the error states at the end (SI; per-run model: mean over runs;
+        an alignment that ends in the heading-free stage: the stage's covariance of its
+        attitude and sensor errors, ``states`` then empty).
     states : tuple of str
         Names of the error states, in the order of ``covariance``.
     problem : str
@@ -160,6 +163,8 @@ class SimulationResult:
     options : dict
         Options in force.
     assumptions : tuple of str
+        What the simulation takes for granted (:data:`ASSUMPTIONS`, adapted to the options
+        and the simulated world).
     converged : bool
         False when the alignment ended in the heading-free first stage with a heading
         1-sigma beyond :data:`schedopt.headingfree.PREDICTION_LIMIT`: no linear model
@@ -203,7 +208,15 @@ class SimulationResult:
     world: dict = field(default_factory=dict)
 
     def statistics(self):
-        """``{angle: {mean, std, rms, one_sigma}}`` of the errors [rad]."""
+        """``{angle: {mean, std, rms, one_sigma}}`` of the errors [rad].
+
+        Returns
+        -------
+        dict
+            For ``"pitch"``, ``"roll"`` and ``"heading"``: ``mean``, ``std`` (ddof 1),
+            ``rms`` and ``one_sigma`` (:func:`one_sigma`) of the final errors over the runs
+            [rad], as floats (``std`` and ``one_sigma`` None for a single run).
+        """
         return {a: _stats(self.errors[:, i]) for i, a in enumerate(_ANGLES)}
 
     def to_dict(self, per_run=False):
@@ -214,6 +227,16 @@ class SimulationResult:
         per_run : bool
             Also store every run's errors [rad], NEES and the drawn constants, which
             :meth:`from_dict` needs to rebuild the result.
+
+        Returns
+        -------
+        dict
+            JSON-serialisable: ``<angle>_error_arcsec`` (:meth:`statistics` in arcsec),
+            ``predicted_sigma_arcsec`` and ``linear_prediction_arcsec`` per angle,
+            ``converged``, ``first_stage`` (``_rad`` keys turned into ``_deg``), ``world``,
+            ``nees`` (summaries without the per-run values, plus ``filter_matches_world``),
+            ``wall_s``, ``options``, ``assumptions``, ``schedule``; ``history`` in arcsec
+            when recorded; ``per_run`` (SI) with ``per_run=True``.
         """
         out = {"runs": self.runs, "seed": self.seed, "problem": self.problem}
         for a, s in self.statistics().items():
@@ -267,7 +290,26 @@ class SimulationResult:
 
     @classmethod
     def from_dict(cls, data):
-        """Rebuild from ``to_dict(per_run=True)`` output (the history is not restored)."""
+        """Rebuild from ``to_dict(per_run=True)`` output (the history is not restored).
+
+        Parameters
+        ----------
+        data : dict
+            Output of :meth:`to_dict` with ``per_run=True`` (or its JSON, loaded).
+
+        Returns
+        -------
+        SimulationResult
+            Errors, NEES, predicted sigma, truth and estimates of every run, with the
+            problem name, schedule, options and assumptions; ``history``, ``covariance``,
+            ``states``, ``first_stage``, ``linear_prediction`` and ``world`` keep their
+            defaults.
+
+        Raises
+        ------
+        SpecError
+            ``data`` has no ``per_run`` section.
+        """
         if "per_run" not in data:
             raise SpecError("per_run", "needs a result written with to_dict(per_run=True)")
         pr = data["per_run"]
@@ -672,7 +714,7 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, w
         for short work), True (always), False (never).
     workers : int
         Worker processes (chunks of runs); the numbers do not depend on it.
-    **options
+    **options : dict
         ``initial``: ``"coarse"`` (analytic coarse alignment, default) or ``"sampled"``
         (start of the fine alignment with errors drawn from the filter's ``P0``, which
         makes the filter and the truth statistically matched);
@@ -695,6 +737,8 @@ def simulate(problem, schedule, runs=100, seed=0, record=False, progress=None, w
     Returns
     -------
     SimulationResult
+        Final errors, filter predictions and NEES of every run, with the truth, the
+        estimates and (with ``record``) the time histories.
 
     Raises
     ------
@@ -771,14 +815,16 @@ def estimate(problem, schedule, runs, workers=1, record=False, **options):
     Parameters
     ----------
     problem : Problem
+        As for :func:`simulate`.
     schedule : Schedule
+        As for :func:`simulate`.
     runs : int
         Number of runs [-].
     workers : int
         Worker processes [-].
     record : bool
         Time histories kept.
-    **options
+    **options : dict
         As for :func:`simulate`.
 
     Returns

@@ -65,19 +65,25 @@ def record(problem, schedule, runs=(0,), seed=0, progress=None, **options):
     Parameters
     ----------
     problem : Problem
+        Site, IMU model, attitude and the simulated world, as for :func:`schedopt.sim.simulate`.
     schedule : Schedule
+        The fine-alignment schedule the turntable runs.
     runs : sequence of int
         Run indices (as in :func:`schedopt.sim.simulate` with the same ``seed``).
     seed : int
+        Seed of the Monte Carlo runs.
     progress : bool or None
-        Progress on stderr.
-    **options
+        Progress on stderr (None: automatic, see :func:`schedopt.sim.simulate`).
+    **options : dict
         :func:`schedopt.sim.simulate` options (``imu_errors``, ``fixed_errors``,
         ``initial``, ``kernel``, ...).
 
     Returns
     -------
     list of Recording
+        One :class:`schedopt.recording.Recording` per run, in the order of ``runs``:
+        samples ``(N, 3)`` of angle [rad] and velocity [m/s] increments over the coarse
+        period and the schedule, with the metadata described in the module docstring.
     """
     from ..recording import Recording
     runs = [montecarlo._check_int("record.runs", r, 0) for r in runs]

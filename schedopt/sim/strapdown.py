@@ -34,14 +34,36 @@ from ..rotation import mat_from_rotvec, quat_from_rotvec
 
 
 def cross(a, b):
-    """Cross product of component-first arrays ``(3, ...)``."""
+    """Cross product of component-first arrays ``(3, ...)``.
+
+    Parameters
+    ----------
+    a, b : ndarray (3, ...)
+        Vectors, components on the first axis (the other axes broadcast).
+
+    Returns
+    -------
+    ndarray (3, ...)
+        ``a x b``, in the unit of ``a`` times that of ``b``.
+    """
     return np.stack([a[1] * b[2] - a[2] * b[1],
                      a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
 
 
 def quat_from_rotvec_c(rv):
-    """Quaternion ``(4, ...)`` of component-first rotation vectors ``(3, ...)`` [rad]."""
+    """Quaternion ``(4, ...)`` of component-first rotation vectors ``(3, ...)`` [rad].
+
+    Parameters
+    ----------
+    rv : ndarray (3, ...)
+        Rotation vectors [rad].
+
+    Returns
+    -------
+    ndarray (4, ...)
+        Unit quaternions, scalar first.
+    """
     a2 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]
     a = np.sqrt(a2)
     small = a < 1e-4
@@ -51,7 +73,18 @@ def quat_from_rotvec_c(rv):
 
 
 def quat_multiply_c(p, q):
-    """Hamilton product ``p * q`` of component-first quaternions ``(4, ...)``."""
+    """Hamilton product ``p * q`` of component-first quaternions ``(4, ...)``.
+
+    Parameters
+    ----------
+    p, q : ndarray (4, ...)
+        Quaternions, scalar first (the other axes broadcast).
+
+    Returns
+    -------
+    ndarray (4, ...)
+        ``p * q``, scalar first.
+    """
     p0, p1, p2, p3 = p
     q0, q1, q2, q3 = q
     return np.stack([p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
@@ -61,12 +94,34 @@ def quat_multiply_c(p, q):
 
 
 def quat_normalise_c(q):
-    """Unit quaternions ``(4, ...)`` (removes the slow norm drift of long products)."""
+    """Unit quaternions ``(4, ...)`` (removes the slow norm drift of long products).
+
+    Parameters
+    ----------
+    q : ndarray (4, ...)
+        Quaternions, scalar first.
+
+    Returns
+    -------
+    ndarray (4, ...)
+        ``q / |q|``.
+    """
     return q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
 
 
 def mat_from_quat_c(q):
-    """DCM ``(3, 3, ...)`` of a unit quaternion ``(4, ...)``."""
+    """DCM ``(3, 3, ...)`` of a unit quaternion ``(4, ...)``.
+
+    Parameters
+    ----------
+    q : ndarray (4, ...)
+        Unit quaternions, scalar first (``q_ab``).
+
+    Returns
+    -------
+    ndarray (3, 3, ...)
+        Direction cosine matrices ``mat_ab`` [-], matrix axes first.
+    """
     w, x, y, z = q
     return np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
@@ -102,7 +157,7 @@ def _right_matrix(b):
 class SegmentFrame:
     """Navigation-frame constants of a segment of ``b`` samples (common to all runs).
 
-    Attributes
+    Parameters
     ----------
     q_frame : ndarray (4,)
         ``q_n^b``: turn of the navigation frame over the segment.
@@ -138,7 +193,25 @@ def _frame_cached(b, dt, rate, gravity):
 
 def segment_frame(b, dt, rate_n, gravity_n):
     """:class:`SegmentFrame` for ``b`` samples of ``dt`` [s] with Earth rate ``rate_n``
-    [rad/s] and gravity ``gravity_n`` [m/s^2] (cached)."""
+    [rad/s] and gravity ``gravity_n`` [m/s^2] (cached).
+
+    Parameters
+    ----------
+    b : int
+        Samples in the segment [-].
+    dt : float
+        Sample interval [s].
+    rate_n : array_like (3,)
+        Earth rate ``w_ie^n`` [rad/s].
+    gravity_n : array_like (3,)
+        Gravity ``g^n`` [m/s^2] (``[0, 0, -g]``).
+
+    Returns
+    -------
+    SegmentFrame
+        The segment's constants (one cached object per distinct argument set; do not
+        modify its arrays).
+    """
     return _frame_cached(int(b), float(dt), tuple(float(x) for x in rate_n),
                          tuple(float(x) for x in gravity_n))
 
@@ -147,7 +220,7 @@ def segment_frame(b, dt, rate_n, gravity_n):
 class IntervalFrames:
     """:class:`SegmentFrame` data of consecutive segments, stacked for the compiled kernels.
 
-    Attributes
+    Parameters
     ----------
     n : int
         Samples covered.
@@ -202,6 +275,11 @@ def interval_frames(n, segment, dt, rate_n, gravity_n):
         Sample interval [s].
     rate_n, gravity_n : array_like (3,)
         Earth rate [rad/s] and gravity [m/s^2] in n.
+
+    Returns
+    -------
+    IntervalFrames
+        The stacked segment constants (cached; do not modify its arrays).
     """
     return _interval_cached(int(n), int(segment), float(dt), tuple(float(x) for x in rate_n),
                             tuple(float(x) for x in gravity_n))
@@ -219,7 +297,7 @@ def navigate(q, v, dtheta, dvel, prev_dtheta, prev_dvel, frame):
     dtheta, dvel : ndarray (3, b, R)
         Compensated angle [rad] and velocity [m/s] increments of the segment.
     prev_dtheta, prev_dvel : ndarray (3, R)
-        Increments of the sample before the segment (for coning and sculling).
+        Increments [rad], [m/s] of the sample before the segment (for coning and sculling).
     frame : SegmentFrame
         From :func:`segment_frame` with the same ``b``.
 

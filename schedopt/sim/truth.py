@@ -152,7 +152,7 @@ N_CONSTANTS = 36
 class Timeline:
     """Sampling of the simulated alignment.
 
-    Attributes
+    Parameters
     ----------
     sample_rate : float
         IMU output rate [Hz].
@@ -185,12 +185,24 @@ class Timeline:
         return self.n_fine / self.sample_rate
 
     def fine_times(self):
-        """Sample instants of the fine alignment, ``(n_fine + 1,)`` [s] from its start."""
+        """Sample instants of the fine alignment, ``(n_fine + 1,)`` [s] from its start.
+
+        Returns
+        -------
+        ndarray (n_fine + 1,)
+            ``k / sample_rate`` for ``k = 0 ... n_fine`` [s].
+        """
         return np.arange(self.n_fine + 1) / self.sample_rate
 
     def times(self):
         """Sample instants of the whole alignment, ``(n_total + 1,)`` [s] from the coarse
-        start (the time of the base motion); the fine ones are ``times()[n_coarse:]``."""
+        start (the time of the base motion); the fine ones are ``times()[n_coarse:]``.
+
+        Returns
+        -------
+        ndarray (n_total + 1,)
+            ``j / sample_rate`` for ``j = 0 ... n_total`` [s].
+        """
         return np.arange(self.n_total + 1) / self.sample_rate
 
 
@@ -201,9 +213,16 @@ def timeline(problem, schedule, sample_rate=None):
     Parameters
     ----------
     problem : Problem
+        Alignment timing (``alignment.coarse_time`` [s]) and IMU rate.
     schedule : Schedule
+        Fine-alignment schedule (``schedule.total`` [s]).
     sample_rate : float, optional
         IMU rate [Hz] (default ``problem.imu.sample_rate``).
+
+    Returns
+    -------
+    Timeline
+        At least one sample in each period.
     """
     fs = float(sample_rate or problem.imu.sample_rate)
     n_c = max(1, int(round(problem.alignment.coarse_time * fs)))
@@ -219,9 +238,10 @@ class IdealIncrements:
     start (``timeline.times()``); fine-alignment instant ``k`` is alignment instant
     ``n_coarse + k``, i.e. ``timeline.fine_times()[k]`` after the fine start.
 
-    Attributes
+    Parameters
     ----------
     timeline : Timeline
+        Sample rate and the samples of the coarse and fine periods (``N = timeline.n_total``).
     dtheta : ndarray, shape (N, 3)
         Angle increments ``int w_is^s dt`` [rad], coarse samples first.
     dvel : ndarray, shape (N, 3)
@@ -251,7 +271,7 @@ class IdealIncrements:
 class BaseMotion:
     """State of the moving base at given times (see :func:`base_motion`).
 
-    Attributes
+    Parameters
     ----------
     mat_nb : ndarray, shape (..., 3, 3)
         Body attitude ``C_b^n(t)``.
@@ -506,6 +526,8 @@ def ideal_increments(problem, schedule, sample_rate=None):
     Returns
     -------
     IdealIncrements
+        Increments of the ``timeline(problem, schedule, sample_rate)`` samples, coarse
+        period first, and the true attitude and velocity at the fine-alignment instants.
     """
     tl = timeline(problem, schedule, sample_rate)
     pc = _pieces(schedule, tl)
@@ -668,7 +690,7 @@ def rotation_vector_increments(problem, schedule, times, start=None):
     Returns
     -------
     ndarray, shape (K, 3)
-        [rad]
+        Rotation vector of every interval ``[t_k, t_{k+1}]``, resolved in ``s`` at ``t_k`` [rad].
     """
     from ..rotation import rotvec_from_mat
     t = np.asarray(times, dtype=float)
@@ -686,7 +708,20 @@ def rotation_vector_increments(problem, schedule, times, start=None):
 # -- IMU error model --------------------------------------------------------------------
 
 def run_streams(seed, run):
-    """The four generators of run ``run`` (constants, white noise, Gauss-Markov, measurement)."""
+    """The four generators of run ``run`` (constants, white noise, Gauss-Markov, measurement).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the simulation.
+    run : int
+        Run index.
+
+    Returns
+    -------
+    list of numpy.random.Generator
+        Four generators, stream ``p`` from ``SeedSequence(seed, spawn_key=(run, p))``.
+    """
     return [np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), p)))
             for p in range(4)]
 
@@ -695,7 +730,7 @@ def run_streams(seed, run):
 class RunErrors:
     """IMU errors and initial conditions drawn for a chunk of ``R`` runs (SI).
 
-    Attributes
+    Parameters
     ----------
     gyro_bias, accel_bias : ndarray (3, R)
         Constant drift [rad/s] and bias [m/s^2] in ``s``.
@@ -737,11 +772,18 @@ def draw_errors(problem, const_rngs, enabled=True):
     Parameters
     ----------
     problem : Problem
+        IMU model: 1-sigma bias [rad/s], [m/s^2], scale factor [-], misalignment [rad]
+        and Gauss-Markov bias of the gyros and accelerometers.
     const_rngs : sequence of numpy.random.Generator
-        One per run.
+        One per run (stream 0 of :func:`run_streams`).
     enabled : bool
         False gives an error-free IMU (all constants zero; the initial-condition normals
         are still drawn).
+
+    Returns
+    -------
+    RunErrors
+        The constants of the ``R = len(const_rngs)`` runs.
     """
     z = np.stack([g.standard_normal(N_CONSTANTS) for g in const_rngs], -1)     # (36, R)
     g, a = problem.imu.gyro, problem.imu.accel
@@ -773,12 +815,29 @@ class ImuSource:
     Parameters
     ----------
     problem : Problem
+        IMU model: noise root PSD, Gauss-Markov bias and its time constant, quantisation.
     ideal : IdealIncrements
+        Error-free increments of the whole alignment.
     errors : RunErrors
+        Constants of the ``R`` runs (:func:`draw_errors`).
     white_rngs, markov_rngs : sequence of numpy.random.Generator
-        One per run.
+        One per run (streams 1 and 2 of :func:`run_streams`).
     enabled : bool
         False: error-free output (no noise, no quantisation).
+
+    Attributes
+    ----------
+    runs : int
+        Number of runs ``R``.
+    dt : float
+        Sample interval [s].
+    pos : int
+        Alignment samples output so far.
+    markov : ndarray (6, R)
+        Gauss-Markov biases of the last sample output (before the first: the drawn
+        start values), gyro [rad/s] then accel [m/s^2].
+    residual : ndarray (6, R)
+        Quantisation remainders carried to the next sample [rad], [m/s].
     """
 
     def __init__(self, problem, ideal, errors, white_rngs, markov_rngs, enabled=True):
@@ -834,6 +893,11 @@ class ImuSource:
 
     def next(self, n):
         """The next ``n`` samples of every run.
+
+        Parameters
+        ----------
+        n : int
+            Samples [-]; the source must hold that many more.
 
         Returns
         -------
