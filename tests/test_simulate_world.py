@@ -1,6 +1,8 @@
 """The simulated world apart from the filter: truth sections, one-IMU statistics, Gauss-Markov
 states, the heading-free first stage, and an independent peer's Monte Carlo."""
 
+import json
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -8,7 +10,7 @@ from numpy.testing import assert_allclose
 from schedopt import units, validity
 from schedopt.compare import equal_dwell_schedule
 from schedopt.problem import load_problem, loads_problem, reference_schedule, schedule_from_args
-from schedopt.sim import simulate
+from schedopt.sim import SimulationResult, simulate
 
 from conftest import FULL, PROBLEMS, make_problem
 
@@ -173,6 +175,12 @@ def test_an_unpredictable_alignment_says_so():
     assert not r.converged and d["converged"] is False
     assert d["predicted_sigma_arcsec"]["heading"] is None and "no prediction" in d["predicted_note"]
     assert d["first_stage"]["handover_s"] is None and d["first_stage"]["stage_heading_sigma_deg"] > 10.0
+    # Written and read back, the result still says it did not converge and writes the same JSON.
+    back = SimulationResult.from_dict(json.loads(json.dumps(r.to_dict(per_run=True))))
+    assert not back.converged and set(back.first_stage) == set(r.first_stage)
+    assert back.first_stage["stage_heading_sigma_rad"] == pytest.approx(r.first_stage["stage_heading_sigma_rad"],
+                                                                         rel=1e-14)
+    assert json.dumps(back.to_dict(), allow_nan=False) == json.dumps(d, allow_nan=False)
 
 
 def test_white_measurement_disturbance_of_its_own():

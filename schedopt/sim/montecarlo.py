@@ -301,8 +301,9 @@ class SimulationResult:
         -------
         SimulationResult
             Errors, NEES, predicted sigma, truth and estimates of every run, with the
-            problem name, schedule, options and assumptions; ``history``, ``covariance``,
-            ``states``, ``first_stage``, ``linear_prediction`` and ``world`` keep their
+            problem name, schedule, options, assumptions, ``converged``, ``first_stage``
+            (back in radians), ``linear_prediction`` and ``world``; ``history``,
+            ``covariance`` and ``states`` (not written by :meth:`to_dict`) keep their
             defaults.
 
         Raises
@@ -325,7 +326,15 @@ class SimulationResult:
                    truth={k: np.array(v) for k, v in pr["truth"].items()},
                    estimates={k: np.array(v) for k, v in pr["estimates"].items()},
                    problem=data.get("problem", ""), schedule=data.get("schedule", {}),
-                   options=data.get("options", {}), assumptions=tuple(data.get("assumptions", ASSUMPTIONS)))
+                   options=data.get("options", {}), assumptions=tuple(data.get("assumptions", ASSUMPTIONS)),
+                   converged=bool(data.get("converged", True)),
+                   first_stage={(k[:-4] + "_rad" if k.endswith("_deg") else k):
+                                (v * units.DEG if k.endswith("_deg") and v is not None else v)
+                                for k, v in data.get("first_stage", {}).items()},
+                   linear_prediction=(None if data.get("linear_prediction_arcsec") is None else
+                                      np.array([data["linear_prediction_arcsec"][a] for a in _ANGLES])
+                                      * units.ARCSEC),
+                   world=dict(data.get("world", {})))
 
 
 # -- common data ------------------------------------------------------------------------
