@@ -119,3 +119,11 @@ def test_direct_construction_validates():
     assert d.gyro_columns == ("a", "b", "c")
     with pytest.raises(ProblemError, match="data.kind"):
         d.replace(kind="rate")
+
+
+def test_writer_layouts_refuse_an_unknown_format_or_kind():
+    assert schedopt_layout("npz", "rates").gyro_unit == "rad/s"
+    with pytest.raises(ProblemError, match="kind"):
+        schedopt_layout("csv", "angles")
+    with pytest.raises(ProblemError, match="format"):
+        schedopt_layout("xls")

@@ -407,9 +407,12 @@ def schedopt_layout(format, kind="increments"):
     Raises
     ------
     schedopt.problem.ProblemError
-        Unknown ``format``.
+        Unknown ``format`` or ``kind``.
     """
-    units_ = {"increments": ("rad", "m/s"), "rates": ("rad/s", "m/s^2")}[kind]
+    layouts = {"increments": ("rad", "m/s"), "rates": ("rad/s", "m/s^2")}
+    if kind not in layouts:
+        _bad("kind", f"unknown kind {kind!r}", ", ".join(layouts))
+    units_ = layouts[kind]
     base = dict(format=format, kind=kind, gyro_unit=units_[0], accel_unit=units_[1])
     if format == "csv":
         g = "dtheta" if kind == "increments" else "rate"
