@@ -68,6 +68,16 @@ def _solve(prob):
 def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
     """Orientations of one gimbal on ``[0, 2 pi)`` with spacing ``<= step`` [rad].
 
+    Parameters
+    ----------
+    axis : {"z", "x", "y"}
+        The gimbal that turns.
+    step : float
+        Largest grid spacing [rad]; at least three orientations are returned.
+    initial_gimbal : sequence of float (3,)
+        Angles ``(a_z, a_x, a_y)`` of the gimbals [rad]; the entry of ``axis`` is
+        replaced by the grid.
+
     Returns
     -------
     angles : ndarray (J,)
@@ -83,7 +93,21 @@ def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
 
 
 def drift_rates(problem, mats_bs):
-    """Generalised drift rate (R, J) at every candidate ``C_s^b`` (J, 3, 3) [-]."""
+    """Generalised drift rate (R, J) at every candidate ``C_s^b`` (J, 3, 3) [-].
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem; its attitude ``C_b^n`` turns ``C_s^b`` into ``C_s^n``.
+    mats_bs : ndarray (J, 3, 3)
+        Candidate IMU orientations ``C_s^b``.
+
+    Returns
+    -------
+    ndarray (R, J)
+        Column ``j``: :func:`schedopt.equivalent.generalised_drift_rate` at orientation
+        ``j`` [-] (its time integral is in [s]).
+    """
     return eq.generalised_drift_rate(problem, problem.attitude.mat_nb @ mats_bs).T
 
 
@@ -135,7 +159,21 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
 
 
 def information_matrices(problem, mats_bs):
-    """Scaled quasi-static information rates (J, 9, 9) [1/s] at ``C_s^b`` (J, 3, 3)."""
+    """Scaled quasi-static information rates (J, 9, 9) [1/s] at ``C_s^b`` (J, 3, 3).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem; its attitude ``C_b^n`` turns ``C_s^b`` into ``C_s^n``.
+    mats_bs : ndarray (J, 3, 3)
+        Candidate IMU orientations ``C_s^b``.
+
+    Returns
+    -------
+    ndarray (J, 9, 9)
+        :func:`schedopt.quasistatic.information_rate` at every orientation [1/s],
+        states ``[phi, eps, nabla]`` scaled by their prior 1-sigma.
+    """
     return qs.information_rate(problem, problem.attitude.mat_nb @ mats_bs)
 
 
@@ -212,7 +250,18 @@ def _schur_logdet(info, states, cons):
 
 
 def schedule_mats(schedule):
-    """``C_s^b`` of every position of a schedule (N, 3, 3)."""
+    """``C_s^b`` of every position of a schedule (N, 3, 3).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The schedule; its gimbal angles (N, 3) [rad] set the orientations.
+
+    Returns
+    -------
+    ndarray (N, 3, 3)
+        ``C_s^b`` during the dwell of every position.
+    """
     return mat_bs_from_gimbal(schedule.gimbal_angles)
 
 
@@ -263,10 +312,23 @@ def observability_bound(problem, axis, states=qs.ATTITUDE):
     it from below for every number of positions, every angle and every rotation
     profile.
 
+    Parameters
+    ----------
+    problem : Problem
+        The problem (site, attitude, IMU noise, priors, fine-alignment time).
+    axis : {"z", "x", "y"}
+        The gimbal that turns.
+    states : sequence of int
+        States of interest, indices into the quasi-static states ``[phi (3), eps (3),
+        nabla (3)]`` (default: the misalignment angles).
+
     Returns
     -------
     dict
-        ``status``, ``solver``, ``value`` (the bound; lower is better) [-], ``moments``.
+        ``status`` (cvxpy), ``solver`` (name, None when no solver succeeded), ``value``
+        (the bound; lower is better) [-], ``moments`` (``[[Re m1, Im m1], [Re m2, Im
+        m2]]`` at the optimum) [-]; ``value`` and ``moments`` are None when no solver
+        succeeded.
     """
     t = problem.alignment.fine_time
     nodes = 2 * np.pi * np.arange(5) / 5

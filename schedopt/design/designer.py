@@ -75,6 +75,12 @@ def prepare(problem, positions=None, objective=None, ideal_rotations=False, star
         Minimum-time design (``objective.min_time``).
     heading_target : float, optional
         Heading 1-sigma target of a minimum-time design [rad] (``objective.heading_target``).
+
+    Returns
+    -------
+    Problem
+        A copy of ``problem`` with its family, objective, mechanism and solver replaced;
+        an argument left at None keeps the problem's own setting.
     """
     fam = problem.family if positions is None else problem.family.replace(positions=positions)
     obj = problem.objective
@@ -96,7 +102,23 @@ def prepare(problem, positions=None, objective=None, ideal_rotations=False, star
 
 
 def objective_weights(obj):
-    """``{term: weight}`` of an :class:`Objective` (a single term unless ``weighted``)."""
+    """``{term: weight}`` of an :class:`Objective` (a single term unless ``weighted``).
+
+    Parameters
+    ----------
+    obj : Objective
+        The objective specification.
+
+    Returns
+    -------
+    dict of str to float
+        ``{obj.kind: 1.0}``, or for ``weighted`` the terms with a positive weight [-].
+
+    Raises
+    ------
+    SpecError
+        A ``weighted`` objective without any positive weight.
+    """
     if obj.kind != "weighted":
         return {obj.kind: 1.0}
     w = {k: float(v) for k, v in obj.weights if v > 0}

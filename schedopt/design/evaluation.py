@@ -49,6 +49,25 @@ def exact_schedule(problem, axes, angles, dwells):
     The smooth rotation model differs from the exact durations by the smoothing of
     vanishing turns (:mod:`schedopt.symbolic`); the difference goes to the longest
     dwell. Returns ``(schedule, adjustment [s])``.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family bounds the angles, fixes the first angle (if any) and the least
+        dwell; its mechanism times the rotations.
+    axes : sequence of str (N,)
+        Gimbal axis of every position (``"z"``, ``"x"`` or ``"y"``).
+    angles : array_like (N,)
+        Index angles [rad], clipped to the family's bounds.
+    dwells : array_like (N,)
+        Dwells [s], raised to the family's least dwell.
+
+    Returns
+    -------
+    schedule : Schedule
+        The schedule with exact rotations; its total equals ``alignment.fine_time``.
+    adjustment : float
+        Time added to the longest dwell (negative: removed) [s].
     """
     fam = problem.family
     a = np.clip(np.asarray(angles, dtype=float), fam.angle_min, fam.angle_max)
@@ -66,7 +85,21 @@ def exact_schedule(problem, axes, angles, dwells):
 
 
 def needs(weights, problem):
-    """Which costly core terms an objective needs: ``{heading, observability, drift_estimation}``."""
+    """Which costly core terms an objective needs: ``{heading, observability, drift_estimation}``.
+
+    Parameters
+    ----------
+    weights : dict of str to float
+        ``{term: weight}`` of the objective (:func:`schedopt.design.designer.objective_weights`).
+    problem : Problem
+        Its ``objective.heading_sigma_max`` asks for the heading too.
+
+    Returns
+    -------
+    dict of str to bool
+        Keyword arguments ``heading``, ``observability``, ``drift_estimation`` of
+        :func:`core_terms`.
+    """
     return {"heading": "heading" in weights or problem.objective.heading_sigma_max is not None,
             "observability": "observability" in weights,
             "drift_estimation": "drift_estimation" in weights}
@@ -90,7 +123,7 @@ def core_terms(problem, schedule, heading=True, observability=True, drift_estima
         (:func:`schedopt.equivalent.generalised_drift_residual`), and where asked
         ``heading_sigma`` [rad] (:func:`schedopt.covariance.predict`),
         ``observability`` (:func:`schedopt.quasistatic.criterion`) and
-        ``drift_estimation`` with ``drift_sigma_ratio`` (:func:`drift_estimation`).
+        ``drift_estimation`` with ``drift_sigma_ratio`` (:func:`drift_estimation_of`).
     """
     t = problem.alignment.fine_time
     m = eq.drift_integral_matrix(schedule, problem.attitude.mat_nb)
@@ -111,6 +144,28 @@ def drift_estimation_of(problem, history):
     Over the gyro drifts with a positive prior; the criterion is 0 for the prior and
     negative once the filter learns the drifts, and ``sigma / sigma_0`` (per drift,
     NaN for a known one) is the final 1-sigma over the prior 1-sigma.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem whose prior covariance (:func:`schedopt.errormodel.initial_covariance`)
+        normalises the drifts.
+    history : CovarianceHistory
+        Predicted covariance (:func:`schedopt.covariance.predict`); its final
+        covariance is used.
+
+    Returns
+    -------
+    criterion : float
+        ``(1/n) log det`` of the final drift covariance over the prior [-], ``-inf``
+        for a singular one.
+    ratio : list of float (3,)
+        Final over prior 1-sigma of ``eps_x, eps_y, eps_z`` [-].
+
+    Raises
+    ------
+    ValueError
+        When every gyro drift has a zero prior.
     """
     p0 = em.initial_covariance(problem, em.constants(problem))
     d0 = np.sqrt(np.diag(p0)[6:9])
@@ -125,7 +180,25 @@ def drift_estimation_of(problem, history):
 
 
 def core_objective(weights, terms, heading_ref_var):
-    """The designer's objective from core terms (same form as the NLP, :mod:`.nlp`)."""
+    """The designer's objective from core terms (same form as the NLP, :mod:`.nlp`).
+
+    Parameters
+    ----------
+    weights : dict of str to float
+        ``{term: weight}`` of the objective; with one term the heading and the
+        criteria enter in log form, with several the heading ratio and the
+        exponentials of the criteria are weighted.
+    terms : dict
+        Core terms (:func:`core_terms`) holding every term of ``weights``.
+    heading_ref_var : float
+        Reference heading variance ``sigma_1^2`` [rad^2]
+        (:func:`heading_reference_variance`).
+
+    Returns
+    -------
+    float
+        Objective value [-], lower is better.
+    """
     single = len(weights) == 1
     f = 0.0
     if "drift" in weights:
@@ -140,7 +213,22 @@ def core_objective(weights, terms, heading_ref_var):
 
 
 def core_feasible(problem, terms):
-    """True when the core terms meet the epsilon constraints of the objective."""
+    """True when the core terms meet the epsilon constraints of the objective.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``objective.drift_residual_max`` [-] and ``objective.heading_sigma_max``
+        [rad] are the constraints (None: no constraint).
+    terms : dict
+        Core terms (:func:`core_terms`); a missing ``heading_sigma`` counts as met.
+
+    Returns
+    -------
+    bool
+        Whether ``r`` and ``heading_sigma`` are within their limits (relative
+        tolerance 1e-9).
+    """
     obj = problem.objective
     if obj.drift_residual_max is not None and terms["r"] > obj.drift_residual_max * (1 + 1e-9) + 1e-12:
         return False
@@ -156,6 +244,20 @@ def heading_reference_variance(problem, model=None):
     multiple of the table's stride), one entry of its dwell table (the discrete
     filter, :meth:`RiccatiModel.static_heading_variance`); otherwise
     :func:`schedopt.covariance.predict`.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem; the static position is at :func:`schedopt.design.starts.first_angle`
+        on the family's first axis.
+    model : RiccatiModel, optional
+        The designer's Riccati model (:class:`schedopt.symbolic.RiccatiModel`); None
+        evaluates with the analysis core.
+
+    Returns
+    -------
+    float
+        ``sigma_1^2`` [rad^2].
     """
     s = Schedule.from_angles([first_angle(problem)], [problem.alignment.fine_time], problem.mechanism,
                              [problem.family.axes[0]])
@@ -166,7 +268,20 @@ def heading_reference_variance(problem, model=None):
 
 
 def term_report(terms):
-    """The core terms in engineering units, as reported in ``objective["terms"]``."""
+    """The core terms in engineering units, as reported in ``objective["terms"]``.
+
+    Parameters
+    ----------
+    terms : dict
+        Core terms (:func:`core_terms`).
+
+    Returns
+    -------
+    dict
+        ``horizontal_drift_residual`` and ``generalised_drift_residual`` [-], and where
+        present ``heading_sigma_arcsec`` [arcsec], ``observability_criterion`` [-],
+        ``drift_estimation_criterion`` [-] and ``drift_sigma_ratio`` (3,) [-].
+    """
     out = {"horizontal_drift_residual": terms["r"], "generalised_drift_residual": terms["r_general"]}
     if "heading_sigma" in terms:
         out["heading_sigma_arcsec"] = terms["heading_sigma"] / units.ARCSEC
@@ -249,7 +364,7 @@ def refine(nlp, x, evaluate, start=None, iterations=REFINE_ITERATIONS):
         ``evaluate`` at it.
     report : dict
         ``iterations``, ``core_evaluations``, ``objective_before``, ``objective_after``,
-        ``improved``.
+        ``trace`` (the core objective of every accepted point), ``improved``.
     runs : list of LocalSolution
         The corrected IPOPT runs.
     accepted : LocalSolution or None

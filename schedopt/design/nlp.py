@@ -62,7 +62,7 @@ JOIN_DWELL = 1.0
 class LocalSolution:
     """One IPOPT run.
 
-    Attributes
+    Parameters
     ----------
     axes : tuple of str
         Axis sequence.
@@ -82,12 +82,20 @@ class LocalSolution:
     success : bool
         IPOPT reports success (including ``Solved_To_Acceptable_Level``).
     iterations : int
+        IPOPT iterations of this run (-1 when the run raised an evaluation error).
     wall_s : float
         Wall time of this run [s].
     violation : float
         Largest constraint violation at the returned point [-] (scaled rows).
     origin : str
         Where the start came from (``:screen`` for a capped screening run).
+    x0 : ndarray (2N,), optional
+        Start of the run, clipped into the bounds: angles [rad], then dwells as
+        fractions of the fine-alignment time [-].
+    lam_g : ndarray (m,), optional
+        IPOPT's multipliers of the constraint rows (None after an evaluation error).
+    lam_x : ndarray (2N,), optional
+        IPOPT's multipliers of the variable bounds (None after an evaluation error).
     """
 
     axes: tuple
@@ -106,7 +114,16 @@ class LocalSolution:
     lam_x: np.ndarray = field(default=None, repr=False)
 
     def to_dict(self):
-        """JSON-ready statistics of this run."""
+        """JSON-ready statistics of this run.
+
+        Returns
+        -------
+        dict
+            ``axes``, ``angles_deg`` [deg], ``dwells_s`` [s], ``objective`` and
+            ``terms`` (model values), ``ipopt_status``, ``success``, ``iterations``,
+            ``wall_s`` [s], ``violation``, ``origin``; the start and the multipliers
+            are left out.
+        """
         return {"axes": list(self.axes), "angles_deg": (np.asarray(self.angles) / units.DEG).tolist(),
                 "dwells_s": np.asarray(self.dwells).tolist(), "objective": float(self.objective),
                 "terms": {k: float(v) for k, v in self.terms.items()}, "ipopt_status": self.status,
@@ -377,7 +394,27 @@ class FamilyNLP:
         return np.concatenate([a, [1.0 if self.heading_limit is None else self.heading_limit], c])
 
     def evaluate(self, x, anchor=None, lin=None):
-        """Model objective, constraint rows and terms at ``x`` (2N,)."""
+        """Model objective, constraint rows and terms at ``x`` (2N,).
+
+        Parameters
+        ----------
+        x : array_like (2N,)
+            Decision vector: angles [rad], then dwells over the fine-alignment time [-].
+        anchor : array_like (2N,), optional
+            Point of the proximal term (default ``x``: the term vanishes).
+        lin : array_like (2N,), optional
+            Linear term ``c`` of the objective (default 0).
+
+        Returns
+        -------
+        f : float
+            Model objective, proximal and linear terms included [-].
+        g : ndarray (m,)
+            Constraint rows in the order of :attr:`constraint_names` (``time`` first) [-].
+        terms : dict of str to float
+            Model terms: ``r2``, ``r2_general`` [-], and where built ``observability``,
+            ``heading_var`` [rad^2], ``drift_estimation`` [-].
+        """
         x = np.asarray(x, dtype=float)
         out = self.evaluate_fn(x, self._params(x, anchor, lin))
         f = float(out[0])
@@ -386,7 +423,21 @@ class FamilyNLP:
         return f, g, terms
 
     def violation(self, g, x=None):
-        """Largest violation of the constraint rows ``g`` (and of the bounds at ``x``)."""
+        """Largest violation of the constraint rows ``g`` (and of the bounds at ``x``).
+
+        Parameters
+        ----------
+        g : ndarray (m,)
+            Constraint rows (:meth:`evaluate`) [-].
+        x : ndarray (2N,), optional
+            Decision vector whose bound violation counts too (None: rows only).
+
+        Returns
+        -------
+        float
+            Largest violation [-] (angles in [rad], dwells as fractions of the time); 0
+            when everything is met.
+        """
         v = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
         out = float(v.max()) if v.size else 0.0
         if x is not None:
@@ -395,18 +446,56 @@ class FamilyNLP:
         return out
 
     def time_gradient(self, x):
-        """Gradient (2N,) of the time row ``total / T - 1`` at ``x``."""
+        """Gradient (2N,) of the time row ``total / T - 1`` at ``x``.
+
+        Parameters
+        ----------
+        x : array_like (2N,)
+            Decision vector: angles [rad], then dwells over the fine-alignment time [-].
+
+        Returns
+        -------
+        ndarray (2N,)
+            Derivatives of the row with respect to the angles [1/rad] and to the
+            dwell fractions [-].
+        """
         if self._time_jac is None:
             self._time_jac = ca.Function("time_gradient", [self._xv], [ca.gradient(self._g[0], self._xv)])
         return np.array(self._time_jac(np.asarray(x, dtype=float))).ravel()
 
     def x_of(self, angles, dwells):
-        """Decision vector of the programme for angles [rad] and dwells [s]."""
+        """Decision vector of the programme for angles [rad] and dwells [s].
+
+        Parameters
+        ----------
+        angles : array_like (N,)
+            Index angles [rad].
+        dwells : array_like (N,)
+            Dwells [s].
+
+        Returns
+        -------
+        ndarray (2N,)
+            ``[angles, dwells / T]`` with ``T`` the fine-alignment time.
+        """
         return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
 
     # -- solving ---------------------------------------------------------------------
     def join_radius(self, angle=JOIN_ANGLE, dwell=JOIN_DWELL):
-        """Per-coordinate radius (2N,) within which an iterate joins a known solution."""
+        """Per-coordinate radius (2N,) within which an iterate joins a known solution.
+
+        Parameters
+        ----------
+        angle : float
+            Radius on the angles [rad].
+        dwell : float
+            Radius on the dwells [s].
+
+        Returns
+        -------
+        ndarray (2N,)
+            ``angle`` for every angle, then ``dwell / T`` for every dwell fraction.
+        """
         return np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
 
     def solve(self, x0, origin="", anchor=None, max_iter=None, lin=None, known=None):
@@ -418,6 +507,27 @@ class FamilyNLP:
         solutions found already: the run stops when its iterate comes within
         :meth:`join_radius` of one of them (status ``User_Requested_Stop``, ``joined``
         in :attr:`LocalSolution.origin`).
+
+        Parameters
+        ----------
+        x0 : array_like (2N,)
+            Start: angles [rad], then dwells over the fine-alignment time [-].
+        origin : str
+            Label of the start, kept in :attr:`LocalSolution.origin` (``:joined`` or
+            ``:capped`` appended where the run stopped that way).
+        anchor : array_like (2N,), optional
+            Point of the proximal term (default ``x0``).
+        max_iter : int, optional
+            Iteration cap of this run (default: the programme's own IPOPT cap).
+        lin : array_like (2N,), optional
+            Linear term of the objective (default 0).
+        known : array_like (K, 2N), optional
+            Decision vectors of solutions already found (default: none).
+
+        Returns
+        -------
+        LocalSolution
+            The run; an evaluation error gives status ``error: ...`` at ``x0``.
         """
         x0 = np.clip(np.asarray(x0, dtype=float), self.lbx, self.ubx)
         anchor = x0 if anchor is None else np.asarray(anchor, dtype=float)
@@ -457,6 +567,24 @@ class FamilyNLP:
         active inequality rows and of the active bounds (the fixed first angle
         included). A count above zero means the optimum is a family of schedules,
         not an isolated point.
+
+        Parameters
+        ----------
+        sol : LocalSolution
+            A solution of this programme (its ``lam_g`` is used).
+        rtol : float
+            An eigenvalue of the reduced Hessian is flat when its magnitude is at most
+            ``rtol`` times the largest [-].
+
+        Returns
+        -------
+        int
+            Number of flat directions.
+
+        Raises
+        ------
+        ValueError
+            On a limited-memory (MX) programme, which has no exact Hessian.
         """
         if self.symbolic != "sx":
             raise ValueError("flat_directions needs the exact-Hessian (SX) programme")

@@ -18,7 +18,18 @@ ORIENTATION_TOLERANCE = 3.0 * units.DEG
 
 
 def rotation_angle(mat_a, mat_b):
-    """Angle of the rotation ``A^T B`` [rad], accurate for small and large angles."""
+    """Angle of the rotation ``A^T B`` [rad], accurate for small and large angles.
+
+    Parameters
+    ----------
+    mat_a, mat_b : array_like (3, 3)
+        Rotation matrices (e.g. two ``C_s^b``).
+
+    Returns
+    -------
+    float
+        Rotation angle in ``[0, pi]`` [rad].
+    """
     r = np.asarray(mat_a).T @ np.asarray(mat_b)
     s = 0.5 * np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
     c = 0.5 * (np.trace(r) - 1.0)
@@ -72,7 +83,20 @@ def distinct_orientations(schedule, tolerance=ORIENTATION_TOLERANCE):
 
 
 def describe(groups, n_positions):
-    """One sentence on the distinct orientations, or ``""`` when all positions differ."""
+    """One sentence on the distinct orientations, or ``""`` when all positions differ.
+
+    Parameters
+    ----------
+    groups : list of dict
+        Groups of :func:`distinct_orientations` (their ``positions`` are used).
+    n_positions : int
+        Number of positions N of the schedule.
+
+    Returns
+    -------
+    str
+        The sentence naming the positions that coincide, or ``""``.
+    """
     if len(groups) >= n_positions:
         return ""
     same = "; ".join(" and ".join(str(p) for p in gr["positions"]) for gr in groups if len(gr["positions"]) > 1)

@@ -13,7 +13,19 @@ STATUSES = ("optimal", "locally_optimal", "infeasible", "failed")
 
 def problem_summary(problem):
     """What the design JSON records of the problem (name, source, positions, objective
-    kind, ideal rotations, fine-alignment time)."""
+    kind, ideal rotations, fine-alignment time).
+
+    Parameters
+    ----------
+    problem : Problem or dict
+        The problem, or a summary already (returned as a copy).
+
+    Returns
+    -------
+    dict
+        ``name``, ``source``, ``positions``, ``objective`` (kind), ``ideal_rotations``
+        and ``fine_s`` (fine-alignment time) [s].
+    """
     if isinstance(problem, dict):
         return dict(problem)
     return {"name": problem.name, "source": problem.source, "positions": problem.family.positions,
@@ -25,7 +37,7 @@ def problem_summary(problem):
 class DesignResult:
     """Outcome of :func:`schedopt.design.design`.
 
-    Attributes
+    Parameters
     ----------
     status : str
         ``"optimal"`` (a global certificate holds, see ``solver["certificate"]``),
@@ -44,19 +56,20 @@ class DesignResult:
         ``kind``, ``value`` (the objective evaluated with the analysis core on the
         returned schedule), ``terms`` (each term, core values), ``model_value``
         (the designer's own model at its optimum).
-    solver : SolverStats
+    solver : SolverStats or dict
         ``starts``, ``iterations`` (total), ``wall_s`` (whole design), per-run
         statistics ``runs``, IPOPT return statuses, convex results, certificate and
-        stage reports; reads like a dictionary.
+        stage reports; reads like a dictionary. A dict is converted with
+        :meth:`SolverStats.from_dict`.
     problem : Problem or dict
         The problem as designed (positions, objective and rotation model applied),
         or its summary (:func:`problem_summary`) for a result read back with
         :meth:`from_dict`.
-    distinct_orientations : list of dict
+    distinct_orientations : list of dict, optional
         The schedule's positions grouped by physical orientation
         (:func:`schedopt.design.orientations.distinct_orientations`); empty without
         a schedule.
-    robustness : dict
+    robustness : dict, optional
         Designs over a scenario set and minimum-time designs
         (:mod:`schedopt.design.scenarios`): the heading 1-sigma of the designed plan,
         the nominal design and the standard plans in every scenario with their regret
@@ -93,6 +106,12 @@ class DesignResult:
         None), ``distinct_orientations``, ``metrics``, ``objective``, ``solver``,
         ``problem`` (:func:`problem_summary`) and, where the design has them,
         ``robustness``.
+
+        Returns
+        -------
+        dict
+            The keys above, made of JSON types only (NumPy values converted,
+            non-finite floats None).
         """
         out = {
             "status": self.status,
@@ -115,8 +134,14 @@ class DesignResult:
         Parameters
         ----------
         data : dict
+            A dictionary written by :meth:`to_dict` (or read from ``design.json``).
         problem : Problem, optional
             The problem designed; without it :attr:`problem` is the stored summary.
+
+        Returns
+        -------
+        DesignResult
+            The rebuilt result.
         """
         from ..schedule import Schedule
 
@@ -130,7 +155,18 @@ class DesignResult:
                    robustness=dict(data.get("robustness") or {}))
 
     def to_json(self, indent=2):
-        """The result as JSON text (see :meth:`to_dict`)."""
+        """The result as JSON text (see :meth:`to_dict`).
+
+        Parameters
+        ----------
+        indent : int or None
+            Indentation of the JSON text (None: one line).
+
+        Returns
+        -------
+        str
+            The JSON text.
+        """
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
     def save(self, directory):
@@ -138,6 +174,16 @@ class DesignResult:
 
         The file is accepted by :meth:`schedopt.schedule.Schedule.load` (it reads the
         ``schedule`` key) and so by ``--schedule`` of every command.
+
+        Parameters
+        ----------
+        directory : str or Path
+            Directory to write into (created if missing).
+
+        Returns
+        -------
+        Path
+            Path of ``design.json``.
         """
         path = Path(directory) / "design.json"
         atomic_write_text(path, self.to_json() + "\n")

@@ -165,7 +165,15 @@ class ScenarioNLP:
 
     # -- parameters and evaluation -----------------------------------------------------
     def set_corrections(self, lin=None, offset=None):
-        """Set the members' corrections ``l_s`` (M, 2N) and ``o_s`` (M,) (None: zero)."""
+        """Set the members' corrections ``l_s`` (M, 2N) and ``o_s`` (M,) (None: zero).
+
+        Parameters
+        ----------
+        lin : array_like (M, 2N), optional
+            Linear corrections ``l_s`` of the members, over the schedule coordinates [-].
+        offset : array_like (M,), optional
+            Constant corrections ``o_s`` [-].
+        """
         m = len(self.members)
         self.lin = np.zeros((m, 2 * self.n)) if lin is None else np.asarray(lin, dtype=float).reshape(m, 2 * self.n)
         self.offset = np.zeros(m) if offset is None else np.asarray(offset, dtype=float).reshape(m)
@@ -174,21 +182,70 @@ class ScenarioNLP:
         return np.concatenate([[self.level], self.offset, self.lin.ravel()])
 
     def x2_of(self, angles, dwells):
-        """Angles [rad] and dwells [s] as the programme's (2N,) schedule coordinates."""
+        """Angles [rad] and dwells [s] as the programme's (2N,) schedule coordinates.
+
+        Parameters
+        ----------
+        angles : array_like (N,)
+            Index angles [rad].
+        dwells : array_like (N,)
+            Dwells [s].
+
+        Returns
+        -------
+        ndarray (2N,)
+            ``[angles, dwells / T]`` with ``T`` the fine-alignment time.
+        """
         return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
 
     def raw(self, x2):
-        """Uncorrected member values ``log(h_s / h_ref)`` (M,) at schedule coordinates ``x2``."""
+        """Uncorrected member values ``log(h_s / h_ref)`` (M,) at schedule coordinates ``x2``.
+
+        Parameters
+        ----------
+        x2 : array_like (2N,)
+            Schedule coordinates: angles [rad], then dwells over the fine-alignment time [-].
+
+        Returns
+        -------
+        ndarray (M,)
+            Log heading-variance ratio of every member [-].
+        """
         return np.array(self.raw_fn(np.asarray(x2, dtype=float))).ravel()
 
     def phi(self, x2):
-        """Corrected member values ``phi_s`` (M,) at schedule coordinates ``x2``."""
+        """Corrected member values ``phi_s`` (M,) at schedule coordinates ``x2``.
+
+        Parameters
+        ----------
+        x2 : array_like (2N,)
+            Schedule coordinates: angles [rad], then dwells over the fine-alignment time [-].
+
+        Returns
+        -------
+        ndarray (M,)
+            ``log(h_s / h_ref) + l_s . x2 + o_s`` of every member [-].
+        """
         x2 = np.asarray(x2, dtype=float)
         return self.raw(x2) + self.offset + self.lin @ x2
 
     def x_of(self, angles, dwells):
         """Decision vector for angles [rad] and dwells [s]; in ``worst`` mode the epigraph
-        variable starts at the largest member value (a feasible start)."""
+        variable starts at the largest member value (a feasible start).
+
+        Parameters
+        ----------
+        angles : array_like (N,)
+            Index angles [rad].
+        dwells : array_like (N,)
+            Dwells [s].
+
+        Returns
+        -------
+        ndarray (nx,)
+            ``[angles, dwells / T]``, followed in ``worst`` mode by the epigraph variable
+            ``t`` [-] (``nx = 2N + 1``; else ``nx = 2N``).
+        """
         x2 = self.x2_of(angles, dwells)
         if self.mode != "worst":
             return x2
@@ -201,7 +258,24 @@ class ScenarioNLP:
         return x
 
     def evaluate(self, x):
-        """Objective, constraint rows and terms (``phi_i`` per member, ``log_mean_sigma``) at ``x``."""
+        """Objective, constraint rows and terms (``phi_i`` per member, ``log_mean_sigma``) at ``x``.
+
+        Parameters
+        ----------
+        x : array_like (nx,) or (2N,)
+            Decision vector; in ``worst`` mode a (2N,) vector gets the epigraph variable
+            at the largest member value.
+
+        Returns
+        -------
+        f : float
+            Objective [-]: ``t`` (``worst``), the log of the mean heading 1-sigma over
+            ``sqrt(h_ref)`` (``mean``) or the used time over ``T`` (``time``).
+        g : ndarray (m,)
+            Constraint rows in the order of :attr:`constraint_names` (``time`` first) [-].
+        terms : dict of str to float
+            ``phi_0`` .. ``phi_{M-1}`` and ``log_mean_sigma`` [-].
+        """
         x = self._full(x)
         f, g, phi, mean_log = self.evaluate_fn(x, self._params())
         phi = np.array(phi).ravel()
@@ -210,7 +284,20 @@ class ScenarioNLP:
         return float(f), np.array(g).ravel(), terms
 
     def violation(self, g, x=None):
-        """Largest violation of the rows ``g`` (and of the bounds at ``x``)."""
+        """Largest violation of the rows ``g`` (and of the bounds at ``x``).
+
+        Parameters
+        ----------
+        g : ndarray (m,)
+            Constraint rows (:meth:`evaluate`) [-].
+        x : ndarray (nx,), optional
+            Full decision vector whose bound violation counts too (None: rows only).
+
+        Returns
+        -------
+        float
+            Largest violation [-]; 0 when everything is met.
+        """
         v = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
         out = float(v.max()) if v.size else 0.0
         if x is not None:
@@ -219,12 +306,38 @@ class ScenarioNLP:
         return out
 
     def time_gradient(self, x2):
-        """Gradient (2N,) of the time row ``total / T - 1`` at schedule coordinates ``x2``."""
+        """Gradient (2N,) of the time row ``total / T - 1`` at schedule coordinates ``x2``.
+
+        Parameters
+        ----------
+        x2 : array_like (2N,) or (nx,)
+            Schedule coordinates (an epigraph variable after them is ignored).
+
+        Returns
+        -------
+        ndarray (2N,)
+            Derivatives of the row with respect to the angles [1/rad] and to the
+            dwell fractions [-].
+        """
         return np.array(self._time_jac(np.asarray(x2, dtype=float)[:2 * self.n])).ravel()
 
     def join_radius(self, angle=JOIN_ANGLE, dwell=JOIN_DWELL):
         """Per-coordinate radius within which an iterate joins a known solution (the
-        epigraph variable is free)."""
+        epigraph variable is free).
+
+        Parameters
+        ----------
+        angle : float
+            Radius on the angles [rad].
+        dwell : float
+            Radius on the dwells [s].
+
+        Returns
+        -------
+        ndarray (nx,)
+            ``angle`` for every angle, ``dwell / T`` for every dwell fraction, and
+            ``inf`` for the epigraph variable in ``worst`` mode.
+        """
         r = np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
         return np.append(r, np.inf) if self.mode == "worst" else r
 
@@ -234,6 +347,24 @@ class ScenarioNLP:
 
         ``max_iter`` caps the iterations of this run; ``known`` (K, nx) are solutions found
         already, which a run joins (and stops) when it comes within :meth:`join_radius`.
+
+        Parameters
+        ----------
+        x0 : array_like (nx,) or (2N,)
+            Start (a (2N,) start gets the epigraph variable in ``worst`` mode).
+        origin : str
+            Label of the start, kept in :attr:`LocalSolution.origin` (``:joined`` or
+            ``:capped`` appended where the run stopped that way).
+        max_iter : int, optional
+            Iteration cap of this run (default: the programme's own IPOPT cap).
+        known : array_like (K, nx), optional
+            Decision vectors of solutions already found (default: none).
+
+        Returns
+        -------
+        LocalSolution
+            The run, with the terms of :meth:`evaluate`; an evaluation error gives
+            status ``error: ...`` at ``x0``.
         """
         x0 = np.clip(self._full(x0), self.lbx, self.ubx)
         self._cap.limit, self._cap.count, self._cap.joined = max_iter, 0, None

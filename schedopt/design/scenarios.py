@@ -474,10 +474,13 @@ def design_scenarios(prob, seqs, state, progress=None):
     state : dict
         The designer's bookkeeping (runs, timing, details).
     progress : bool or None
+        Progress on stderr: None automatic, True always, False never.
 
     Returns
     -------
     DesignResult
+        The design (``locally_optimal``, ``infeasible`` or ``failed``; ``optimal`` for a
+        family of one schedule), with :attr:`DesignResult.robustness`.
     """
     _check_objective(prob)
     fam = prob.family
@@ -599,8 +602,11 @@ def design_min_time(prob, seqs, state, progress=None):
     prob : Problem
         Prepared, with ``objective.min_time`` and ``objective.heading_target``.
     seqs : list of tuple of str
+        Axis sequences.
     state : dict
+        The designer's bookkeeping (runs, timing, details).
     progress : bool or None
+        Progress on stderr: None automatic, True always, False never.
 
     Returns
     -------

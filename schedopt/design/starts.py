@@ -14,7 +14,18 @@ _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
 
 
 def first_angle(problem):
-    """Angle of position 1 [rad]: the family's fixed one, else 0 clipped into the bounds."""
+    """Angle of position 1 [rad]: the family's fixed one, else 0 clipped into the bounds.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family gives the fixed first angle and the angle bounds.
+
+    Returns
+    -------
+    float
+        Index angle of position 1 [rad].
+    """
     fam = problem.family
     return fam.first_angle if fam.first_angle is not None else float(np.clip(0.0, fam.angle_min, fam.angle_max))
 
@@ -46,7 +57,20 @@ def _start(problem, axes, angles, fractions):
 
 
 def into_bounds(problem, angles):
-    """Angles [rad] moved by whole turns, then clipped, into the family's bounds."""
+    """Angles [rad] moved by whole turns, then clipped, into the family's bounds.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family gives the bounds ``angle_min``, ``angle_max`` [rad].
+    angles : array_like (N,)
+        Index angles [rad].
+
+    Returns
+    -------
+    ndarray (N,)
+        The angles within ``[angle_min, angle_max]`` [rad] (a copy).
+    """
     fam = problem.family
     a = np.array(angles, dtype=float)
     for i in range(len(a)):

@@ -14,7 +14,7 @@ class SolverStats(Mapping):
     Reads like the dictionary of the ``solver`` key of the design JSON (``stats["starts"]``,
     ``stats.get("certificate")``), which users' scripts rely on.
 
-    Attributes
+    Parameters
     ----------
     starts : int
         Starting points of the multi-start search (all axis sequences).
@@ -56,21 +56,64 @@ class SolverStats(Mapping):
 
     @classmethod
     def collect(cls, runs, wall_s, starts=0, sequences=(), build_s=0.0, convex=(), certificate=None, details=None):
-        """The record of a search from its IPOPT runs (:class:`LocalSolution`)."""
+        """The record of a search from its IPOPT runs (:class:`LocalSolution`).
+
+        Parameters
+        ----------
+        runs : list of LocalSolution
+            Every IPOPT run of the search; iterations, statuses and per-run statistics
+            are taken from them.
+        wall_s : float
+            Wall time of the whole design [s].
+        starts : int
+            Starting points of the multi-start search.
+        sequences : sequence of sequence of str
+            Axis sequences searched.
+        build_s : float
+            Time spent building the programmes [s].
+        convex : sequence of dict
+            The convex allocations solved for starts.
+        certificate : str or None
+            The global certificate of an ``optimal`` design.
+        details : dict, optional
+            Stage reports (None: none).
+
+        Returns
+        -------
+        SolverStats
+            The record.
+        """
         return cls(starts=int(starts), iterations=int(sum(max(r.iterations, 0) for r in runs)), wall_s=float(wall_s),
                    ipopt_runs=len(runs), ipopt_statuses=status_counts(runs), sequences=[list(s) for s in sequences],
                    build_s=float(build_s), runs=[r.to_dict() for r in runs], convex=list(convex),
                    certificate=certificate, details=dict(details or {}))
 
     def to_dict(self):
-        """JSON-ready dictionary: the fields, with ``details`` merged at the top level."""
+        """JSON-ready dictionary: the fields, with ``details`` merged at the top level.
+
+        Returns
+        -------
+        dict
+            Every field but ``details`` by name, then the keys of ``details``.
+        """
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "details"}
         out.update(self.details)
         return out
 
     @classmethod
     def from_dict(cls, data):
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : dict
+            A dictionary of :meth:`to_dict`; keys that are not fields go to ``details``.
+
+        Returns
+        -------
+        SolverStats
+            The record.
+        """
         names = {f.name for f in fields(cls)} - {"details"}
         return cls(**{k: v for k, v in data.items() if k in names},
                    details={k: v for k, v in data.items() if k not in names})
@@ -88,7 +131,19 @@ class SolverStats(Mapping):
 
 def status_counts(runs):
     """IPOPT return statuses counted; screening runs (capped on purpose) and runs that
-    stopped on joining a known solution apart."""
+    stopped on joining a known solution apart.
+
+    Parameters
+    ----------
+    runs : list of LocalSolution
+        The IPOPT runs.
+
+    Returns
+    -------
+    dict of str to int
+        ``{label: count}``: the IPOPT status, ``"<status> (screening, at most ...
+        iterations)"`` for a screening run, ``"stopped: joined a known solution"``.
+    """
     def label(r):
         if r.origin.endswith(":joined"):
             return "stopped: joined a known solution"

@@ -31,13 +31,22 @@ def certify(problem, weights, terms, best, good, runs):
     Parameters
     ----------
     problem : Problem
+        The problem as designed (its family's axes set the bounds).
     weights : dict
+        ``{term: weight}`` of the objective.
     terms : dict
         Core terms of the returned schedule (:func:`schedopt.design.evaluation.core_terms`).
     best : LocalSolution
         The local solution the schedule comes from.
     good, runs : list of LocalSolution
         The converged runs and all runs.
+
+    Returns
+    -------
+    status : str
+        ``"optimal"`` or ``"locally_optimal"``.
+    message : str
+        The certificate, or why there is none, with the local-search summary.
     """
     capped = sum(s.status in CAPPED for s in good)
     local = (f"best of {len(good)} local solutions from {len(runs)} IPOPT runs "
@@ -75,6 +84,14 @@ def unsolved(problem, runs, least):
     least : callable
         ``least(term)`` -> the best unconstrained design result for one term (to
         explain an epsilon constraint out of reach), or None.
+
+    Returns
+    -------
+    status : str
+        ``"infeasible"`` or ``"failed"``.
+    message : str
+        The IPOPT statuses counted and, for an infeasible problem, the least
+        constraint violation and the best values reached by the constrained terms.
     """
     from collections import Counter
 

@@ -103,7 +103,21 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
 
 
 def flat_directions(nlp, sol):
-    """Number of flat directions of the reduced Hessian at a local solution (-1 if unknown)."""
+    """Number of flat directions of the reduced Hessian at a local solution (-1 if unknown).
+
+    Parameters
+    ----------
+    nlp : FamilyNLP
+        The programme the solution solves (an exact-Hessian one; else -1).
+    sol : LocalSolution
+        The local solution.
+
+    Returns
+    -------
+    int
+        :meth:`FamilyNLP.flat_directions` with tolerance :data:`FLAT_RTOL`, or -1 when
+        it cannot be computed.
+    """
     try:
         return nlp.flat_directions(sol, FLAT_RTOL)
     except (RuntimeError, ValueError, np.linalg.LinAlgError):
@@ -141,7 +155,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     chosen : LocalSolution
     report : dict
         ``flat_directions``, ``applied`` and, when applied, ``candidates``,
-        ``heading_arcsec`` and ``heading_range_arcsec``.
+        ``heading_arcsec``, ``heading_range_arcsec`` and ``build_s`` [s].
     """
     nlp = nlps[best.axes]
     flat = flat_directions(nlp, best)
