@@ -14,9 +14,10 @@ A *plan* is a named schedule together with the problem it is evaluated under.
 * designed plans, one per requested number of positions
   (:func:`schedopt.design.design`);
 * extra plans from files (:func:`plans_from_file`): a schedule JSON is evaluated
-  under the main problem (its rotations rebuilt with the main problem's
-  mechanism), a problem TOML contributes its own reference plan evaluated under
-  *its own* problem, labelled ``"<problem name>: <plan name>"``.
+  under the main problem (its rotations timed with the mechanism stored in the
+  file, the main problem's when the file stores none), a problem TOML contributes
+  its own reference plan evaluated under *its own* problem, labelled
+  ``"<problem name>: <plan name>"``.
 
 :func:`compare` evaluates every plan (:func:`schedopt.metrics.evaluate`,
 optionally a Monte Carlo run of :func:`schedopt.sim.simulate`) into one row of
@@ -89,18 +90,19 @@ DEFAULT_DESIGN_POSITIONS = (2, 3)
 class Plan:
     """A named schedule and the problem it is evaluated under.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Label, unique within a comparison.
     schedule : Schedule
+        The rotation schedule (angles [rad], dwells [s], rotations).
     problem : Problem
         The problem whose site, attitude, IMU and filter evaluate the schedule.
     source : str
         One of :data:`SOURCES`.
-    origin : str
+    origin : str, optional
         Where it came from (file path, or a short note).
-    design : object or None
+    design : object or None, optional
         The :class:`schedopt.design.DesignResult` of a designed plan.
     """
 
@@ -116,10 +118,11 @@ class Plan:
 class PlanSet:
     """Plans gathered by :func:`collect_plans` and the ones left out.
 
-    Attributes
+    Parameters
     ----------
-    plans : list of Plan
-    skipped : list of dict
+    plans : list of Plan, optional
+        The plans, in comparison order (default: none).
+    skipped : list of dict, optional
         ``{"name", "source", "reason"}`` for every plan that was asked for but not
         built (mechanism without the axis, no time left to dwell, a failed design...).
     """
@@ -128,7 +131,18 @@ class PlanSet:
     skipped: list = field(default_factory=list)
 
     def extend(self, other):
-        """Append the plans and skipped entries of another :class:`PlanSet`."""
+        """Append the plans and skipped entries of another :class:`PlanSet`.
+
+        Parameters
+        ----------
+        other : PlanSet
+            The set whose plans and skipped entries are appended (in place).
+
+        Returns
+        -------
+        PlanSet
+            This set, extended.
+        """
         self.plans.extend(other.plans)
         self.skipped.extend(other.skipped)
         return self
@@ -222,7 +236,18 @@ def standard_plans(problem, ideal_rotations=False):
 
 
 def reference_name(problem):
-    """Name of the problem's ``[reference]`` plan: ``reference.name`` of its file, else ``"reference"``."""
+    """Name of the problem's ``[reference]`` plan: ``reference.name`` of its file, else ``"reference"``.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+
+    Returns
+    -------
+    str
+        The plan name.
+    """
     return problem.reference.name if problem.reference is not None else "reference"
 
 
@@ -232,11 +257,19 @@ def reference_plan(problem, ideal_rotations=False, label=None, source="reference
     Parameters
     ----------
     problem : Problem
+        The problem whose ``[reference]`` plan is built and which evaluates it.
     ideal_rotations : bool
+        Instantaneous rotations (False: the problem's ``mechanism.ideal``).
     label : str, optional
         Plan name (default :func:`reference_name`).
     source : str
         Row source, ``"reference"`` or ``"problem"``.
+
+    Returns
+    -------
+    Plan or None
+        The plan (origin: the problem's source file), None without a ``[reference]``
+        section.
     """
     sched = reference_schedule(problem, ideal=True if ideal_rotations else None)
     if sched is None:
@@ -253,6 +286,7 @@ def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=
     positions : sequence of int
         Numbers of positions to design for.
     ideal_rotations : bool
+        Instantaneous rotations in every design.
     seed : int, optional
         Seed of the designer's starts (default: the problem's ``solver.seed``).
     progress : bool or None
@@ -316,9 +350,11 @@ def plans_from_file(problem, path, ideal_rotations=False):
         The main problem.
     path : str or Path
         A schedule JSON (``.json``; a design result with a ``schedule`` key works too),
-        evaluated under ``problem`` with its mechanism, or a problem TOML, whose
-        ``[reference]`` plan is evaluated under that problem.
+        evaluated under ``problem`` with the mechanism stored in the file (``problem``'s
+        when it stores none), or a problem TOML, whose ``[reference]`` plan is
+        evaluated under that problem.
     ideal_rotations : bool
+        Instantaneous rotations (a schedule JSON: instead of its stored mechanism).
 
     Returns
     -------
@@ -416,14 +452,15 @@ def collect_plans(problem, files=(), design_positions=DEFAULT_DESIGN_POSITIONS, 
 class PlanResult:
     """One evaluated plan.
 
-    Attributes
+    Parameters
     ----------
     plan : Plan
+        The plan evaluated.
     metrics : dict
         :func:`schedopt.metrics.evaluate` output.
-    simulation : object or None
+    simulation : object or None, optional
         :class:`schedopt.sim.SimulationResult` when simulated.
-    row : dict
+    row : dict, optional
         The comparison row (see :func:`plan_row`).
     """
 
@@ -437,17 +474,17 @@ class PlanResult:
 class Comparison:
     """Rows of a comparison, ranked.
 
-    Attributes
+    Parameters
     ----------
     problem : Problem
         The main problem.
     results : list of PlanResult
         In row order.
-    skipped : list of dict
+    skipped : list of dict, optional
         Plans left out, with the reason.
-    sort : dict or None
-        ``{"column": key, "descending": bool}`` of the ranking.
-    robustness : dict or None
+    sort : dict or None, optional
+        ``{"column": key, "descending": bool}`` of the ranking; None: plan order.
+    robustness : dict or None, optional
         The robustness section (:func:`robustness`), None without one.
     """
 
@@ -459,6 +496,7 @@ class Comparison:
 
     @property
     def rows(self):
+        """The comparison rows (:func:`plan_row`) of the results, in row order."""
         return [r.row for r in self.results]
 
     @property
@@ -477,7 +515,13 @@ class Comparison:
 
     def to_dict(self):
         """``{"problem": name, "sort": ..., "rows": [...], "skipped": [...], "warnings": [...]}`` (JSON-ready),
-        and ``"robustness"`` where the comparison has that section."""
+        and ``"robustness"`` where the comparison has that section.
+
+        Returns
+        -------
+        dict
+            The keys above; the rows in engineering units (:data:`ROW_KEYS`).
+        """
         out = {"problem": self.problem.name, "sort": self.sort, "rows": self.rows, "skipped": list(self.skipped),
                "warnings": self.warnings}
         if self.robustness is not None:
@@ -485,7 +529,25 @@ class Comparison:
         return out
 
     def sorted(self, column, descending=False):
-        """A copy ranked by ``column`` (see :func:`sort_rows`)."""
+        """A copy ranked by ``column`` (see :func:`sort_rows`).
+
+        Parameters
+        ----------
+        column : str
+            Numeric row key, dotted for nested (e.g. ``predicted_sigma_arcsec.heading``).
+        descending : bool
+            Largest first. Ties keep their order; rows without the value come last.
+
+        Returns
+        -------
+        Comparison
+            The same results reordered, with :attr:`sort` set.
+
+        Raises
+        ------
+        ProblemError
+            If no row has a number under ``column``.
+        """
         order = _sort_order(self.rows, column, descending)
         return Comparison(self.problem, [self.results[i] for i in order], list(self.skipped),
                           {"column": column, "descending": bool(descending)}, self.robustness)
@@ -720,7 +782,20 @@ def compare(problem, plans, skipped=(), simulate=False, runs=100, seed=0, worker
 
 # -- ranking ---------------------------------------------------------------------------
 def row_value(row, column):
-    """Value of a dotted ``column`` in a row (None when absent)."""
+    """Value of a dotted ``column`` in a row (None when absent).
+
+    Parameters
+    ----------
+    row : dict
+        A comparison row.
+    column : str
+        Dotted key, e.g. ``predicted_sigma_arcsec.heading``.
+
+    Returns
+    -------
+    object
+        The value stored under the key, or None.
+    """
     v = row
     for part in column.split("."):
         if not isinstance(v, dict) or part not in v:
@@ -730,7 +805,18 @@ def row_value(row, column):
 
 
 def numeric_columns(rows):
-    """Dotted keys whose values are numbers in at least one row, in :data:`NUMERIC_KEYS` order."""
+    """Dotted keys whose values are numbers in at least one row, in :data:`NUMERIC_KEYS` order.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows.
+
+    Returns
+    -------
+    list of str
+        The columns the rows can be ranked by.
+    """
     found = []
     for key in NUMERIC_KEYS:
         if any(_is_number(row_value(r, key)) for r in rows):
@@ -763,6 +849,11 @@ def sort_rows(rows, column, descending=False):
         Dotted key, e.g. ``rotation_s`` or ``predicted_sigma_arcsec.heading``.
     descending : bool
         Largest first. Ties keep their order; rows without the value come last.
+
+    Returns
+    -------
+    list of dict
+        The same row objects in ranked order (a new list).
 
     Raises
     ------
@@ -801,7 +892,18 @@ VS_BEST = {"best": "best", "tie": "~best", "worse": "worse"}
 
 
 def vs_best(row):
-    """``"best"``, ``"tie"`` (not distinguishable from the best) or ``"worse"``; None without the marks."""
+    """``"best"``, ``"tie"`` (not distinguishable from the best) or ``"worse"``; None without the marks.
+
+    Parameters
+    ----------
+    row : dict
+        A comparison row, marked by :func:`mark_best`.
+
+    Returns
+    -------
+    str or None
+        A key of :data:`VS_BEST`, or None.
+    """
     flag = row.get("mc_heading_not_distinguishable_from_best")
     if flag is None:
         return None
@@ -811,7 +913,18 @@ def vs_best(row):
 
 
 def table_legend(rows):
-    """Explanation of the interval and ``vs best`` columns, or None when the table has neither."""
+    """Explanation of the interval and ``vs best`` columns, or None when the table has neither.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows.
+
+    Returns
+    -------
+    str or None
+        Two lines of text, or None.
+    """
     if not any("mc_heading_not_distinguishable_from_best" in r or "mc_heading_one_sigma_ci95_arcsec" in r
                for r in rows):
         return None
@@ -821,7 +934,18 @@ def table_legend(rows):
 
 
 def format_angles(row):
-    """``"z0/z180/x90"`` for several axes, ``"0/180"`` for one; angles to 0.1 deg."""
+    """``"z0/z180/x90"`` for several axes, ``"0/180"`` for one; angles to 0.1 deg.
+
+    Parameters
+    ----------
+    row : dict
+        A comparison row (its ``axes`` and ``angles_deg`` [deg]).
+
+    Returns
+    -------
+    str
+        The angles [deg] joined by ``/``.
+    """
     axes = row["axes"]
     single = len(set(axes)) == 1
 
@@ -834,11 +958,17 @@ def format_angles(row):
 def table_cells(rows):
     """Header and formatted cells of the comparison table.
 
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows, in table order.
+
     Returns
     -------
     header : list of str
         ``"name [unit]"`` per column; the Monte Carlo columns only when a row has them.
     cells : list of list of str
+        One list per row, one cell per column (``"-"`` for a missing value).
     """
     cols = [c for c in TABLE_COLUMNS
             if not (c[2].startswith("mc_") or c[2] in ROBUST_KEYS) or any(c[2] in r for r in rows)]
@@ -866,7 +996,18 @@ def table_cells(rows):
 
 
 def format_table(rows):
-    """The comparison as a fixed-width text table (with the :func:`table_legend` line below it)."""
+    """The comparison as a fixed-width text table (with the :func:`table_legend` line below it).
+
+    Parameters
+    ----------
+    rows : list of dict
+        Comparison rows, in table order.
+
+    Returns
+    -------
+    str
+        The table: header, rule, one line per row, then the legend if any.
+    """
     header, cells = table_cells(rows)
     widths = [max(len(h), *(len(c[i]) for c in cells)) if cells else len(h) for i, h in enumerate(header)]
     left = {0, 1, 3}
@@ -966,6 +1107,7 @@ def format_robustness(rob):
     Returns
     -------
     str
+        The text, one line per scenario, minimum time and sensitivity.
     """
     plans = rob.get("plans") or []
     if not plans:
