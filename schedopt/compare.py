@@ -163,6 +163,7 @@ def equal_dwell_schedule(problem, angles, axes, ideal_rotations=False):
     Parameters
     ----------
     problem : Problem
+        Its fine-alignment time and mechanism (rotation limits) set the dwells.
     angles : sequence of float
         Index angles [rad].
     axes : sequence of str
@@ -197,6 +198,7 @@ def standard_plans(problem, ideal_rotations=False):
     Parameters
     ----------
     problem : Problem
+        The problem the plans are built for and evaluated under.
     ideal_rotations : bool
         Instantaneous rotations.
 
@@ -283,6 +285,7 @@ def designed_plans(problem, positions=DEFAULT_DESIGN_POSITIONS, ideal_rotations=
     Parameters
     ----------
     problem : Problem
+        The problem designed for; the plans are evaluated under it.
     positions : sequence of int
         Numbers of positions to design for.
     ideal_rotations : bool
@@ -359,6 +362,7 @@ def plans_from_file(problem, path, ideal_rotations=False):
     Returns
     -------
     PlanSet
+        One plan, named after the file stem (schedule) or ``"<problem name>: <plan name>"``.
 
     Raises
     ------
@@ -563,9 +567,11 @@ def plan_row(plan, metrics, simulation=None):
     Parameters
     ----------
     plan : Plan
+        The plan evaluated.
     metrics : dict
         :func:`schedopt.metrics.evaluate` of the plan.
     simulation : SimulationResult, optional
+        Its Monte Carlo simulation (:func:`schedopt.sim.simulate`); None: no ``mc_`` keys.
 
     Returns
     -------
@@ -696,6 +702,7 @@ def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=No
     Parameters
     ----------
     plan : Plan
+        The plan, evaluated under its own problem.
     simulate : bool
         Also run the Monte Carlo simulation.
     runs : int
@@ -710,6 +717,7 @@ def evaluate_plan(plan, simulate=False, runs=100, seed=0, workers=1, progress=No
     Returns
     -------
     PlanResult
+        Metrics, simulation (None unless ``simulate``) and the comparison row.
     """
     metrics = evaluate(plan.problem, plan.schedule)
     sim = None
@@ -845,6 +853,7 @@ def sort_rows(rows, column, descending=False):
     Parameters
     ----------
     rows : list of dict
+        Comparison rows (:func:`plan_row`).
     column : str
         Dotted key, e.g. ``rotation_s`` or ``predicted_sigma_arcsec.heading``.
     descending : bool

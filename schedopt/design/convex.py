@@ -117,6 +117,7 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
     Parameters
     ----------
     problem : Problem
+        The problem (attitude, IMU, fine-alignment time).
     mats_bs : ndarray (J, 3, 3)
         Candidate ``C_s^b``.
     budget : float
@@ -183,7 +184,9 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
     Parameters
     ----------
     problem : Problem
+        The problem (site, attitude, IMU noise, priors).
     mats_bs : ndarray (J, 3, 3)
+        Candidate ``C_s^b``.
     budget : float
         Total time [s].
     offset : ndarray (9, 9), optional
@@ -271,7 +274,9 @@ def dwell_check(problem, schedule, kind):
     Parameters
     ----------
     problem : Problem
+        The problem (its family's least dwell and fine-alignment time).
     schedule : Schedule
+        The schedule whose angles and rotations are kept.
     kind : str
         ``"drift"`` (generalised drift residual) or ``"observability"``.
 

@@ -62,6 +62,7 @@ def prepare(problem, positions=None, objective=None, ideal_rotations=False, star
     Parameters
     ----------
     problem : Problem
+        The problem to design for.
     positions : int, optional
         Number of positions N.
     objective : str or Objective, optional
@@ -133,6 +134,7 @@ def axis_sequences(family, n=None):
     Parameters
     ----------
     family : Family
+        The schedule family (its ``axes`` and ``positions``).
     n : int, optional
         Positions (default ``family.positions``).
 
@@ -356,6 +358,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     Parameters
     ----------
     problem : Problem
+        The problem to design for (site, attitude, IMU, filter, family, objective, solver).
     positions : int, optional
         Number of positions N (default ``family.positions``).
     objective : str or Objective, optional
@@ -380,6 +383,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     Returns
     -------
     DesignResult
+        Status, message, schedule, metrics, objective and solver statistics.
 
     Raises
     ------

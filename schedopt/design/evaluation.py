@@ -111,7 +111,9 @@ def core_terms(problem, schedule, heading=True, observability=True, drift_estima
     Parameters
     ----------
     problem : Problem
+        The problem the schedule is evaluated under.
     schedule : Schedule
+        The schedule (exact rotations).
     heading, observability, drift_estimation : bool
         Include the (costlier) heading sigma, quasi-static criterion and drift
         criterion.
@@ -299,7 +301,9 @@ class CoreEvaluator:
     Parameters
     ----------
     problem : Problem
+        The problem the points are evaluated under.
     weights : dict
+        ``{term: weight}`` of the objective.
     heading_ref_var : float
         ``sigma_1^2`` [rad^2].
     """
@@ -351,6 +355,7 @@ def refine(nlp, x, evaluate, start=None, iterations=REFINE_ITERATIONS):
     x : ndarray (2N,)
         Its decision vector.
     evaluate : CoreEvaluator
+        Core objective of the programme's points.
     start : tuple, optional
         ``evaluate`` at ``x`` if already known.
     iterations : int

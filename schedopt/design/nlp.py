@@ -191,6 +191,7 @@ def riccati_graph(x, ss, problem, model, xv):
     x : SX (2N,)
         Symbols the schedule ``ss`` is built from.
     ss : SymbolicSchedule
+        The symbolic schedule (:class:`schedopt.symbolic.SymbolicSchedule`) of ``x``.
     problem : Problem
         Whose attitude and filter the recursion models.
     model : RiccatiModel
@@ -241,9 +242,6 @@ class FamilyNLP:
     drift_general_max : float or None
         Constraint on the generalised residual ``r_g`` [-] (used to break ties
         between drift-optimal schedules).
-    observability_max : float or None
-        Constraint on the quasi-static criterion [-] (used to break ties between
-        observability-optimal schedules).
     proximal : float
         Weight of ``||x - anchor||^2`` added to the objective, the anchor being
         given to :meth:`solve` (0: none). With no objective term and a
@@ -253,6 +251,9 @@ class FamilyNLP:
         Riccati sub-steps of every cruise phase (:mod:`schedopt.symbolic`).
     model : RiccatiModel, optional
         Shared between the programmes of one design.
+    observability_max : float or None
+        Constraint on the quasi-static criterion [-] (used to break ties between
+        observability-optimal schedules).
     """
 
     def __init__(self, problem, axes, weights, drift_max=None, heading_max=None, heading_ref_var=1.0,

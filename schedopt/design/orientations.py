@@ -42,6 +42,7 @@ def distinct_orientations(schedule, tolerance=ORIENTATION_TOLERANCE):
     Parameters
     ----------
     schedule : Schedule
+        The schedule (its gimbal angles [rad] per position).
     tolerance : float
         Largest rotation between the ``C_s^b`` of positions of one group [rad].
 

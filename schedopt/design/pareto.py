@@ -16,6 +16,7 @@ def design_pareto(problem, n_points=5, positions=None, ideal_rotations=False, st
     Parameters
     ----------
     problem : Problem
+        The problem; its objective's epsilon constraints are replaced.
     n_points : int
         Points on the front (>= 2), end points included.
     positions, ideal_rotations, starts, seed, axes_sequences, progress

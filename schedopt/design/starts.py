@@ -87,12 +87,15 @@ def structured_starts(problem, axes):
     Parameters
     ----------
     problem : Problem
+        The problem (family bounds, fine-alignment time, mechanism).
     axes : tuple of str
         Axis sequence.
 
     Returns
     -------
-    list of ``(angles [rad] (N,), dwells [s] (N,), origin)``, dwells fitted to the time budget.
+    list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), origin)`` per start, dwells fitted to the
+        time budget.
     """
     n = len(axes)
     a0 = first_angle(problem)
@@ -124,14 +127,19 @@ def random_starts(problem, axes, count, rng):
     Parameters
     ----------
     problem : Problem
+        The problem (family bounds, fine-alignment time, mechanism).
     axes : tuple of str
+        Axis sequence.
     count : int
+        Number of starts.
     rng : numpy.random.Generator
+        Seeded generator of the angles and dwell shares.
 
     Returns
     -------
-    list of ``(angles [rad], dwells [s], "random")``; angle offsets from the first
-    position are halved until the exact rotations fit the time budget.
+    list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), "random")`` per start; angle offsets from
+        the first position are halved until the exact rotations fit the time budget.
     """
     fam = problem.family
     n = len(axes)
@@ -157,13 +165,17 @@ def convex_starts(problem, axes, weights):
     Parameters
     ----------
     problem : Problem
+        The problem (family, fine-alignment time, ``solver.grid_step``).
     axes : tuple of str
+        Axis sequence; starts only for one axis and N >= 2.
     weights : dict
         Objective terms.
 
     Returns
     -------
-    starts : list of (angles, dwells, origin)
+    starts : list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), origin)`` per start, origin
+        ``convex_<kind>_ccw`` or ``convex_<kind>_cw``; empty unless one axis and N >= 2.
     report : list of dict
         The allocations solved (kind, status, value, support).
     """

@@ -80,7 +80,9 @@ def unsolved(problem, runs, least):
     Parameters
     ----------
     problem : Problem
+        The problem as designed (its epsilon constraints).
     runs : list of LocalSolution
+        Every IPOPT run of the search.
     least : callable
         ``least(term)`` -> the best unconstrained design result for one term (to
         explain an epsilon constraint out of reach), or None.

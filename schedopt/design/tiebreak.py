@@ -70,8 +70,11 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
     Parameters
     ----------
     problem : Problem
+        The problem as designed.
     good : list of LocalSolution
+        Converged solutions.
     best : LocalSolution
+        The best of them.
     distinct : callable
         ``distinct(solutions, k)`` (see :func:`tie_break`).
     criterion : callable
@@ -82,6 +85,7 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
     Returns
     -------
     chosen : LocalSolution
+        The chosen solution (``best`` when there is no tie).
     report : dict or None
         ``candidates``, ``heading_arcsec`` and ``heading_range_arcsec`` when there was
         more than one candidate.
@@ -130,6 +134,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     Parameters
     ----------
     problem : Problem
+        The problem as designed.
     nlps : dict
         ``{axes: FamilyNLP}`` of the search.
     good : list of LocalSolution
@@ -153,6 +158,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     Returns
     -------
     chosen : LocalSolution
+        The chosen solution (``best`` when not applied).
     report : dict
         ``flat_directions``, ``applied`` and, when applied, ``candidates``,
         ``heading_arcsec``, ``heading_range_arcsec`` and ``build_s`` [s].

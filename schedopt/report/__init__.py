@@ -59,7 +59,7 @@ _TMP_TAG = ".report-tmp-"
 class Report:
     """A written report.
 
-    Attributes
+    Parameters
     ----------
     out_dir : Path
         The report folder.
@@ -68,6 +68,7 @@ class Report:
     figures : list of Path
         PNG files under ``out_dir/figures``.
     comparison : Comparison
+        The evaluated and ranked plans the report shows.
     data : dict
         The content of ``results.json``.
     wall_s : float
@@ -181,10 +182,13 @@ def check_target(out_dir):
     Parameters
     ----------
     out_dir : str or Path
+        The intended report folder; it may be missing or hold a previous report.
 
     Raises
     ------
     ProblemError
+        ``out_dir`` is not a folder (or is a symbolic link), or holds entries other
+        than :data:`REPORT_ENTRIES`.
     """
     _check_target(out_dir)
 
@@ -309,6 +313,7 @@ def grid_plan(results):
     Parameters
     ----------
     results : list of PlanResult
+        The evaluated plans (at least one).
 
     Returns
     -------
@@ -532,6 +537,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     sort : str, optional
         Rank the table by this column (see :func:`schedopt.compare.sort_rows`).
     descending : bool
+        Rank the largest first.
     progress : bool or None
         Progress of the simulations (:mod:`schedopt._progress`).
     title : str, optional
@@ -546,6 +552,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     Returns
     -------
     Report
+        The paths of the files written, the comparison and the ``results.json`` data.
 
     Raises
     ------
@@ -558,7 +565,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
     ``problem`` (every key of :func:`schedopt.problem.describe` as
     ``{"value", "unit"}``), ``other_problems`` (the same for problems other plans
     were evaluated under), ``comparison`` (``{"problem", "sort", "rows",
-    "skipped"}``, rows as in :func:`schedopt.compare.plan_row`), ``monte_carlo``
+    "skipped", "warnings"}``, rows as in :func:`schedopt.compare.plan_row`), ``monte_carlo``
     (``{"runs", "seed"}`` or None), ``plans`` (per plan: ``name``, ``source``,
     ``problem``, ``origin``, ``schedule`` (:meth:`Schedule.to_dict`), ``metrics``
     (:func:`schedopt.metrics.evaluate`), ``observability``

@@ -42,20 +42,55 @@ _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
 
 @contextmanager
 def style():
-    """Report type sizes and grid, for figures drawn inside the block."""
+    """Report type sizes and grid, for figures drawn inside the block.
+
+    Yields
+    ------
+    None
+        The block runs with :data:`RC` applied to matplotlib's rc parameters; the
+        previous ones are restored on leaving it.
+    """
     with matplotlib.rc_context(RC):
         yield
 
 
 def new_figure(height_in, width_in=WIDTH_IN, layout="constrained"):
-    """A Figure (constrained layout by default) with an Agg canvas attached; sizes [in]."""
+    """A Figure (constrained layout by default) with an Agg canvas attached; sizes [in].
+
+    Parameters
+    ----------
+    height_in : float
+        Figure height [in].
+    width_in : float
+        Figure width [in] (default the text width :data:`WIDTH_IN`).
+    layout : str or None
+        Matplotlib layout engine (``"constrained"``, ``"tight"``, ..., None for none).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The empty figure.
+    """
     fig = Figure(figsize=(width_in, height_in), layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
 
 def figure_png(fig, dpi=DPI):
-    """PNG bytes of a figure (drawn under the report style)."""
+    """PNG bytes of a figure (drawn under the report style).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    dpi : float
+        Raster resolution [dots per inch].
+
+    Returns
+    -------
+    bytes
+        The PNG file content.
+    """
     buf = io.BytesIO()
     with style():
         fig.savefig(buf, format="png", dpi=dpi)
@@ -121,6 +156,7 @@ def plot_schedule_timeline(plans):
     Parameters
     ----------
     plans : sequence of Plan
+        The plans (at least one).
 
     Returns
     -------
@@ -174,7 +210,9 @@ def horizontal_drift_history(problem, schedule, step=0.05):
     Parameters
     ----------
     problem : Problem
+        Its attitude, Earth rate and 1-sigma gyro errors.
     schedule : Schedule
+        The schedule.
     step : float
         Sampling step inside rotations [s]; dwells are constant.
 
@@ -207,6 +245,7 @@ def plot_equivalent_drift(plans):
     Parameters
     ----------
     plans : sequence of Plan
+        The plans (at least one).
 
     Returns
     -------
@@ -259,13 +298,16 @@ def plot_observability(plan_name, result, ncols=None):
     Parameters
     ----------
     plan_name : str
+        Plan name, in the title.
     result : ObservabilityResult
+        Observability analysis of the plan (:func:`schedopt.observability.analyze`).
     ncols : int, optional
         Panels per row (default: the most that keep the labels apart).
 
     Returns
     -------
     Figure
+        The bar-chart figure.
     """
     from ..figures import observability_bar_figure
     with style():
@@ -289,6 +331,7 @@ def plot_observability_map(observability):
     Returns
     -------
     Figure
+        The map figure.
     """
     from ..figures import plot_observability_map as draw
     with style():
@@ -304,10 +347,12 @@ def plot_heading_sigma(histories):
     Parameters
     ----------
     histories : dict of str -> CovarianceHistory
+        Plan name -> predicted covariance (:func:`schedopt.covariance.predict`).
 
     Returns
     -------
     Figure
+        One curve per plan [arcsec] against time [s].
     """
     from ..figures import plot_heading_sigma as draw
     n = len(histories)
