@@ -14,7 +14,18 @@ _AXIS_INDEX = {"z": 0, "x": 1, "y": 2}
 
 
 def first_angle(problem):
-    """Angle of position 1 [rad]: the family's fixed one, else 0 clipped into the bounds."""
+    """Angle of position 1 [rad]: the family's fixed one, else 0 clipped into the bounds.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family gives the fixed first angle and the angle bounds.
+
+    Returns
+    -------
+    float
+        Index angle of position 1 [rad].
+    """
     fam = problem.family
     return fam.first_angle if fam.first_angle is not None else float(np.clip(0.0, fam.angle_min, fam.angle_max))
 
@@ -46,7 +57,20 @@ def _start(problem, axes, angles, fractions):
 
 
 def into_bounds(problem, angles):
-    """Angles [rad] moved by whole turns, then clipped, into the family's bounds."""
+    """Angles [rad] moved by whole turns, then clipped, into the family's bounds.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family gives the bounds ``angle_min``, ``angle_max`` [rad].
+    angles : array_like (N,)
+        Index angles [rad].
+
+    Returns
+    -------
+    ndarray (N,)
+        The angles within ``[angle_min, angle_max]`` [rad] (a copy).
+    """
     fam = problem.family
     a = np.array(angles, dtype=float)
     for i in range(len(a)):
@@ -63,12 +87,15 @@ def structured_starts(problem, axes):
     Parameters
     ----------
     problem : Problem
+        The problem (family bounds, fine-alignment time, mechanism).
     axes : tuple of str
         Axis sequence.
 
     Returns
     -------
-    list of ``(angles [rad] (N,), dwells [s] (N,), origin)``, dwells fitted to the time budget.
+    list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), origin)`` per start, dwells fitted to the
+        time budget.
     """
     n = len(axes)
     a0 = first_angle(problem)
@@ -100,14 +127,19 @@ def random_starts(problem, axes, count, rng):
     Parameters
     ----------
     problem : Problem
+        The problem (family bounds, fine-alignment time, mechanism).
     axes : tuple of str
+        Axis sequence.
     count : int
+        Number of starts.
     rng : numpy.random.Generator
+        Seeded generator of the angles and dwell shares.
 
     Returns
     -------
-    list of ``(angles [rad], dwells [s], "random")``; angle offsets from the first
-    position are halved until the exact rotations fit the time budget.
+    list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), "random")`` per start; angle offsets from
+        the first position are halved until the exact rotations fit the time budget.
     """
     fam = problem.family
     n = len(axes)
@@ -133,13 +165,17 @@ def convex_starts(problem, axes, weights):
     Parameters
     ----------
     problem : Problem
+        The problem (family, fine-alignment time, ``solver.grid_step``).
     axes : tuple of str
+        Axis sequence; starts only for one axis and N >= 2.
     weights : dict
         Objective terms.
 
     Returns
     -------
-    starts : list of (angles, dwells, origin)
+    starts : list of tuple
+        ``(angles [rad] (N,), dwells [s] (N,), origin)`` per start, origin
+        ``convex_<kind>_ccw`` or ``convex_<kind>_cw``; empty unless one axis and N >= 2.
     report : list of dict
         The allocations solved (kind, status, value, support).
     """

@@ -70,8 +70,11 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
     Parameters
     ----------
     problem : Problem
+        The problem as designed.
     good : list of LocalSolution
+        Converged solutions.
     best : LocalSolution
+        The best of them.
     distinct : callable
         ``distinct(solutions, k)`` (see :func:`tie_break`).
     criterion : callable
@@ -82,6 +85,7 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
     Returns
     -------
     chosen : LocalSolution
+        The chosen solution (``best`` when there is no tie).
     report : dict or None
         ``candidates``, ``heading_arcsec`` and ``heading_range_arcsec`` when there was
         more than one candidate.
@@ -103,7 +107,21 @@ def equal_optima(problem, good, best, distinct, criterion, tol):
 
 
 def flat_directions(nlp, sol):
-    """Number of flat directions of the reduced Hessian at a local solution (-1 if unknown)."""
+    """Number of flat directions of the reduced Hessian at a local solution (-1 if unknown).
+
+    Parameters
+    ----------
+    nlp : FamilyNLP
+        The programme the solution solves (an exact-Hessian one; else -1).
+    sol : LocalSolution
+        The local solution.
+
+    Returns
+    -------
+    int
+        :meth:`FamilyNLP.flat_directions` with tolerance :data:`FLAT_RTOL`, or -1 when
+        it cannot be computed.
+    """
     try:
         return nlp.flat_directions(sol, FLAT_RTOL)
     except (RuntimeError, ValueError, np.linalg.LinAlgError):
@@ -116,6 +134,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     Parameters
     ----------
     problem : Problem
+        The problem as designed.
     nlps : dict
         ``{axes: FamilyNLP}`` of the search.
     good : list of LocalSolution
@@ -139,9 +158,10 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     Returns
     -------
     chosen : LocalSolution
+        The chosen solution (``best`` when not applied).
     report : dict
         ``flat_directions``, ``applied`` and, when applied, ``candidates``,
-        ``heading_arcsec`` and ``heading_range_arcsec``.
+        ``heading_arcsec``, ``heading_range_arcsec`` and ``build_s`` [s].
     """
     nlp = nlps[best.axes]
     flat = flat_directions(nlp, best)
