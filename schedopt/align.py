@@ -77,7 +77,7 @@ def _angles(e):
 class AlignResult:
     """Outcome of :func:`align` (SI; angles [rad]).
 
-    Attributes
+    Parameters
     ----------
     attitude, sigma : ndarray (3,)
         Pitch, roll, heading of the IMU at the end of the recording and their filter
@@ -86,28 +86,34 @@ class AlignResult:
         The same for the base (the IMU at gimbal angles zero).
     body_source : str
         Where the gimbal angle at the end comes from (``"turntable log"``,
-        ``"detected"``).
+        ``"detected index angles"``).
     phi_sigma : ndarray (3,)
         1-sigma of the misalignment ``phi`` (east, north, up) at the end [rad], the
         attitude-error states themselves.
     coarse_attitude : ndarray (3,)
         The coarse alignment's attitude of the base at the end of the lead-in.
     estimates, estimate_sigma : dict
-        Gyro drift [rad/s] and accelerometer bias [m/s^2] estimates (3,), and their 1-sigma.
+        ``gyro_bias`` [rad/s] and ``accel_bias`` [m/s^2] estimates, ndarray (3,) each in
+        the IMU frame s, and their 1-sigma.
     linear_prediction : ndarray (3,) or None
         The analysis core's (the designer's) prediction of the base attitude 1-sigma for
-        the schedule that ran, beside the filter's own.
+        the schedule that ran, beside the filter's own [rad]; None where the core cannot
+        evaluate the schedule.
     detected : DetectedSchedule
+        The schedule detected from the gyros (:func:`schedopt.recording.detect_schedule`).
     schedule : Schedule
         The fine-alignment schedule the filter used.
     schedule_source : str
         ``"detected"`` or ``"log"``.
     checks : CheckReport
+        Physical checks of the recording (:func:`schedopt.recording.check_recording`; no
+        checks with ``checks=False``).
     samples : int
+        Samples in the recording [-].
     sample_rate : float
-        [Hz]
+        IMU sample rate the alignment used (the recording's) [Hz].
     lead_in, fine_time : float
-        [s]
+        Durations of the coarse-alignment lead-in and of the fine alignment [s].
     fine_start : float
         Start of the fine alignment in the recording's time [s].
     converged : bool
@@ -122,9 +128,17 @@ class AlignResult:
         Comparison with the file's truth and with another tool's result on the same data
         (``attitude``, ``error`` or ``difference`` (3,) [rad], in sigmas).
     problem, source, format : str
+        Name of the problem, the recording's source (file) and its format.
     description : dict
-    assumptions, warnings : list
+        The data description the file was read with (``Description.to_dict``); empty
+        for a :class:`~schedopt.recording.Recording` given directly.
+    assumptions : list of str
+        What the alignment takes for granted, in words.
+    warnings : list of dict
+        ``{"code", "message"}`` of :func:`schedopt.validity.check` and of a site that
+        differs from the file's.
     wall_s : float
+        Wall time of :func:`align` [s].
     """
 
     attitude: np.ndarray
@@ -166,6 +180,17 @@ class AlignResult:
         at the end), ``body_attitude_deg``, ``body_sigma_arcsec``, ``detected_schedule``
         (``{positions: [{axis, angle_deg, dwell_s}], transitions, ...}``), ``samples``,
         ``sample_rate_hz``, ``wall_s``, and the rest of the attributes.
+
+        Parameters
+        ----------
+        history : bool
+            Include ``history`` (``times_s``, ``body_attitude_deg``, ``sigma_arcsec`` over
+            the fine alignment).
+
+        Returns
+        -------
+        dict
+            Plain Python values (``None`` for a sigma that cannot be given).
         """
         def arcsec(v):
             return {a: (None if not np.isfinite(x) else float(x / units.ARCSEC)) for a, x in zip(_ANGLES, v)}
@@ -278,11 +303,26 @@ def default_problem(recording, detected=None, lead_in=60.0):
     :data:`DEFAULT_ACCEL_BIAS`, navigation grade); the lead-in is ``lead_in`` or the
     static time before the first turn, whichever is shorter.
 
+    Parameters
+    ----------
+    recording : Recording
+        The data; it must name its site.
+    detected : DetectedSchedule, optional
+        Schedule detected in the data; None detects it
+        (:func:`schedopt.recording.detect_schedule`).
+    lead_in : float
+        Longest coarse-alignment lead-in [s].
+
     Returns
     -------
     problem : Problem
     assumptions : list of str
         What the problem takes for granted, in words.
+
+    Raises
+    ------
+    ProblemError
+        If the recording names no site.
     """
     from .recording import detect_schedule
     rec = recording

@@ -56,7 +56,9 @@ def _fmt_bytes(b):
 class Estimate:
     """Expected cost of a job.
 
-    Attributes
+    Two estimates add (``a + b``): the times sum, the memory is the larger of the two.
+
+    Parameters
     ----------
     what : str
         The job, e.g. ``"simulate: 1000 runs x 30000 samples"``.
@@ -71,7 +73,13 @@ class Estimate:
     bytes: float
 
     def text(self):
-        """One line: the job, its time and its memory."""
+        """One line: the job, its time and its memory.
+
+        Returns
+        -------
+        str
+            E.g. ``"design: ...: about 12 min and 1.2 GiB of memory"``.
+        """
         return f"{self.what}: about {_fmt_seconds(self.seconds)} and {_fmt_bytes(self.bytes)} of memory"
 
     def __add__(self, other):
@@ -79,7 +87,20 @@ class Estimate:
 
 
 def filter_intervals(problem, schedule):
-    """Number of filter intervals of a schedule at the problem's measurement rate [-]."""
+    """Number of filter intervals of a schedule at the problem's measurement rate [-].
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``alignment.measurement_rate`` [Hz].
+    schedule : Schedule
+        Its total time (dwells and rotations) [s].
+
+    Returns
+    -------
+    int
+        ``ceil(total * measurement_rate) + 1``.
+    """
     return int(math.ceil(schedule.total * problem.alignment.measurement_rate)) + 1
 
 
@@ -94,6 +115,12 @@ def predict(problem, schedule):
     ----------
     problem : Problem
     schedule : Schedule
+
+    Returns
+    -------
+    Estimate
+        Time and memory of the covariance history over the filter intervals and the
+        sub-steps of the rotations, growing as the cube of the state count.
     """
     k = filter_intervals(problem, schedule)
     n = _n_states(problem)
@@ -113,7 +140,14 @@ def simulate(problem, schedule, runs, workers=1):
     problem : Problem
     schedule : Schedule
     runs : int
+        Number of Monte Carlo runs [-].
     workers : int
+        Worker processes [-].
+
+    Returns
+    -------
+    Estimate
+        Time and peak memory of the runs over the coarse and fine alignment.
     """
     from .sim.montecarlo import estimate
     e = estimate(problem, schedule, runs, workers)
@@ -147,6 +181,12 @@ def design(problem, positions=None, starts=None, objective=None, min_time=None):
     min_time : bool, optional
         A minimum-time design (default the problem's ``objective.min_time``): adds
         :data:`MIN_TIME_CORE_EVALUATIONS` core evaluations per scenario.
+
+    Returns
+    -------
+    Estimate
+        IPOPT runs over every axis sequence and start, plus the core evaluations
+        (Riccati predictions) of re-ranking, polish and scenarios.
     """
     from .schedule import Schedule
     n = positions or problem.family.positions
@@ -184,6 +224,13 @@ def study(study, workers=None, sample=16):
         Parallel workers (default the number of CPUs).
     sample : int
         Points (spread evenly over the sweep) whose designs are estimated.
+
+    Returns
+    -------
+    Estimate
+        The mean cost of the sampled points (design, plus simulation when the study
+        simulates) times the number of points, divided among the workers; memory of
+        ``min(workers, points)`` points at once.
     """
     import os
     n = len(study.points)

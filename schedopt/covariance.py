@@ -49,13 +49,14 @@ _F_BUDGET = 1 << 22
 class CovarianceHistory:
     """Predicted filter covariance over the fine alignment.
 
-    Attributes
+    Parameters
     ----------
     times : ndarray (K,)
         Times after the start of the fine alignment [s]; ``times[0] == 0``.
     covariance : ndarray (K, n, n)
         Covariance after the update at each time (SI^2).
     states : tuple of str
+        State names, in the order of the covariance rows.
     attitude_sigma : ndarray (K, 3)
         1-sigma of pitch, roll, heading errors [rad].
     """
@@ -67,6 +68,7 @@ class CovarianceHistory:
 
     @property
     def final(self):
+        """Covariance at the end of the fine alignment (n, n) [SI^2]."""
         return self.covariance[-1]
 
     @property
@@ -89,6 +91,11 @@ class CovarianceHistory:
         ----------
         p0 : ndarray (n, n), optional
             Prior covariance (SI^2).
+
+        Returns
+        -------
+        ndarray (K, n, n)
+            ``P_ij / sqrt(P0_ii P0_jj)`` at every time [-].
         """
         d = np.sqrt(np.diag(self.covariance[0] if p0 is None else p0))
         inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
@@ -99,7 +106,7 @@ class CovarianceHistory:
 class Intervals:
     """Discretised measurement intervals of a schedule.
 
-    Attributes
+    Parameters
     ----------
     times : ndarray (K,)
         End time of every interval [s] (the start of the first is 0).
@@ -474,5 +481,19 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
 
 
 def predicted_attitude_sigma(problem, schedule, states=None):
-    """Final predicted 1-sigma of (pitch, roll, heading) [rad], shape (3,)."""
+    """Final predicted 1-sigma of (pitch, roll, heading) [rad], shape (3,).
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
+
+    Returns
+    -------
+    ndarray (3,)
+        1-sigma of the pitch, roll and heading errors at the end of the schedule [rad]
+        (:func:`predict`).
+    """
     return predict(problem, schedule, states).attitude_sigma[-1]

@@ -77,5 +77,18 @@ def rate_n(latitude):
 
 
 def gravity_n(latitude, height=0.0):
-    """Gravity vector in ENU [m/s^2], shape (3,): ``[0, 0, -g]``."""
+    """Gravity vector in ENU [m/s^2], shape (3,): ``[0, 0, -g]``.
+
+    Parameters
+    ----------
+    latitude : float
+        Geodetic latitude [rad].
+    height : float
+        Height above the ellipsoid [m].
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``[0, 0, -g]`` with ``g`` = :func:`gravity` [m/s^2].
+    """
     return np.array([0.0, 0.0, -float(gravity(latitude, height))])

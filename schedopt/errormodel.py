@@ -65,7 +65,7 @@ IDX_MA = slice(24, 30)
 class ModelConstants:
     """Site constants of the error model (SI).
 
-    Attributes
+    Parameters
     ----------
     rate_ie_n : ndarray (3,)
         Earth rate in n [rad/s].
@@ -102,6 +102,7 @@ class ModelConstants:
 
     @property
     def n_states(self):
+        """Number of states ``n`` of the model [-]."""
         return len(self.states)
 
     @property
@@ -157,6 +158,18 @@ def constants(problem, states=None, markov=None):
     markov : bool, optional
         Append the Gauss-Markov bias states (default the problem's
         ``alignment.markov_states``).
+
+    Returns
+    -------
+    ModelConstants
+        Earth rate, specific force and radii at the problem's site, the sensor white-noise
+        root PSD, the state names and, with ``markov``, the Gauss-Markov correlation times
+        and stationary sigmas.
+
+    Raises
+    ------
+    SpecError
+        If ``states`` is not a model of :data:`MODEL_STATES`.
     """
     kind = states or problem.alignment.states
     if kind not in MODEL_STATES:
@@ -190,6 +203,11 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
         factor and misalignment); entries may be arrays matching the batch.
     xp : namespace
         :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    ndarray (..., n, n) or CasADi matrix (n, n)
+        ``F`` (SI: state units per second per state unit), in the state order of ``c.states``.
     """
     z3 = xp.zeros(3, 3)
     w = c.rate_ie_n
@@ -249,7 +267,23 @@ def _with_markov(c, rows, heights, mat_ns, xp):
 
 
 def noise_matrix(c, mat_ns, xp=NP):
-    """Continuous process-noise intensity ``G Q G^T`` (n, n) [SI^2/s]."""
+    """Continuous process-noise intensity ``G Q G^T`` (n, n) [SI^2/s].
+
+    Parameters
+    ----------
+    c : ModelConstants
+    mat_ns : (..., 3, 3) array or CasADi matrix
+        IMU orientation ``C_s^n``.
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    ndarray (..., n, n) or CasADi matrix (n, n)
+        ``VRW^2 C_s^n C_n^s`` on the velocity block [m^2/s^3], ``ARW^2 C_s^n C_n^s`` on the
+        attitude block [rad^2/s], ``2 sigma^2 / tau`` on the diagonal of the Gauss-Markov
+        states when the model has them, zero elsewhere.
+    """
     n = c.n_states
     z3 = xp.zeros(3, 3)
     qa = c.vrw**2 * (mat_ns @ xp.transpose(mat_ns))
@@ -264,7 +298,17 @@ def noise_matrix(c, mat_ns, xp=NP):
 
 
 def measurement_matrix(c):
-    """``H = [I3 0 ...]``, shape (3, n)."""
+    """``H = [I3 0 ...]``, shape (3, n).
+
+    Parameters
+    ----------
+    c : ModelConstants
+
+    Returns
+    -------
+    ndarray (3, n)
+        Measurement matrix of the velocity measurement [-].
+    """
     h = np.zeros((3, c.n_states))
     h[:, :3] = np.eye(3)
     return h
@@ -280,6 +324,17 @@ def initial_covariance(problem, c=None):
     variance: the state is known exactly, the filter carries it with zero variance
     (it is never corrected, and the Riccati recursion keeps its row and column zero)
     and the observability analysis leaves it out (:func:`estimated`).
+
+    Parameters
+    ----------
+    problem : Problem
+    c : ModelConstants, optional
+        Model constants; None builds them from the problem (:func:`constants`).
+
+    Returns
+    -------
+    ndarray (n, n)
+        Diagonal prior covariance [SI^2], in the state order of ``c.states``.
     """
     c = c or constants(problem)
     al = problem.alignment
@@ -307,12 +362,28 @@ def estimated(p0):
     ----------
     p0 : ndarray (n, n)
         Prior covariance (SI^2).
+
+    Returns
+    -------
+    ndarray (n,) of bool
+        True where the diagonal of ``p0`` is positive.
     """
     return np.diag(np.asarray(p0)) > 0.0
 
 
 def measurement_noise(problem):
-    """Discrete measurement covariance ``R`` (3, 3) [m^2/s^2] at the measurement rate."""
+    """Discrete measurement covariance ``R`` (3, 3) [m^2/s^2] at the measurement rate.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``alignment.velocity_noise`` [m/s] is the 1-sigma of each velocity component.
+
+    Returns
+    -------
+    ndarray (3, 3)
+        ``velocity_noise^2 I3`` [m^2/s^2].
+    """
     return np.eye(3) * problem.alignment.velocity_noise**2
 
 
@@ -328,6 +399,8 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
     dt : float, array or symbol
         Step [s]; NumPy arrays broadcast against batched ``f`` and ``q`` (shape
         ``(..., 1, 1)`` for one step per matrix).
+    xp : namespace
+        :data:`schedopt._xp.NP` or the CasADi namespace.
     order, squarings : int
         Taylor order and number of squarings of ``exp(A dt / 2^s)``. The defaults
         reach machine precision for alignment models with ``dt`` up to a few tens of
@@ -355,7 +428,24 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
 
 
 def discretize_exact(f, q, dt):
-    """Van Loan discretisation with ``scipy.linalg.expm`` (NumPy only)."""
+    """Van Loan discretisation with ``scipy.linalg.expm`` (NumPy only).
+
+    Parameters
+    ----------
+    f : ndarray (n, n)
+        Continuous system matrix [1/s].
+    q : ndarray (n, n)
+        Continuous noise intensity ``G Q G^T``.
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    phi : ndarray (n, n)
+        Transition matrix ``exp(F dt)``.
+    qd : ndarray (n, n)
+        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds``, symmetrised.
+    """
     from scipy.linalg import expm
     n = f.shape[0]
     a = np.block([[-f, q], [np.zeros((n, n)), f.T]]) * dt
@@ -370,6 +460,17 @@ def euler_error_jacobian(mat_nb):
 
     Computed by central differences of the exact Euler angles of
     ``(I - [phi x]) C_b^n``; accurate to about 1e-10 relative.
+
+    Parameters
+    ----------
+    mat_nb : ndarray (3, 3)
+        Attitude ``C_b^n``.
+
+    Returns
+    -------
+    ndarray (3, 3)
+        ``d(theta, gamma, psi) / d(phi_E, phi_N, phi_U)`` [rad/rad]; rows pitch, roll,
+        heading.
     """
     from .rotation import euler_from_mat, mat_from_rotvec
     h = 1e-6

@@ -92,7 +92,18 @@ def text_size_pt(text, fontsize):
 
 
 def plain_text(text):
-    """A name as literal text for matplotlib (dollar signs do not start mathtext)."""
+    """A name as literal text for matplotlib (dollar signs do not start mathtext).
+
+    Parameters
+    ----------
+    text : str or object
+        Name to show; converted with ``str``.
+
+    Returns
+    -------
+    str
+        ``text`` with every ``$`` escaped as ``\\$``.
+    """
     return str(text).replace("$", r"\$")
 
 
@@ -518,7 +529,19 @@ LINE_STYLES = tuple((f"C{k % 10}", ("-", "--", ":", "-.")[(k // 10) % 4]) for k 
 
 
 def line_style(k):
-    """Colour and line style of curve ``k``; distinct for the first 40 curves."""
+    """Colour and line style of curve ``k``; distinct for the first 40 curves.
+
+    Parameters
+    ----------
+    k : int
+        Index of the curve (0-based); it wraps around after 40.
+
+    Returns
+    -------
+    colour, linestyle : str
+        A matplotlib colour cycle entry ``"C0"`` ... ``"C9"`` and one of ``"-"``,
+        ``"--"``, ``":"``, ``"-."``.
+    """
     return LINE_STYLES[k % len(LINE_STYLES)]
 
 
@@ -617,7 +640,19 @@ def text_overlaps(fig, pad_px=0.5):
 
 
 def figure_png(fig, dpi=120):
-    """The figure as PNG bytes."""
+    """The figure as PNG bytes.
+
+    Parameters
+    ----------
+    fig : Figure
+    dpi : int
+        Resolution [dots per inch].
+
+    Returns
+    -------
+    bytes
+        The PNG file.
+    """
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()

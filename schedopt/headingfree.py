@@ -67,7 +67,21 @@ _DIFF = 1e-7
 
 
 def state_names(markov=False, scale_factor=False):
-    """Names of the stage's states."""
+    """Names of the stage's states.
+
+    Parameters
+    ----------
+    markov : bool
+        Append the Gauss-Markov bias states ``bg_x ... ba_z``.
+    scale_factor : bool
+        Insert the accelerometer scale factors ``ka_x, ka_y, ka_z`` after the biases.
+
+    Returns
+    -------
+    tuple of str
+        ``u_x ... u_z, a_x ... a_z, eps_x ... eps_z, nabla_x ... nabla_z`` and the optional
+        states, in the order of the stage's state vector.
+    """
     names = tuple(f"{q}_{a}" for q in ("u", "a", "eps", "nabla") for a in "xyz")
     if scale_factor:
         names += ("ka_x", "ka_y", "ka_z")
@@ -89,13 +103,43 @@ def _layout(problem):
 
 
 def body_vectors(problem, mat_nb=None):
-    """True ``u = C_n^b w_ie^n`` [rad/s] and ``a = C_n^b f^n`` [m/s^2] of an attitude (default the problem's)."""
+    """True ``u = C_n^b w_ie^n`` [rad/s] and ``a = C_n^b f^n`` [m/s^2] of an attitude (default the problem's).
+
+    Parameters
+    ----------
+    problem : Problem
+        Site (Earth rate, gravity) and, without ``mat_nb``, the attitude.
+    mat_nb : ndarray (3, 3), optional
+        Attitude ``C_b^n``; None takes ``problem.attitude.mat_nb``.
+
+    Returns
+    -------
+    u : ndarray (3,)
+        Earth rate resolved in b [rad/s].
+    a : ndarray (3,)
+        Specific force resolved in b [m/s^2].
+    """
     mat_nb = problem.attitude.mat_nb if mat_nb is None else np.asarray(mat_nb)
     return mat_nb.T @ problem.site.rate_n, mat_nb.T @ (-problem.site.gravity_n)
 
 
 def attitude(problem, u, a):
-    """``C_b^n`` (..., 3, 3) from body-frame Earth rate ``u`` and specific force ``a`` (..., 3)."""
+    """``C_b^n`` (..., 3, 3) from body-frame Earth rate ``u`` and specific force ``a`` (..., 3).
+
+    Parameters
+    ----------
+    problem : Problem
+        Site: the reference gravity and Earth-rate vectors in n.
+    u : array_like (..., 3)
+        Earth rate resolved in b [rad/s].
+    a : array_like (..., 3)
+        Specific force resolved in b [m/s^2].
+
+    Returns
+    -------
+    ndarray (..., 3, 3)
+        Attitude ``C_b^n`` by analytic coarse alignment (:func:`schedopt.sim.coarse.analytic`).
+    """
     from .sim.coarse import analytic
     return analytic(a, u, -problem.site.gravity_n, problem.site.rate_n)
 
@@ -106,6 +150,17 @@ def attitude_jacobian(problem, mat_nb=None):
     ``phi`` is the misalignment of the computed attitude in the package convention
     (``C_n'b = (I - [phi x]) C_nb``); central differences with steps relative to the
     vectors' magnitudes.
+
+    Parameters
+    ----------
+    problem : Problem
+    mat_nb : ndarray (3, 3), optional
+        Attitude ``C_b^n`` to linearise about; None takes ``problem.attitude.mat_nb``.
+
+    Returns
+    -------
+    ndarray (3, 6)
+        Columns ``d phi / d u`` [rad/(rad/s)] then ``d phi / d a`` [rad/(m/s^2)].
     """
     mat_nb = problem.attitude.mat_nb if mat_nb is None else np.asarray(mat_nb)
     u0, a0 = body_vectors(problem, mat_nb)
@@ -125,7 +180,7 @@ def attitude_jacobian(problem, mat_nb=None):
 class Stage:
     """The heading-free stage of one schedule: covariance, gains and the handover.
 
-    Attributes
+    Parameters
     ----------
     states : tuple of str
         :func:`state_names`.
@@ -175,7 +230,18 @@ class Stage:
         return self.handover is not None or self.heading_sigma[-1] <= PREDICTION_LIMIT
 
     def attitude_covariance(self, p):
-        """Covariance of the stage's attitude misalignment ``phi`` (..., 3, 3) [rad^2]."""
+        """Covariance of the stage's attitude misalignment ``phi`` (..., 3, 3) [rad^2].
+
+        Parameters
+        ----------
+        p : ndarray (..., m, m)
+            Covariance of the stage's states [SI^2] (e.g. an element of ``covariances``).
+
+        Returns
+        -------
+        ndarray (..., 3, 3)
+            ``J P_ua J^T`` with ``J`` = ``jacobian`` and ``P_ua`` the ``u``, ``a`` block [rad^2].
+        """
         j = self.jacobian
         return j @ p[..., :6, :6] @ j.T
 
@@ -187,6 +253,18 @@ class Stage:
         problem : Problem
         c : ModelConstants
             The linear filter's model.
+
+        Returns
+        -------
+        ndarray (n, n)
+            The stage's covariance at the handover mapped into ``phi``, drift, bias (and
+            accelerometer scale-factor, Gauss-Markov) states; the other states keep the
+            problem's prior (:func:`schedopt.errormodel.initial_covariance`), uncorrelated.
+
+        Raises
+        ------
+        ValueError
+            If the stage has no handover (``handover`` is None).
         """
         if self.handover is None:
             raise ValueError("the heading-free stage never reached the handover")
@@ -235,6 +313,13 @@ def prior(problem):
     Parameters
     ----------
     problem : Problem
+
+    Returns
+    -------
+    mean : ndarray (m,)
+        Prior mean of the stage's states (:func:`state_names` order) [SI].
+    cov : ndarray (m, m)
+        Prior covariance [SI^2].
     """
     markov, sf, sl = _layout(problem)
     g, a = problem.imu.gyro, problem.imu.accel
@@ -389,7 +474,17 @@ def estimate(stage, x, j, y):
 
 
 def initial_estimate(problem):
-    """Prior mean of the stage's states (m, 1) (:func:`prior`)."""
+    """Prior mean of the stage's states (m, 1) (:func:`prior`).
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    ndarray (m, 1)
+        Prior mean as a column, one run [SI].
+    """
     return prior(problem)[0][:, None]
 
 
@@ -417,5 +512,18 @@ def handover_state(problem, x):
 
 
 def rotate_estimate(mat_nb, phi):
-    """``C_b^n`` corrected by a misalignment estimate (package convention), batched."""
+    """``C_b^n`` corrected by a misalignment estimate (package convention), batched.
+
+    Parameters
+    ----------
+    mat_nb : ndarray (..., 3, 3)
+        Computed attitude ``C_b^n``.
+    phi : array_like (..., 3)
+        Estimated misalignment of ``mat_nb`` [rad].
+
+    Returns
+    -------
+    ndarray (..., 3, 3)
+        ``exp([phi x]) mat_nb``: the corrected attitude.
+    """
     return mat_from_rotvec(np.asarray(phi)) @ mat_nb

@@ -334,6 +334,11 @@ def attitude_sigma(p, jacobian):
         State covariance [SI^2].
     jacobian : array (3, 3)
         Euler-error Jacobian (:func:`schedopt.errormodel.euler_error_jacobian`) [-].
+
+    Returns
+    -------
+    ndarray (..., 3)
+        Square roots of the diagonal of ``J P_phi J^T`` (negative rounding clipped to 0) [rad].
     """
     # Rounding can leave a variance of an exactly known angle a hair below zero.
     return np.sqrt(np.maximum(attitude_variance(np.asarray(p), np.asarray(jacobian)), 0.0))

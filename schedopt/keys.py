@@ -41,7 +41,7 @@ def _g(x):
 class Key:
     """One key of a problem file.
 
-    Attributes
+    Parameters
     ----------
     table : str
         Table of the file, e.g. ``"imu.gyro"``.
@@ -96,7 +96,14 @@ class Key:
         return f"{self.table}.{self.name}"
 
     def range_text(self):
-        """The range in words, e.g. ``"from 0 to 3600"`` or ``"> 0 and <= 86400"`` (``""`` if none)."""
+        """The range in words, e.g. ``"from 0 to 3600"`` or ``"> 0 and <= 86400"`` (``""`` if none).
+
+        Returns
+        -------
+        str
+            The bounds ``lo``, ``hi`` in engineering units, open or closed; ``""`` when both
+            are None.
+        """
         lo, hi = self.lo, self.hi
         if lo is None and hi is None:
             return ""
@@ -132,7 +139,19 @@ class Key:
         return text
 
     def out_of_range(self, value):
-        """Why a number (engineering units) is outside the range, or None if inside."""
+        """Why a number (engineering units) is outside the range, or None if inside.
+
+        Parameters
+        ----------
+        value : float
+            Value in the key's engineering unit (:attr:`unit`).
+
+        Returns
+        -------
+        str or None
+            A phrase such as ``"5 is above the physical range"``, or None if ``value`` is
+            within ``lo``, ``hi`` and not below ``nonzero_lo`` unless 0.
+        """
         v = float(value)
         if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
             return f"{_g(v)} is below the physical range"
@@ -333,6 +352,11 @@ def table_keys(table):
     ----------
     table : str
         Table name, e.g. ``"imu.gyro"``.
+
+    Returns
+    -------
+    list of Key
+        Empty for an unknown table.
     """
     return [k for k in KEYS if k.table == table]
 
@@ -343,6 +367,15 @@ def key(path):
     Parameters
     ----------
     path : str
+
+    Returns
+    -------
+    Key
+
+    Raises
+    ------
+    KeyError
+        If no key has that path.
     """
     return BY_PATH[path]
 
@@ -354,6 +387,10 @@ def by_field(field):
     ----------
     field : str
         Dotted field, e.g. ``"site.latitude"``.
+
+    Returns
+    -------
+    Key or None
     """
     for k in KEYS:
         if k.field == field:
@@ -362,7 +399,14 @@ def by_field(field):
 
 
 def write_readme_reference(path):
-    """Replace the generated key reference of a README (between ``<!-- keys -->`` markers)."""
+    """Replace the generated key reference of a README (between ``<!-- keys -->`` markers).
+
+    Parameters
+    ----------
+    path : str or Path
+        README file, rewritten in place (UTF-8) with :func:`reference_markdown` between
+        the ``<!-- keys -->`` and ``<!-- /keys -->`` lines.
+    """
     import re
     from pathlib import Path
     text = Path(path).read_text(encoding="utf-8")
@@ -372,7 +416,13 @@ def write_readme_reference(path):
 
 
 def reference_markdown():
-    """The problem-file reference as a Markdown table (the README's copy is checked against it)."""
+    """The problem-file reference as a Markdown table (the README's copy is checked against it).
+
+    Returns
+    -------
+    str
+        One row per key of :data:`KEYS`: path, what is allowed, meaning.
+    """
     lines = ["| key | allowed | meaning |", "|---|---|---|"]
     for k in KEYS:
         label = k.label.split(" [")[0] if k.label else ""

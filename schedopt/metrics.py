@@ -41,7 +41,13 @@ class Metrics(dict):
     drift_matrix = None
 
     def to_dict(self):
-        """The figures as a plain dictionary (engineering units in the key names)."""
+        """The figures as a plain dictionary (engineering units in the key names).
+
+        Returns
+        -------
+        dict
+            A shallow copy of the figures, without the analyses.
+        """
         return dict(self)
 
     def __reduce__(self):
@@ -147,6 +153,18 @@ def state_unit(name):
     ----------
     name : str
         State name, e.g. ``"eps_x"``.
+
+    Returns
+    -------
+    factor : float
+        SI value of one engineering unit (:data:`STATE_UNITS`).
+    unit : str
+        The engineering unit, e.g. ``"deg/h"``.
+
+    Raises
+    ------
+    KeyError
+        If the name's prefix (before the first ``_``) is not in :data:`STATE_UNITS`.
     """
     prefix = name.split("_")[0]
     if prefix not in STATE_UNITS:

@@ -92,7 +92,9 @@ PRACTICAL_FRACTION = 0.1
 class FisherInformation:
     """Fisher information (observability Gramian plus prior) in scaled coordinates.
 
-    Attributes
+    ``n`` counts the estimated states (:func:`schedopt.errormodel.estimated`).
+
+    Parameters
     ----------
     matrix : ndarray (n, n)
         ``I`` [1 / prior-sigma^2].
@@ -103,6 +105,7 @@ class FisherInformation:
     logdet : float
         ``log det I`` [-]; 0 when the measurements add nothing to the prior.
     states : tuple of str
+        Names of the estimated states, in the order of the rows.
     gramian_singular_values : ndarray (n,)
         Singular values of the square root of the Gramian (the stacked scaled rows
         ``sigma_v^-1 H Phi(t_k, 0) D``), descending; their squares are the Gramian's
@@ -110,6 +113,7 @@ class FisherInformation:
     transition : ndarray (n, n)
         ``Phi(T, 0)`` over the whole schedule (SI), to carry the information about
         ``x(0)`` to the end: ``P(T) = Phi D I^-1 D Phi'`` without process noise.
+        Over all the model's states, estimated or not.
     """
 
     matrix: np.ndarray
@@ -132,7 +136,14 @@ class FisherInformation:
         return np.sqrt(np.diag(np.linalg.inv(self.matrix)))
 
     def to_dict(self):
-        """JSON-ready summary."""
+        """JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            ``logdet``, ``eigenvalues``, ``gramian_rank`` and ``posterior_sigma_scaled``
+            (``{state: sigma}`` in prior sigmas).
+        """
         return {"logdet": float(self.logdet), "eigenvalues": [float(x) for x in self.eigenvalues],
                 "gramian_rank": self.gramian_rank,
                 "posterior_sigma_scaled": {s: float(v) for s, v in zip(self.states, self.posterior_sigma)}}
@@ -142,14 +153,16 @@ class FisherInformation:
 class ObservabilityResult:
     """Observability of one schedule (scaled coordinates, see the module docstring).
 
-    Attributes
+    Parameters
     ----------
     rank : int
         Numerical rank of the total observability matrix (TOM).
     stripped_rank : int
         Numerical rank of the stripped observability matrix (SOM).
     n_states : int
+        Number ``n`` of estimated states (the model's states less ``not_estimated``).
     states : tuple of str
+        Names of the estimated states.
     degrees : ndarray (n,)
         SVD observability degree of every state in [0, 1] (Cheng et al.).
     singular_values : ndarray (n,)
@@ -170,8 +183,10 @@ class ObservabilityResult:
     rotations : str
         How rotations enter the TOM (``"segment"`` or ``"transition"``).
     fisher : FisherInformation or None
+        The Fisher information (None when not computed).
     covariance_degrees : ndarray (n,) or None
-        Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1].
+        Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1] (None without the
+        covariance prediction).
     normalized_covariance_eigenvalues : ndarray (n,) or None
         Ascending eigenvalues of ``P~`` at the end of the alignment.
     practically_unobservable : list of str or None
@@ -210,7 +225,16 @@ class ObservabilityResult:
         return float(np.min(self.degrees))
 
     def to_dict(self):
-        """JSON-ready dictionary (plain floats, ints, strings)."""
+        """JSON-ready dictionary (plain floats, ints, strings).
+
+        Returns
+        -------
+        dict
+            Ranks, ``observable``, ``tolerance``, ``states`` (one ``{name, degree,
+            prior_sigma_si}`` each, with ``covariance_degree`` when computed), singular
+            values and vectors, ``dominant_state``, ``unobservable``, ``min_degree``,
+            ``not_estimated``, and the covariance and Fisher results when present.
+        """
         out = {
             "rank": int(self.rank), "stripped_rank": int(self.stripped_rank), "n_states": int(self.n_states),
             "observable": bool(self.observable), "rotations": self.rotations,
@@ -309,6 +333,15 @@ def _local_block(f, tau, h, sigma_v, scale):
 def observability_matrices(problem, schedule, states=None, rotations="segment"):
     """Scaled total and stripped observability matrices.
 
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+    states : str, optional
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
+    rotations : str
+        ``"segment"`` or ``"transition"`` (:func:`segments`).
+
     Returns
     -------
     tom, som : ndarray (3 n J, m)
@@ -317,6 +350,11 @@ def observability_matrices(problem, schedule, states=None, rotations="segment"):
         (:func:`schedopt.errormodel.estimated`).
     scale : ndarray (m,)
         Prior 1-sigma of the estimated states [SI].
+
+    Raises
+    ------
+    SpecError
+        If no segment of positive duration is observed.
     """
     c = em.constants(problem, states)
     p0 = em.initial_covariance(problem, c)

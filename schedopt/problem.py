@@ -23,14 +23,19 @@ from .spec import (GIMBAL_AXES, OBJECTIVE_TERMS, Alignment, Attitude, Family, Im
 class ProblemError(ValueError):
     """Invalid problem file or schedule input.
 
-    Attributes
+    The message reads ``"{source}: {key}: {message} (allowed: {allowed})"``; the
+    arguments are kept as attributes of the same names.
+
+    Parameters
     ----------
     source : str
         File (or other origin) of the bad input.
     key : str
         Dotted key, e.g. ``site.latitude_deg``.
+    message : str
+        What is wrong.
     allowed : str
-        What the key accepts.
+        What the key accepts (``""``: not stated).
     """
 
     def __init__(self, source, key, message, allowed=""):
@@ -388,6 +393,25 @@ def parse_problem(data, source="<string>"):
 
     The ``[data]`` table (the layout of recorded IMU files, for ``schedopt align``) is
     validated by :func:`schedopt.recording.description_from_dict`, which lists its keys.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML: ``{table: {key: value}}`` with values in the keys' engineering units.
+    source : str
+        Origin named in error messages and kept as ``Problem.source``; its stem is the
+        problem's name when the file gives none.
+
+    Returns
+    -------
+    Problem
+        Validated, in SI units (with ``data`` set when the mapping has a ``[data]`` table).
+
+    Raises
+    ------
+    ProblemError
+        Unknown table or key, wrong type, value out of range, missing required key or an
+        incoherent problem, naming the source, the key and what is allowed.
     """
     layout = None
     if isinstance(data, dict) and "data" in data:
@@ -399,7 +423,24 @@ def parse_problem(data, source="<string>"):
 
 
 def loads_problem(text, source="<string>"):
-    """Parse a problem from TOML text."""
+    """Parse a problem from TOML text.
+
+    Parameters
+    ----------
+    text : str
+        TOML text of a problem file (a leading byte-order mark is accepted).
+    source : str
+        Origin named in error messages (see :func:`parse_problem`).
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    ProblemError
+        Invalid TOML, or an invalid problem (:func:`parse_problem`).
+    """
     try:
         data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
@@ -430,6 +471,16 @@ def load_problem(path):
 def read_toml(path):
     """Read a TOML file (problem or study) into a dict.
 
+    Parameters
+    ----------
+    path : str or Path
+        TOML file, UTF-8 (a leading byte-order mark is accepted).
+
+    Returns
+    -------
+    dict
+        The parsed TOML, values as written (no unit conversion, no validation).
+
     Raises
     ------
     ProblemError
@@ -453,6 +504,19 @@ def reference_schedule(problem, ideal=None):
     """The problem's reference plan as a :class:`Schedule` (None if it has none).
 
     ``ideal`` overrides ``mechanism.ideal`` (instantaneous rotations).
+
+    Parameters
+    ----------
+    problem : Problem
+    ideal : bool, optional
+        Instantaneous rotations (True) or timed by the mechanism (False); None keeps the
+        problem's ``mechanism.ideal``.
+
+    Returns
+    -------
+    Schedule or None
+        The ``[reference]`` angles, dwells and axes on the problem's mechanism, or None if
+        the problem has no reference plan.
     """
     r = problem.reference
     if r is None:
@@ -468,6 +532,19 @@ def load_schedule_file(problem, path, ideal_rotations=False):
     designed or written for, so its total time is unchanged); ``ideal_rotations``
     makes the rotations instantaneous; a file without a stored mechanism takes the
     problem's. Every axis of the schedule must be on the problem's mechanism.
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies the mechanism for a file without one, and the axes allowed.
+    path : str or Path
+        Schedule JSON file (:meth:`schedopt.schedule.Schedule.save`).
+    ideal_rotations : bool
+        Replace the stored mechanism by the problem's with instantaneous rotations.
+
+    Returns
+    -------
+    Schedule
 
     Raises
     ------
@@ -512,6 +589,11 @@ def schedule_from_args(problem, schedule_path=None, angles_deg=None, dwells_s=No
         Treat rotations as instantaneous.
     source : str
         Origin named in error messages for the angle/dwell arguments.
+
+    Returns
+    -------
+    Schedule
+        Checked to fit in the fine alignment (``alignment.fine_time``).
 
     Raises
     ------
@@ -574,7 +656,19 @@ def _engineering(k, v):
 
 
 def table_keys_unit(path):
-    """Engineering unit of a problem key path (``''`` if none)."""
+    """Engineering unit of a problem key path (``''`` if none).
+
+    Parameters
+    ----------
+    path : str
+        Dotted problem key, e.g. ``"imu.gyro.arw_dpsh"``.
+
+    Returns
+    -------
+    str
+        The key's unit as written in :data:`schedopt.keys.KEYS`; ``""`` for a unitless or
+        unknown key.
+    """
     from .keys import BY_PATH
     k = BY_PATH.get(path)
     return k.unit if k is not None else ""
@@ -582,6 +676,10 @@ def table_keys_unit(path):
 
 def describe(problem):
     """The problem in engineering units, section by section.
+
+    Parameters
+    ----------
+    problem : Problem
 
     Returns
     -------

@@ -54,6 +54,12 @@ def prior_scale(problem):
     Parameters
     ----------
     problem : Problem
+
+    Returns
+    -------
+    ndarray (9,)
+        Square roots of the attitude, drift and bias prior variances of the basic model
+        (:func:`schedopt.errormodel.initial_covariance`).
     """
     p0 = em.initial_covariance(problem, em.constants(problem, "basic"))
     return np.sqrt(np.diag(p0)[3:12])
@@ -144,6 +150,11 @@ def information(problem, schedule, rotations_only=False):
     rotations_only : bool
         Return only what the rotations add (no prior, no dwells): the constant term
         of the information for fixed angles, affine in the dwells.
+
+    Returns
+    -------
+    ndarray (9, 9)
+        Information in prior units [-] over ``[phi, eps, nabla]``.
     """
     from .equivalent import mat_ns, time_nodes
     from ._xp import mat_bs
@@ -169,6 +180,12 @@ def criterion(info, states=ATTITUDE, xp=NP):
         Indices of the states of interest.
     xp : namespace
         :data:`schedopt._xp.NP` or the CasADi namespace.
+
+    Returns
+    -------
+    float or CasADi scalar
+        The criterion [-]: 0 for the prior alone, negative once the measurements inform
+        the states; ``inf`` for a singular information (NumPy).
 
     Notes
     -----

@@ -41,12 +41,34 @@ TARGET_RTOL = 1e-9
 
 def rule_of(kind):
     """The rule of an objective kind: ``worst`` for ``robust_heading``, ``mean`` for
-    ``expected_heading``, ``nominal`` otherwise."""
+    ``expected_heading``, ``nominal`` otherwise.
+
+    Parameters
+    ----------
+    kind : str
+        Objective kind (:data:`schedopt.spec.OBJECTIVES`).
+
+    Returns
+    -------
+    str
+        One of :data:`RULES`.
+    """
     return {"robust_heading": "worst", "expected_heading": "mean"}.get(kind, "nominal")
 
 
 def heading_sigma(problem, schedule):
-    """Predicted final heading 1-sigma [rad] of a schedule under one problem (the analysis core)."""
+    """Predicted final heading 1-sigma [rad] of a schedule under one problem (the analysis core).
+
+    Parameters
+    ----------
+    problem : Problem
+    schedule : Schedule
+
+    Returns
+    -------
+    float
+        Heading 1-sigma at the end of the schedule [rad] (:func:`schedopt.covariance.predict`).
+    """
     return float(covariance.predict(problem, schedule).attitude_sigma[-1, 2])
 
 
@@ -109,7 +131,25 @@ def scenario_sigmas(problems, schedule):
 
 def reduce(sigmas, rule):
     """One number [rad] from the scenario sigmas (S,): their maximum (``worst``), their mean
-    (``mean``) or the only one (``nominal``)."""
+    (``mean``) or the only one (``nominal``).
+
+    Parameters
+    ----------
+    sigmas : array_like (S,)
+        Heading 1-sigma in every scenario [rad].
+    rule : str
+        One of :data:`RULES`.
+
+    Returns
+    -------
+    float
+        The reduced sigma [rad].
+
+    Raises
+    ------
+    ValueError
+        For an unknown rule, or the ``nominal`` rule with other than one sigma.
+    """
     s = np.asarray(sigmas, dtype=float)
     if rule == "worst":
         return float(s.max())
@@ -184,6 +224,12 @@ def scaled_schedule(schedule, total, mechanism=None):
         Fine-alignment time [s].
     mechanism : Mechanism, optional
         Rotation limits (default the schedule's).
+
+    Returns
+    -------
+    Schedule or None
+        The scaled schedule on ``mechanism``, lasting ``total``; None if the rotations
+        alone take ``total`` or more.
     """
     mech = schedule.mechanism if mechanism is None else mechanism
     probe = Schedule.from_angles(schedule.angles, np.zeros(schedule.n_positions), mech, schedule.axes)

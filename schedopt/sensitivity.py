@@ -78,6 +78,11 @@ def nominal_value(problem, key):
     problem : Problem
     key : str
         One of :data:`SENSITIVITY_KEYS`.
+
+    Returns
+    -------
+    float or ndarray (3,)
+        The value in the key's engineering unit (:attr:`schedopt.keys.Key.unit`).
     """
     v = _field(problem, key)
     return np.asarray(v, dtype=float) / BY_PATH[key].factor if np.ndim(v) else float(v) / BY_PATH[key].factor
@@ -353,12 +358,14 @@ def heading_variance_function(problem, schedule, keys):
 class Sensitivity:
     """The heading 1-sigma's sensitivity to one key.
 
-    Attributes
+    Parameters
     ----------
     key : str
+        Problem key, one of :data:`SENSITIVITY_KEYS`.
     unit : str
         The key's engineering unit.
     label : str
+        The key's label for figures and tables (:attr:`schedopt.keys.Key.label`).
     nominal : float
         Nominal value [unit] (the mean of the axes of a per-axis key).
     derivative : float
@@ -408,7 +415,14 @@ class Sensitivity:
         return self.linear_swing
 
     def to_dict(self):
-        """JSON-ready dictionary of the fields and ``swing_arcsec``."""
+        """JSON-ready dictionary of the fields and ``swing_arcsec``.
+
+        Returns
+        -------
+        dict
+            Every field by name, ``derivative_unit`` (``"arcsec/<unit>"``) and
+            ``swing_arcsec`` (:attr:`swing`).
+        """
         out = {k: getattr(self, k) for k in ("key", "unit", "label", "nominal", "derivative", "fd_derivative",
                                               "fd_uncertainty", "fd_relative_error", "low", "high", "sigma_low", "sigma_high",
                                               "linear_swing", "in_filter", "fd_agrees")}
@@ -421,7 +435,7 @@ class Sensitivity:
 class SensitivityResult:
     """Sensitivities of one schedule's predicted heading 1-sigma.
 
-    Attributes
+    Parameters
     ----------
     sigma_arcsec : float
         The core's nominal heading 1-sigma [arcsec].
@@ -436,7 +450,13 @@ class SensitivityResult:
     items: list = field(default_factory=list)
 
     def to_dict(self):
-        """JSON-ready: ``sigma_arcsec``, ``casadi_sigma_arcsec``, ``items``."""
+        """JSON-ready: ``sigma_arcsec``, ``casadi_sigma_arcsec``, ``items``.
+
+        Returns
+        -------
+        dict
+            ``items`` as a list of :meth:`Sensitivity.to_dict`.
+        """
         return {"sigma_arcsec": self.sigma_arcsec, "casadi_sigma_arcsec": self.casadi_sigma_arcsec,
                 "items": [s.to_dict() for s in self.items]}
 

@@ -36,10 +36,14 @@ FIRST_STAGES = ("auto", "coarse", "heading_free")
 class SpecError(ValueError):
     """A specification violates its constraints.
 
-    Attributes
+    The message reads ``"{key}: {message}"``; both arguments are kept as attributes.
+
+    Parameters
     ----------
     key : str
         Dotted name of the offending field, e.g. ``"site.latitude_deg"``.
+    message : str
+        What is wrong.
     """
 
     def __init__(self, key, message):
@@ -325,6 +329,12 @@ class Mechanism(_Frozen):
         ----------
         angle_change : float
             Absolute angle change [rad].
+
+        Returns
+        -------
+        float
+            0 for an ideal mechanism or no change; else the time at ``max_accel`` up to
+            ``max_rate`` and down again (a triangle when the rate limit is not reached) [s].
         """
         d = abs(float(angle_change))
         if self.ideal or d == 0.0:

@@ -34,7 +34,7 @@ MAX_SCENARIOS = 4096
 class Scenario:
     """One point of an uncertainty set.
 
-    Attributes
+    Parameters
     ----------
     name : str
         ``"nominal"``, ``"vertex 3"``, ``"sample 7"`` or the scenario's own name.
@@ -101,5 +101,15 @@ def scenarios(problem):
 
 
 def nominal(problem):
-    """The nominal problem as a :class:`Scenario` (its own values, uncertainty removed)."""
+    """The nominal problem as a :class:`Scenario` (its own values, uncertainty removed).
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    Scenario
+        Named ``"nominal"``, with no values set.
+    """
     return Scenario("nominal", {}, problem.replace(uncertainty=None))

@@ -56,6 +56,11 @@ def coarse_heading_sigma(problem):
     Parameters
     ----------
     problem : Problem
+
+    Returns
+    -------
+    float
+        The gyrocompass heading 1-sigma, at most pi [rad].
     """
     lat = problem.site.latitude
     w_h = earth.RATE * np.cos(lat)
@@ -78,6 +83,10 @@ def needs_heading_free(problem):
     Parameters
     ----------
     problem : Problem
+
+    Returns
+    -------
+    bool
     """
     mode = problem.alignment.first_stage
     if mode != "auto":
@@ -169,7 +178,18 @@ def check(problem, schedule=None):
 
 
 def world_differences(problem):
-    """What the ``[truth]`` world does that the filter does not assume, in words."""
+    """What the ``[truth]`` world does that the filter does not assume, in words.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    list of str
+        One phrase per difference (e.g. ``"true gyro bias, white noise"``); empty without
+        a ``[truth]`` section or when it matches the filter's model.
+    """
     t = problem.truth
     if t is None:
         return []
@@ -234,5 +254,11 @@ def format_warnings(warnings, prefix="warning: "):
     warnings : list of dict
         From :func:`check`.
     prefix : str
+        Text put before every message.
+
+    Returns
+    -------
+    list of str
+        ``"{prefix}{message} [{code}]"`` per warning.
     """
     return [f"{prefix}{w['message']} [{w['code']}]" for w in warnings]
