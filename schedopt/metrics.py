@@ -143,6 +143,7 @@ STATE_UNITS = {
     "ka": (units.PPM, "ppm"),
     "mg": (units.ARCSEC, "arcsec"),
     "ma": (units.ARCSEC, "arcsec"),
+    "bg": (units.DPH, "deg/h"), "ba": (units.UG, "ug"),
 }
 
 
