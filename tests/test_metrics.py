@@ -66,6 +66,23 @@ def test_state_units():
         state_unit("bogus_x")
 
 
+@pytest.mark.parametrize("name", ["mems.toml", "mems_north_finder.toml", "tactical_fog_indexing.toml"])
+def test_every_state_of_the_shipped_problems_has_a_unit(name, capsys):
+    """Gauss-Markov bias states (bg_*, ba_*) too: the observability command prints every state."""
+    from conftest import PROBLEMS
+    from schedopt.cli import main
+    from schedopt.errormodel import constants
+    from schedopt.problem import load_problem
+    problem = load_problem(PROBLEMS / name)
+    states = constants(problem).states
+    assert any(s.startswith("bg_") for s in states)
+    for state in states:
+        state_unit(state)
+    assert main(["observability", str(PROBLEMS / name), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert json.dumps(out, allow_nan=False)
+
+
 def test_metrics_keep_their_analyses():
     import json
     import pickle
