@@ -44,7 +44,7 @@ from ._progress import Progress
 from .problem import ProblemError
 from .rotation import euler_from_mat, small_angle_from_mat
 from .schedule import Schedule
-from .spec import Alignment, Attitude, Imu, Mechanism, Problem, SensorErrors, SpecError
+from .spec import GIMBAL_AXES, Alignment, Attitude, Imu, Mechanism, Problem, SensorErrors, SpecError
 
 _ANGLES = ("pitch", "roll", "heading")
 _PHI = ("east", "north", "up")
@@ -395,10 +395,16 @@ def _check_log(rec, log, det, lead_in):
     if log.n_positions != len(det.positions):
         raise ProblemError(rec.source, "schedule", f"the turntable log holds {log.n_positions} positions, the gyros "
                            f"show {len(det.positions)}", "a log of the schedule the recording ran")
+    # The gyros see turns, not index angles: the detection counts each gimbal's angle from
+    # where it stood during the lead-in, so the log is compared turn for turn from there.
+    start = log.gimbal_angles[0]
     for k, (p, d) in enumerate(zip(log.positions, det.positions)):
-        if abs(p.angle - d.angle) > tol["angle"]:
-            raise ProblemError(rec.source, f"schedule.positions[{k}]", f"logged angle {p.angle / units.DEG:.6g} deg, "
-                               f"the gyros show {d.angle / units.DEG:.6g} deg",
+        i = GIMBAL_AXES.index(p.axis)
+        turned = log.gimbal_angles[k][i] - start[i]
+        if abs(turned - d.angle) > tol["angle"]:
+            raise ProblemError(rec.source, f"schedule.positions[{k}]", f"logged angle {p.angle / units.DEG:.6g} deg "
+                               f"({turned / units.DEG:.6g} deg from the start), the gyros show "
+                               f"{d.angle / units.DEG:.6g} deg from the start",
                                f"within {tol['angle'] / units.DEG:g} deg")
     for k, (t0, d) in enumerate(zip(log.dwell_starts[1:] - np.array([tr.duration for tr in log.transitions]),
                                     det.transitions)):
@@ -543,7 +549,8 @@ def align(data, problem=None, description=None, format=None, schedule_source="au
     # The coarse attitude (the sums the loop forms again, in the same order).
     s_th, s_dv, _, _ = engine.GivenFeed(rec.dtheta, rec.dvel, 1.0 / fs, kernel).sums(n_coarse)
     from .sim import coarse
-    c_coarse = coarse.align(problem, s_th.T, s_dv.T, tl.coarse_time)[0] @ mat_bs[0]
+    # Coarse alignment finds the IMU's attitude C_s^n; the body's is C_s^n (C_s^b)^T.
+    c_coarse = coarse.align(problem, s_th.T, s_dv.T, tl.coarse_time)[0] @ mat_bs[0].T
     coarse_att = np.array(euler_from_mat(c_coarse))
     if nominal == "estimate":
         nominal_problem = problem.replace(attitude=Attitude(*coarse_att))

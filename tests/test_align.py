@@ -154,6 +154,24 @@ def test_round_trip_with_the_heading_free_stage(tmp_path):
     assert np.max(np.abs(res.reference["difference"])) < 1e-9 * units.ARCSEC
 
 
+def test_a_plan_that_starts_away_from_zero_aligns_from_its_log(tmp_path):
+    """The gyros count turns from the lead-in's index angle: a 60/240 deg plan's log agrees with
+    them turn for turn, and the body attitude comes out of the IMU's (C_b^n = C_s^n C_b^s)."""
+    from schedopt.compare import equal_dwell_schedule
+    problem = load_problem(PAPER)
+    plan = equal_dwell_schedule(problem, np.radians([60.0, 240.0]), ["z", "z"])
+    assert plan.positions[0].angle == pytest.approx(np.radians(60.0), rel=1e-15)
+    rec = record(problem, plan, runs=(0,), seed=3)[0]
+    path = tmp_path / "sixty.npz"
+    write(rec, path)
+    res = align(path, problem, nominal="problem", progress=False)
+    assert res.schedule_source == "log"
+    assert np.max(np.abs(res.reference["difference"])) < 1e-9 * units.ARCSEC
+    est = align(path, problem, progress=False)
+    assert abs(est.truth["error"][2]) <= 4.0 * est.sigma[2]
+    assert abs(est.attitude[2] - res.attitude[2]) < 0.05 * est.sigma[2]
+
+
 def test_cli_simulate_record_then_align(capsys, tmp_path):
     folder = tmp_path / "rec"
     code, out, _ = _run(capsys, "simulate", PAPER, "--runs", "3", "--seed", "7", "--record", "--format", "csv",
