@@ -29,6 +29,20 @@ def _public_callables():
 PUBLIC = sorted(_public_callables(), key=lambda kv: kv[0])
 
 
+def _public_classes():
+    for m in pkgutil.walk_packages(schedopt.__path__, "schedopt."):
+        parts = m.name.split(".")[1:]
+        if any(p.startswith("_") for p in parts) or parts[0] == "cli":
+            continue
+        mod = importlib.import_module(m.name)
+        for name, obj in vars(mod).items():
+            if not name.startswith("_") and inspect.isclass(obj) and obj.__module__ == mod.__name__:
+                yield f"{m.name}.{name}"
+
+
+CLASSES = sorted(_public_classes())
+
+
 def test_there_is_a_public_api():
     assert len(PUBLIC) > 100
 
@@ -42,6 +56,18 @@ def test_public_callable_is_documented(name, func):
                   if p not in ("self", "cls") and not p.startswith("_")]
         missing = [p for p in params if p not in doc]
         assert not missing, f"{name}: parameters {missing} are not documented"
+
+
+_CHECKS = {"GL08", "PR01", "PR02", "RT01", "YD01"}
+
+
+@pytest.mark.parametrize("name", [n for n, _ in PUBLIC] + CLASSES)
+def test_public_callable_passes_numpydoc_validation(name):
+    """Every parameter documented, none invented, a Returns (or Yields) section where a value comes back;
+    the same checks the API reference build runs (docs/conf.py), here with the object's name."""
+    validate = pytest.importorskip("numpydoc.validate", reason="numpydoc is in the [test] extra").validate
+    errors = [f"{code} {msg}" for code, msg in validate(name)["errors"] if code in _CHECKS]
+    assert not errors, f"{name}: " + "; ".join(errors)
 
 
 def test_unknown_simulation_options_are_rejected(paper_problem):
