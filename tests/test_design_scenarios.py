@@ -261,3 +261,6 @@ def test_cli_robust_and_minimum_time(tmp_path, capsys):
     assert code == 2 and "objective.kind" in captured.err and "[uncertainty]" in captured.err
     code = main(["design", str(long_file), "--min-time", "--heading-target", "-3"])
     assert code == 2 and "--heading-target" in capsys.readouterr().err
+    code = main(["design", str(long_file), "--heading-target", "30"])       # a target without --min-time
+    err = capsys.readouterr().err
+    assert code == 2 and "--heading-target" in err and "--min-time" in err

@@ -160,6 +160,11 @@ def _run(args, problem, design, design_pareto):
         return 0 if ok else 1
     target = None
     if args.heading_target is not None:
+        if not (args.min_time or problem.objective.min_time):
+            # A design that is not minimum-time has no use for a target: refuse it rather
+            # than design something else than what was asked.
+            raise ProblemError("command line", "--heading-target", "only a minimum-time design uses a heading target",
+                               "--min-time --heading-target ARCSEC (or objective.min_time = true in the file)")
         if not (math.isfinite(args.heading_target) and args.heading_target > 0):
             raise ProblemError("command line", "--heading-target", f"{args.heading_target!r}",
                                "a heading 1-sigma > 0 [arcsec]")
