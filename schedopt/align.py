@@ -81,9 +81,9 @@ class AlignResult:
     ----------
     attitude, sigma : ndarray (3,)
         Pitch, roll, heading of the IMU at the end of the recording and their filter
-        1-sigma (NaN where no linear model predicts them, see ``converged``).
+        1-sigma [rad] (NaN where no linear model predicts them, see ``converged``).
     body_attitude, body_sigma : ndarray (3,)
-        The same for the base (the IMU at gimbal angles zero).
+        The same for the base (the IMU at gimbal angles zero) [rad].
     body_source : str
         Where the gimbal angle at the end comes from (``"turntable log"``,
         ``"detected index angles"``).
@@ -91,7 +91,8 @@ class AlignResult:
         1-sigma of the misalignment ``phi`` (east, north, up) at the end [rad], the
         attitude-error states themselves.
     coarse_attitude : ndarray (3,)
-        The coarse alignment's attitude of the base at the end of the lead-in.
+        The coarse alignment's attitude of the base at the end of the lead-in (pitch, roll,
+        heading) [rad].
     estimates, estimate_sigma : dict
         ``gyro_bias`` [rad/s] and ``accel_bias`` [m/s^2] estimates, ndarray (3,) each in
         the IMU frame s, and their 1-sigma.

@@ -83,14 +83,14 @@ def mat_ns(schedule, mat_nb, t):
     schedule : Schedule
         Gives ``C_s^b(t)``.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     t : array_like
         Times from the start of the schedule [s].
 
     Returns
     -------
     ndarray, shape t.shape + (3, 3)
-        ``C_s^n`` at every time.
+        ``C_s^n`` at every time [-].
     """
     return np.asarray(mat_nb) @ schedule.mat_bs(t)
 
@@ -103,7 +103,7 @@ def drift_integral_matrix(schedule, mat_nb):
     schedule : Schedule
         The schedule to integrate over.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
 
     Returns
     -------
@@ -156,7 +156,7 @@ def rate_is_s(schedule, mat_nb, rate_ie_n, t):
     schedule : Schedule
         Gives ``C_s^b(t)`` and the gimbal rate ``w_bs^s(t)``.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     rate_ie_n : array_like, shape (3,)
         Earth rate in n [rad/s].
     t : array_like
@@ -179,7 +179,7 @@ def specific_force_s(schedule, mat_nb, gravity_n, t):
     schedule : Schedule
         Gives ``C_s^b(t)``.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     gravity_n : array_like, shape (3,)
         Gravity vector in n (pointing down, ``[0, 0, -g]``) [m/s^2].
     t : array_like
@@ -202,7 +202,7 @@ def equivalent_gyro_drift(schedule, mat_nb, rate_ie_n, t, bias, scale_factor=(0,
     schedule : Schedule
         Gives ``C_s^b(t)`` and the gimbal rate.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     rate_ie_n : array_like, shape (3,)
         Earth rate in n [rad/s].
     t : array_like
@@ -236,7 +236,7 @@ def equivalent_accel_bias(schedule, mat_nb, gravity_n, t, bias, scale_factor=(0,
     schedule : Schedule
         Gives ``C_s^b(t)``.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     gravity_n : array_like, shape (3,)
         Gravity vector in n (``[0, 0, -g]``) [m/s^2].
     t : array_like
@@ -286,7 +286,7 @@ def integrated_gyro_drift(schedule, mat_nb, rate_ie_n, bias, scale_factor=(0, 0,
     schedule : Schedule
         The schedule to integrate over.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     rate_ie_n : array_like, shape (3,)
         Earth rate in n [rad/s].
     bias : array_like, shape (3,)
@@ -313,7 +313,7 @@ def integrated_accel_bias(schedule, mat_nb, gravity_n, bias, scale_factor=(0, 0,
     schedule : Schedule
         The schedule to integrate over.
     mat_nb : array_like, shape (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     gravity_n : array_like, shape (3,)
         Gravity vector in n (``[0, 0, -g]``) [m/s^2].
     bias : array_like, shape (3,)
@@ -421,7 +421,7 @@ def generalised_drift_rate(problem, mat_ns, rate_bs_s=None, xp=NP):
     problem : Problem
         Gives the site, the IMU's scale-factor errors and the normalisers.
     mat_ns : array_like (..., 3, 3) or CasADi (3, 3)
-        ``C_s^n``.
+        ``C_s^n`` [-].
     rate_bs_s : array_like (..., 3) or CasADi (3, 1), optional
         Gimbal rate resolved in s [rad/s] (0 on a dwell); it enters the gyro scale factor.
     xp : namespace
@@ -432,7 +432,7 @@ def generalised_drift_rate(problem, mat_ns, rate_bs_s=None, xp=NP):
     ndarray (..., R) or CasADi (R, 1)
         ``R = drift_rows(problem)``: the E, N rows of ``C_s^n`` (row-major), then
         ``P C diag(w_is^s) S_kg / b_g`` and ``P C diag(f^s) S_ka / b_a`` (row-major)
-        where the problem has gyro or accelerometer scale-factor errors. Its time
+        where the problem has gyro or accelerometer scale-factor errors [-]. Its time
         integral over a schedule is in [s].
     """
     g, a = problem.imu.gyro, problem.imu.accel

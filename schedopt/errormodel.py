@@ -197,7 +197,7 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
     ----------
     c : ModelConstants
     mat_ns : (..., 3, 3) array or CasADi matrix
-        ``C_s^n``; NumPy input may carry batch dimensions.
+        ``C_s^n`` [-]; NumPy input may carry batch dimensions.
     rate_bs_s : 3-sequence
         Rotation rate of s relative to b, in s [rad/s] (enters the gyro scale
         factor and misalignment); entries may be arrays matching the batch.
@@ -207,7 +207,8 @@ def system_matrix(c, mat_ns, rate_bs_s=(0.0, 0.0, 0.0), xp=NP):
     Returns
     -------
     ndarray (..., n, n) or CasADi matrix (n, n)
-        ``F`` (SI: state units per second per state unit), in the state order of ``c.states``.
+        ``F`` [SI: state units per s per state unit, see :data:`BASIC_STATES`], in the state
+        order of ``c.states``.
     """
     z3 = xp.zeros(3, 3)
     w = c.rate_ie_n
@@ -273,7 +274,7 @@ def noise_matrix(c, mat_ns, xp=NP):
     ----------
     c : ModelConstants
     mat_ns : (..., 3, 3) array or CasADi matrix
-        IMU orientation ``C_s^n``.
+        IMU orientation ``C_s^n`` [-].
     xp : namespace
         :data:`schedopt._xp.NP` or the CasADi namespace.
 
@@ -361,12 +362,12 @@ def estimated(p0):
     Parameters
     ----------
     p0 : ndarray (n, n)
-        Prior covariance (SI^2).
+        Prior covariance [state units^2].
 
     Returns
     -------
     ndarray (n,) of bool
-        True where the diagonal of ``p0`` is positive.
+        True where the diagonal of ``p0`` is positive [-].
     """
     return np.diag(np.asarray(p0)) > 0.0
 
@@ -393,9 +394,9 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
     Parameters
     ----------
     f : (n, n)
-        Continuous system matrix [1/s].
+        Continuous system matrix [state units per s per state unit].
     q : (n, n)
-        Continuous noise intensity ``G Q G^T``.
+        Continuous noise intensity ``G Q G^T`` [state units^2/s].
     dt : float, array or symbol
         Step [s]; NumPy arrays broadcast against batched ``f`` and ``q`` (shape
         ``(..., 1, 1)`` for one step per matrix).
@@ -409,9 +410,9 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
     Returns
     -------
     phi : (n, n)
-        Transition matrix ``exp(F dt)``.
+        Transition matrix ``exp(F dt)`` [state units per state unit].
     qd : (n, n)
-        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds``.
+        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds`` [state units^2].
     """
     n = f.shape[-1]
     a = xp.block([[-f, q], [xp.zeros(n, n), xp.transpose(f)]]) * (dt / 2.0**squarings)
@@ -433,18 +434,19 @@ def discretize_exact(f, q, dt):
     Parameters
     ----------
     f : ndarray (n, n)
-        Continuous system matrix [1/s].
+        Continuous system matrix [state units per s per state unit].
     q : ndarray (n, n)
-        Continuous noise intensity ``G Q G^T``.
+        Continuous noise intensity ``G Q G^T`` [state units^2/s].
     dt : float
         Step [s].
 
     Returns
     -------
     phi : ndarray (n, n)
-        Transition matrix ``exp(F dt)``.
+        Transition matrix ``exp(F dt)`` [state units per state unit].
     qd : ndarray (n, n)
-        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds``, symmetrised.
+        Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds``, symmetrised
+        [state units^2].
     """
     from scipy.linalg import expm
     n = f.shape[0]
@@ -464,7 +466,7 @@ def euler_error_jacobian(mat_nb):
     Parameters
     ----------
     mat_nb : ndarray (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
 
     Returns
     -------

@@ -110,7 +110,7 @@ def body_vectors(problem, mat_nb=None):
     problem : Problem
         Site (Earth rate, gravity) and, without ``mat_nb``, the attitude.
     mat_nb : ndarray (3, 3), optional
-        Attitude ``C_b^n``; None takes ``problem.attitude.mat_nb``.
+        Attitude ``C_b^n`` [-]; None takes ``problem.attitude.mat_nb``.
 
     Returns
     -------
@@ -138,7 +138,7 @@ def attitude(problem, u, a):
     Returns
     -------
     ndarray (..., 3, 3)
-        Attitude ``C_b^n`` by analytic coarse alignment (:func:`schedopt.sim.coarse.analytic`).
+        Attitude ``C_b^n`` by analytic coarse alignment (:func:`schedopt.sim.coarse.analytic`) [-].
     """
     from .sim.coarse import analytic
     return analytic(a, u, -problem.site.gravity_n, problem.site.rate_n)
@@ -155,7 +155,7 @@ def attitude_jacobian(problem, mat_nb=None):
     ----------
     problem : Problem
     mat_nb : ndarray (3, 3), optional
-        Attitude ``C_b^n`` to linearise about; None takes ``problem.attitude.mat_nb``.
+        Attitude ``C_b^n`` to linearise about [-]; None takes ``problem.attitude.mat_nb``.
 
     Returns
     -------
@@ -185,25 +185,26 @@ class Stage:
     states : tuple of str
         :func:`state_names`.
     h : ndarray (J, 6, m)
-        Measurement matrix of every interval (zero where ``measured`` is False).
+        Measurement matrix of every interval (zero where ``measured`` is False)
+        [measurement units (rad/s, m/s^2) per stage state unit].
     measured : ndarray (J,) of bool
-        The interval lies within one dwell and carries a measurement.
+        The interval lies within one dwell and carries a measurement [-].
     phi, qd : ndarray (J, m, m)
         Transition and process noise of every interval (identity and zero but for the
-        Gauss-Markov states).
+        Gauss-Markov states) [state units per state unit], [state units^2].
     r : ndarray (J, 6, 6)
         Measurement covariance of every interval [SI^2].
     covariances : ndarray (J + 1, m, m)
         Prior, then the covariance after every interval [SI^2].
     gains : ndarray (J, m, 6)
-        Gain of every interval (zero without measurement).
+        Gain of every interval (zero without measurement) [state units per measurement unit].
     heading_sigma : ndarray (J + 1,)
         Heading 1-sigma of the stage's attitude [rad] after every interval.
     handover : int or None
         Index of the interval after which the linear filter takes over (``-1``: before the
         first interval), or None if the heading 1-sigma never falls below the limit.
     jacobian : ndarray (3, 6)
-        :func:`attitude_jacobian` at the nominal attitude.
+        :func:`attitude_jacobian` at the nominal attitude [rad/(rad/s)], [rad/(m/s^2)].
     """
 
     states: tuple
@@ -259,7 +260,8 @@ class Stage:
         ndarray (n, n)
             The stage's covariance at the handover mapped into ``phi``, drift, bias (and
             accelerometer scale-factor, Gauss-Markov) states; the other states keep the
-            problem's prior (:func:`schedopt.errormodel.initial_covariance`), uncorrelated.
+            problem's prior (:func:`schedopt.errormodel.initial_covariance`), uncorrelated
+            [state units^2].
 
         Raises
         ------
@@ -361,7 +363,7 @@ def build(problem, schedule, bounds, sample_rate, coarse_samples=0):
     problem : Problem
     schedule : Schedule
     bounds : array_like (J + 1,) of int
-        Sample indices of the interval ends, counted from the start of the *coarse*
+        Sample indices of the interval ends [samples], counted from the start of the *coarse*
         alignment (the coarse period is static at position 1 and is used too).
     sample_rate : float
         IMU rate [Hz].
@@ -456,7 +458,8 @@ def estimate(stage, x, j, y):
     ----------
     stage : Stage
     x : ndarray (m, R)
-        Estimates of every run before the interval.
+        Estimates of every run before the interval [SI: stage state units, see
+        :func:`state_names`].
     j : int
         Interval index.
     y : ndarray (6, R)
@@ -466,6 +469,7 @@ def estimate(stage, x, j, y):
     Returns
     -------
     ndarray (m, R)
+        Estimates of every run after the interval [SI: stage state units].
     """
     x = stage.phi[j] @ x
     if stage.measured[j]:
@@ -495,6 +499,7 @@ def handover_state(problem, x):
     ----------
     problem : Problem
     x : ndarray (m, R)
+        Stage estimates of every run [SI: stage state units, see :func:`state_names`].
 
     Returns
     -------
@@ -517,13 +522,13 @@ def rotate_estimate(mat_nb, phi):
     Parameters
     ----------
     mat_nb : ndarray (..., 3, 3)
-        Computed attitude ``C_b^n``.
+        Computed attitude ``C_b^n`` [-].
     phi : array_like (..., 3)
         Estimated misalignment of ``mat_nb`` [rad].
 
     Returns
     -------
     ndarray (..., 3, 3)
-        ``exp([phi x]) mat_nb``: the corrected attitude.
+        ``exp([phi x]) mat_nb``: the corrected attitude [-].
     """
     return mat_from_rotvec(np.asarray(phi)) @ mat_nb

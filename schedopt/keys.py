@@ -56,11 +56,11 @@ class Key:
     unit : str
         Engineering unit shown to people, e.g. ``"deg/h"`` (``""``: dimensionless).
     factor : float
-        SI value of one engineering unit: ``si = value * factor``.
+        SI value of one engineering unit [SI unit per engineering unit]: ``si = value * factor``.
     label : str
         Short description with unit, for figures and tables.
     lo, hi : float or None
-        Physical range in engineering units (None: unbounded on that side).
+        Physical range [engineering unit of the key, ``unit``] (None: unbounded on that side).
     lo_open, hi_open : bool
         The bound itself is excluded.
     choices : tuple of str
@@ -70,8 +70,9 @@ class Key:
     note : str
         Extra words on what is allowed (appended to the range).
     nonzero_lo : float or None
-        Smallest value other than 0 (a key where 0 switches the effect off, and values
-        far below any instrument's would overflow the arithmetic).
+        Smallest value other than 0 [engineering unit of the key, ``unit``] (a key where 0
+        switches the effect off, and values far below any instrument's would overflow the
+        arithmetic).
     """
 
     table: str
@@ -144,7 +145,7 @@ class Key:
         Parameters
         ----------
         value : float
-            Value in the key's engineering unit (:attr:`unit`).
+            Value [engineering unit of the key, :attr:`unit`].
 
         Returns
         -------

@@ -158,7 +158,7 @@ def state_unit(name):
     Returns
     -------
     factor : float
-        SI value of one engineering unit (:data:`STATE_UNITS`).
+        SI value of one engineering unit (:data:`STATE_UNITS`) [SI unit per engineering unit].
     unit : str
         The engineering unit, e.g. ``"deg/h"``.
 

@@ -99,20 +99,21 @@ class FisherInformation:
     matrix : ndarray (n, n)
         ``I`` [1 / prior-sigma^2].
     eigenvalues : ndarray (n,)
-        Ascending eigenvalues of ``I``.
+        Ascending eigenvalues of ``I`` [1 / prior-sigma^2].
     eigenvectors : ndarray (n, n)
-        Matching unit eigenvectors (columns).
+        Matching unit eigenvectors (columns) [-].
     logdet : float
         ``log det I`` [-]; 0 when the measurements add nothing to the prior.
     states : tuple of str
         Names of the estimated states, in the order of the rows.
     gramian_singular_values : ndarray (n,)
         Singular values of the square root of the Gramian (the stacked scaled rows
-        ``sigma_v^-1 H Phi(t_k, 0) D``), descending; their squares are the Gramian's
-        eigenvalues.
+        ``sigma_v^-1 H Phi(t_k, 0) D``), descending [1 / prior-sigma]; their squares are
+        the Gramian's eigenvalues.
     transition : ndarray (n, n)
-        ``Phi(T, 0)`` over the whole schedule (SI), to carry the information about
-        ``x(0)`` to the end: ``P(T) = Phi D I^-1 D Phi'`` without process noise.
+        ``Phi(T, 0)`` over the whole schedule [SI: state units per state unit], to carry
+        the information about ``x(0)`` to the end: ``P(T) = Phi D I^-1 D Phi'`` without
+        process noise.
         Over all the model's states, estimated or not.
     """
 
@@ -164,11 +165,11 @@ class ObservabilityResult:
     states : tuple of str
         Names of the estimated states.
     degrees : ndarray (n,)
-        SVD observability degree of every state in [0, 1] (Cheng et al.).
+        SVD observability degree of every state in [0, 1] (Cheng et al.) [-].
     singular_values : ndarray (n,)
-        Singular values of the scaled TOM, descending.
+        Singular values of the scaled TOM, descending [measurement sigma per prior sigma].
     right_vectors : ndarray (n, n)
-        Right-singular vectors as columns, matching ``singular_values``.
+        Right-singular vectors as columns, matching ``singular_values`` [-].
     dominant_state : list of str
         The state with the largest component in each right-singular vector.
     unobservable : list of dict
@@ -177,7 +178,7 @@ class ObservabilityResult:
         own pivot state and 0 on the pivots of the others; coefficients below
         :data:`DIRECTION_CUTOFF` are omitted.
     tolerance : float
-        Absolute singular-value threshold used for the rank.
+        Absolute singular-value threshold used for the rank [measurement sigma per prior sigma].
     scale : ndarray (n,)
         Prior 1-sigma ``D`` of every state [SI].
     rotations : str
@@ -185,10 +186,10 @@ class ObservabilityResult:
     fisher : FisherInformation or None
         The Fisher information (None when not computed).
     covariance_degrees : ndarray (n,) or None
-        Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1] (None without the
+        Ham & Brown degree ``1 - P~_kk`` of every state in [0, 1] [-] (None without the
         covariance prediction).
     normalized_covariance_eigenvalues : ndarray (n,) or None
-        Ascending eigenvalues of ``P~`` at the end of the alignment.
+        Ascending eigenvalues of ``P~`` at the end of the alignment [-] (prior variances).
     practically_unobservable : list of str or None
         States whose predicted 1-sigma falls by less than :data:`PRACTICAL_FRACTION`
         of the prior over the alignment (None without the covariance prediction).
@@ -347,7 +348,7 @@ def observability_matrices(problem, schedule, states=None, rotations="segment"):
     tom, som : ndarray (3 n J, m)
         Total and stripped matrices of the ``J`` observed segments, in scaled
         coordinates (see the module docstring), over the ``m`` estimated states
-        (:func:`schedopt.errormodel.estimated`).
+        (:func:`schedopt.errormodel.estimated`) [measurement sigma per prior sigma].
     scale : ndarray (m,)
         Prior 1-sigma of the estimated states [SI].
 

@@ -59,7 +59,7 @@ def prior_scale(problem):
     -------
     ndarray (9,)
         Square roots of the attitude, drift and bias prior variances of the basic model
-        (:func:`schedopt.errormodel.initial_covariance`).
+        (:func:`schedopt.errormodel.initial_covariance`) [rad, rad/s, m/s^2].
     """
     p0 = em.initial_covariance(problem, em.constants(problem, "basic"))
     return np.sqrt(np.diag(p0)[3:12])
@@ -72,14 +72,14 @@ def information_rate(problem, mat_ns, xp=NP):
     ----------
     problem : Problem
     mat_ns : array_like (..., 3, 3) or CasADi (3, 3)
-        ``C_s^n``.
+        ``C_s^n`` [-].
     xp : namespace
         :data:`schedopt._xp.NP` (batched) or the CasADi namespace.
 
     Returns
     -------
     (..., 9, 9)
-        ``D (A^T A / VRW^2 + B^T B / ARW^2) D`` (module docstring).
+        ``D (A^T A / VRW^2 + B^T B / ARW^2) D`` (module docstring) [1/s].
     """
     site = problem.site
     fx = skew(-np.asarray(site.gravity_n, dtype=float))
@@ -118,7 +118,7 @@ def information_from_drift_matrix(problem, m, total, xp=NP):
     Returns
     -------
     (9, 9)
-        Equal to :func:`information` of any schedule with that ``M`` and ``T``.
+        Equal to :func:`information` of any schedule with that ``M`` and ``T`` [-].
     """
     site = problem.site
     fx = skew(-np.asarray(site.gravity_n, dtype=float))

@@ -16,12 +16,12 @@ def skew(v):
     Parameters
     ----------
     v : array_like, shape (..., 3)
-        Vector(s) ``v``, any unit.
+        Vector(s) ``v`` [any unit].
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        Skew-symmetric ``[v x]`` with ``[v x] @ u == cross(v, u)``, unit of ``v``.
+        Skew-symmetric ``[v x]`` with ``[v x] @ u == cross(v, u)`` [unit of ``v``].
     """
     v = np.asarray(v, dtype=float)
     o = np.zeros(v.shape[:-1])
@@ -55,7 +55,7 @@ def rot_x(angle):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``Rx(angle)`` (package docstring, rotation sense).
+        ``Rx(angle)`` (package docstring, rotation sense) [-].
     """
     return _elementary(angle, 1, 2)
 
@@ -71,7 +71,7 @@ def rot_y(angle):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``Ry(angle)`` (package docstring, rotation sense).
+        ``Ry(angle)`` (package docstring, rotation sense) [-].
     """
     return _elementary(angle, 2, 0)
 
@@ -87,7 +87,7 @@ def rot_z(angle):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``Rz(angle)`` (package docstring, rotation sense).
+        ``Rz(angle)`` (package docstring, rotation sense) [-].
     """
     return _elementary(angle, 0, 1)
 
@@ -103,7 +103,7 @@ def mat_from_euler(pitch, roll, heading):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``Rz(-heading) @ Rx(pitch) @ Ry(roll)``.
+        ``Rz(-heading) @ Rx(pitch) @ Ry(roll)`` [-].
     """
     return rot_z(-np.asarray(heading)) @ rot_x(pitch) @ rot_y(roll)
 
@@ -116,7 +116,7 @@ def euler_from_mat(mat_nb):
     Parameters
     ----------
     mat_nb : array_like, shape (..., 3, 3)
-        Attitude matrix ``C_b^n`` (n = ENU).
+        Attitude matrix ``C_b^n`` (n = ENU) [-].
 
     Returns
     -------
@@ -137,12 +137,12 @@ def quat_from_mat(mat):
     Parameters
     ----------
     mat : array_like, shape (..., 3, 3)
-        Direction cosine matrix ``mat_ab`` (orthonormal, determinant +1).
+        Direction cosine matrix ``mat_ab`` (orthonormal, determinant +1) [-].
 
     Returns
     -------
     ndarray, shape (..., 4)
-        ``q_ab`` ``[w, x, y, z]`` with ``w >= 0`` (Shepperd's method).
+        ``q_ab`` ``[w, x, y, z]`` with ``w >= 0`` (Shepperd's method) [-].
     """
     m = np.asarray(mat, dtype=float)
     tr = np.trace(m, axis1=-2, axis2=-1)
@@ -174,12 +174,12 @@ def mat_from_quat(q):
     Parameters
     ----------
     q : array_like, shape (..., 4)
-        Quaternion ``q_ab``, scalar first, any non-zero norm.
+        Quaternion ``q_ab``, scalar first, any non-zero norm [-].
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        Direction cosine matrix ``mat_ab``.
+        Direction cosine matrix ``mat_ab`` [-].
     """
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
@@ -197,12 +197,12 @@ def quat_multiply(p, q):
     Parameters
     ----------
     p, q : array_like, shape (..., 4)
-        Quaternions, scalar first; batch dimensions broadcast.
+        Quaternions, scalar first; batch dimensions broadcast [-].
 
     Returns
     -------
     ndarray, shape (..., 4)
-        ``p * q``, scalar first (``q_ab * q_bc = q_ac``); not renormalised.
+        ``p * q``, scalar first (``q_ab * q_bc = q_ac``); not renormalised [-].
     """
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -224,7 +224,7 @@ def quat_from_rotvec(rv):
     Returns
     -------
     ndarray, shape (..., 4)
-        Unit quaternion ``[cos(a/2), sin(a/2) rv/a]``, scalar first (``a = |rv|``).
+        Unit quaternion ``[cos(a/2), sin(a/2) rv/a]``, scalar first (``a = |rv|``) [-].
     """
     rv = np.asarray(rv, dtype=float)
     a2 = np.sum(rv * rv, -1, keepdims=True)
@@ -247,7 +247,7 @@ def mat_from_rotvec(rv):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``exp([rv x])``; ``I + [rv x]`` to first order.
+        ``exp([rv x])``; ``I + [rv x]`` to first order [-].
     """
     return mat_from_quat(quat_from_rotvec(rv))
 
@@ -258,7 +258,7 @@ def rotvec_from_mat(mat):
     Parameters
     ----------
     mat : array_like, shape (..., 3, 3)
-        Direction cosine matrix.
+        Direction cosine matrix [-].
 
     Returns
     -------
@@ -282,7 +282,7 @@ def small_angle_from_mat(mat_true, mat_computed):
     Parameters
     ----------
     mat_true, mat_computed : array_like, shape (..., 3, 3)
-        True and computed direction cosine matrices (e.g. ``mat_nb`` and ``mat_n'b``).
+        True and computed direction cosine matrices (e.g. ``mat_nb`` and ``mat_n'b``) [-].
 
     Returns
     -------

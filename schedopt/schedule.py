@@ -576,7 +576,7 @@ class Schedule:
         Returns
         -------
         ndarray, shape t.shape + (3, 3)
-            ``mat_bs`` (:func:`mat_bs_from_gimbal` of :meth:`gimbal`).
+            ``mat_bs`` (:func:`mat_bs_from_gimbal` of :meth:`gimbal`) [-].
         """
         return mat_bs_from_gimbal(self.gimbal(t))
 
@@ -793,7 +793,7 @@ def mat_bs_from_gimbal(gimbal):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        IMU orientation ``mat_bs``.
+        IMU orientation ``mat_bs`` [-].
     """
     g = np.asarray(gimbal, dtype=float)
     return _xp.mat_bs((g[..., 0], g[..., 1], g[..., 2]))

@@ -82,7 +82,7 @@ def nominal_value(problem, key):
     Returns
     -------
     float or ndarray (3,)
-        The value in the key's engineering unit (:attr:`schedopt.keys.Key.unit`).
+        The value [engineering unit of the key, :attr:`schedopt.keys.Key.unit`].
     """
     v = _field(problem, key)
     return np.asarray(v, dtype=float) / BY_PATH[key].factor if np.ndim(v) else float(v) / BY_PATH[key].factor

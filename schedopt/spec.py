@@ -631,11 +631,12 @@ class Uncertainty(_Frozen):
     Parameters
     ----------
     ranges : tuple of (str, float, float)
-        ``(problem key, low, high)`` in the key's engineering unit.
+        ``(problem key, low, high)`` [engineering unit of the key, its name's suffix].
     lists : tuple of (str, tuple of float)
-        ``(problem key, values)`` in the key's engineering unit.
+        ``(problem key, values)`` [engineering unit of the key, its name's suffix].
     scenarios : tuple of (str, tuple of (str, float))
-        Named scenarios ``(name, ((key, value), ...))`` for ``sampling = "scenarios"``.
+        Named scenarios ``(name, ((key, value), ...))`` for ``sampling = "scenarios"``, values
+        [engineering unit of each key].
     sampling : str
         One of :data:`SAMPLING_RULES`.
     samples : int

@@ -245,7 +245,7 @@ def distinguishable(mean_square_a, n_a, mean_square_b, n_b, confidence=CONFIDENC
     Returns
     -------
     bool or ndarray of bool
-        True when the p-value of :func:`mean_square_test` is below ``1 - confidence``.
+        True when the p-value of :func:`mean_square_test` is below ``1 - confidence`` [-].
     """
     out = np.asarray(mean_square_test(mean_square_a, n_a, mean_square_b, n_b)) < _alpha(confidence)
     return bool(out) if out.ndim == 0 else out

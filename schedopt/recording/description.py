@@ -127,7 +127,7 @@ def axes_matrix(axes):
     Returns
     -------
     ndarray, shape (3, 3)
-        Rotation matrix; column ``i`` is the direction of file axis ``i``.
+        Rotation matrix [-]; column ``i`` is the direction of file axis ``i``.
     """
     a = np.array([AXIS_LETTERS[c] for c in axes], dtype=float).T
     return a

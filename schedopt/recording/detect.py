@@ -56,7 +56,7 @@ class DetectedTransition:
     imu_axis : str
         Nearest IMU-frame axis of the rotation, with sign (``"+z"``, ``"-x"``, ...).
     axis_vector : ndarray, shape (3,)
-        Unit rotation axis in the IMU frame at the start of the turn.
+        Unit rotation axis in the IMU frame at the start of the turn [-].
     start, end : float
         Time span [s] in the recording's time.
     angle : float

@@ -127,11 +127,12 @@ class NpzSource:
         Yields
         ------
         time : ndarray, shape (n,) or None
-            Time column in the file's unit; None without a time column.
+            Time column [file unit, ``Description.time_unit``]; None without a time column.
         gyro, accel : ndarray, shape (n, 3)
-            Gyro and accelerometer columns in the file's units and axes.
+            Gyro and accelerometer columns in the file's axes [file units,
+            ``Description.gyro_unit``, ``Description.accel_unit``].
         gimbal : ndarray, shape (n,) or None
-            Turntable column in the file's unit; None without one.
+            Turntable column [file unit, ``Description.gimbal_unit``]; None without one.
         """
         plan = self._plan
         done = 0
@@ -244,11 +245,12 @@ def assemble(plan, got):
     Returns
     -------
     time : ndarray, shape (n,) or None
-        Time column in the file's unit; None without one.
+        Time column [file unit, ``Description.time_unit``]; None without one.
     gyro, accel : ndarray, shape (n, 3)
-        Sensor columns in the file's units and axes.
+        Sensor columns in the file's axes [file units, ``Description.gyro_unit``,
+        ``Description.accel_unit``].
     gimbal : ndarray, shape (n,) or None
-        Turntable column in the file's unit; None without one.
+        Turntable column [file unit, ``Description.gimbal_unit``]; None without one.
     """
     def pick(entries):
         cols = [got[name] if c is None else got[name][:, c] for name, c in entries]

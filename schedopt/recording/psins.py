@@ -238,11 +238,12 @@ class MatSource:
         Yields
         ------
         time : ndarray, shape (n,) or None
-            Time column in the file's unit; None without a time column.
+            Time column [file unit, ``Description.time_unit``]; None without a time column.
         gyro, accel : ndarray, shape (n, 3)
-            Gyro and accelerometer columns in the file's units and axes.
+            Gyro and accelerometer columns in the file's axes [file units,
+            ``Description.gyro_unit``, ``Description.accel_unit``].
         gimbal : ndarray, shape (n,) or None
-            Turntable column in the file's unit; None without one.
+            Turntable column [file unit, ``Description.gimbal_unit``]; None without one.
         """
         if self._h5 is not None:
             yield from self._h5.blocks(size)

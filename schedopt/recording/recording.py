@@ -276,7 +276,7 @@ class Recording:
         times : ndarray, shape (M,)
             Times of the attitude samples [s].
         mat_ns : ndarray, shape (M, 3, 3)
-            ``C_s^n`` at each time, from the pitch, roll, heading in ``metadata["attitude"]``.
+            ``C_s^n`` at each time, from the pitch, roll, heading in ``metadata["attitude"]`` [-].
 
         Raises
         ------
@@ -300,7 +300,7 @@ def check_finite(values, source, names, start=0, times=None):
     Parameters
     ----------
     values : ndarray, shape (n, k)
-        Samples, one column per component.
+        Samples, one column per component [any unit; only finiteness is checked].
     source : str
         File (or other origin) of the data, for the message.
     names : sequence of str

@@ -32,12 +32,12 @@ def analytic(force_s, rate_s, force_n, rate_n):
     rate_s : array_like, shape (..., 3)
         Mean angular rate sensed in ``s`` [rad/s].
     force_n, rate_n : array_like, shape (3,)
-        The same vectors in ``n``: ``[0, 0, g]`` and ``[0, W cos L, W sin L]``.
+        The same vectors in ``n``: ``[0, 0, g]`` [m/s^2] and ``[0, W cos L, W sin L]`` [rad/s].
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``C_s^n``.
+        ``C_s^n`` [-].
     """
     ts = _triad(np.asarray(force_s, dtype=float), np.asarray(rate_s, dtype=float))
     tn = _triad(np.asarray(force_n, dtype=float), np.asarray(rate_n, dtype=float))
@@ -59,7 +59,7 @@ def align(problem, sum_dtheta, sum_dvel, duration):
     Returns
     -------
     ndarray, shape (..., 3, 3)
-        ``C_s^n`` at position 1.
+        ``C_s^n`` at position 1 [-].
     """
     return analytic(np.asarray(sum_dvel) / duration, np.asarray(sum_dtheta) / duration,
                     -problem.site.gravity_n, problem.site.rate_n)

@@ -112,7 +112,7 @@ class Setup:
         The heading-free first stage (:func:`schedopt.headingfree.build`); None: the
         analytic coarse alignment (or a given start) instead.
     stage_bounds : ndarray (G + 1,) of int or None
-        Sample bounds of the stage's intervals from the coarse start.
+        Sample bounds of the stage's intervals from the coarse start [samples].
     n_coarse_intervals : int
         Number of the stage's intervals in the coarse period.
     handover : int or None
@@ -503,8 +503,8 @@ class Estimates:
         Parameters
         ----------
         dx : ndarray (n, R)
-            Filter correction in the state order of the model (SI); only the sensor
-            states are taken.
+            Filter correction in the state order of the model [SI: state units, see
+            :data:`schedopt.errormodel.BASIC_STATES`]; only the sensor states are taken.
         """
         s = self.s
         self.eps = self.eps + dx[s["drift"]]
@@ -542,7 +542,7 @@ class Nav:
     est : Estimates
         The filter's accumulated sensor estimates.
     q : ndarray (4, R) or None
-        Navigated ``q_ns`` (None until the fine alignment starts).
+        Navigated ``q_ns`` [-] (None until the fine alignment starts).
     v : ndarray (3, R) or None
         Navigated velocity in n [m/s].
     prev_th, prev_dv : ndarray (3, R)
@@ -550,7 +550,8 @@ class Nav:
     filt : NominalFilter or PerRunFilter or None
         The filter from its start on.
     x : ndarray (m, R) or None
-        Estimates of the heading-free stage.
+        Estimates of the heading-free stage [SI: stage state units, see
+        :func:`schedopt.headingfree.state_names`].
     handover : dict or None
         :func:`schedopt.headingfree.handover_state` where the stage ran.
     stage_only : bool
@@ -576,7 +577,7 @@ class Nav:
         Returns
         -------
         ndarray (R, 3, 3)
-            ``C_s^n`` of ``q`` for every run.
+            ``C_s^n`` of ``q`` for every run [-].
         """
         return np.moveaxis(strapdown.mat_from_quat_c(self.q), -1, 0)
 

@@ -45,10 +45,10 @@ class MeasurementPlan:
     Parameters
     ----------
     bounds : ndarray (J + 1,)
-        Sample indices of the interval ends, ``bounds[0] == 0``.
+        Sample indices of the interval ends [samples], ``bounds[0] == 0``.
     update : ndarray (J,) of bool
         Whether interval ``j`` ends with a zero-velocity update (only a trailing
-        partial interval does not).
+        partial interval does not) [-].
     sample_rate : float
         IMU rate [Hz].
     """
@@ -110,7 +110,8 @@ class NominalFilter:
     states : str, optional
         ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default the problem's).
     p0 : ndarray (n, n), optional
-        Covariance at the start (default :func:`schedopt.errormodel.initial_covariance`).
+        Covariance at the start [state units^2] (default
+        :func:`schedopt.errormodel.initial_covariance`).
     start : int
         The filter starts at the end of interval ``start`` (``-1``: at the start of the
         fine alignment); earlier intervals have zero gain and the covariance ``p0``.
@@ -158,7 +159,8 @@ class NominalFilter:
         Returns
         -------
         ndarray (n, 3)
-            Kalman gain, zero where the interval has no update or lies before ``start``.
+            Kalman gain [state units per m/s], zero where the interval has no update or lies
+            before ``start``.
         """
         return self.gains[j]
 
@@ -229,12 +231,12 @@ class PerRunFilter:
         j : int
             Interval index (must be the next one).
         mat_nb_hat : ndarray (R, 3, 3)
-            Navigated body attitudes at the interval start.
+            Navigated body attitudes ``C_b^n`` at the interval start [-].
 
         Returns
         -------
         ndarray (n, 3, R)
-            Gains (zero if the interval has no update).
+            Gains [state units per m/s] (zero if the interval has no update).
         """
         if j != self._j:
             raise ValueError("PerRunFilter.gain must be called for consecutive intervals")
@@ -273,9 +275,9 @@ def nees(error, cov):
     Parameters
     ----------
     error : ndarray (n, R)
-        True minus estimated state (SI).
+        True minus estimated state [SI: state units].
     cov : ndarray (n, n) or (R, n, n)
-        Filter covariance.
+        Filter covariance [state units^2].
 
     Returns
     -------

@@ -85,12 +85,12 @@ def one_sigma(errors):
     Parameters
     ----------
     errors : array_like, shape (n,) or (n, k)
-        Errors relative to the truth, any unit; statistics along the first axis.
+        Errors relative to the truth [any unit]; statistics along the first axis.
 
     Returns
     -------
     float or ndarray (k,)
-        Same unit as ``errors``.
+        The statistic [unit of ``errors``].
     """
     e = np.asarray(errors, dtype=float)
     n = e.shape[0]
@@ -151,9 +151,9 @@ class SimulationResult:
     estimates : dict
         Final filter estimates per run, same keys and units as ``truth``.
     covariance : ndarray (n, n) or None
-        Filter covariance of the error states at the end (SI; per-run model: mean over runs;
-        an alignment that ends in the heading-free stage: the stage's covariance of its
-        attitude and sensor errors, ``states`` then empty).
+        Filter covariance of the error states at the end [state units^2] (per-run model:
+        mean over runs; an alignment that ends in the heading-free stage: the stage's
+        covariance of its attitude and sensor errors, ``states`` then empty).
     states : tuple of str
         Names of the error states, in the order of ``covariance``.
     problem : str

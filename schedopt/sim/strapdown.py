@@ -39,12 +39,12 @@ def cross(a, b):
     Parameters
     ----------
     a, b : ndarray (3, ...)
-        Vectors, components on the first axis (the other axes broadcast).
+        Vectors, components on the first axis (the other axes broadcast) [any unit].
 
     Returns
     -------
     ndarray (3, ...)
-        ``a x b``, in the unit of ``a`` times that of ``b``.
+        ``a x b`` [unit of ``a`` times unit of ``b``].
     """
     return np.stack([a[1] * b[2] - a[2] * b[1],
                      a[2] * b[0] - a[0] * b[2],
@@ -62,7 +62,7 @@ def quat_from_rotvec_c(rv):
     Returns
     -------
     ndarray (4, ...)
-        Unit quaternions, scalar first.
+        Unit quaternions, scalar first [-].
     """
     a2 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]
     a = np.sqrt(a2)
@@ -78,12 +78,12 @@ def quat_multiply_c(p, q):
     Parameters
     ----------
     p, q : ndarray (4, ...)
-        Quaternions, scalar first (the other axes broadcast).
+        Quaternions, scalar first (the other axes broadcast) [-].
 
     Returns
     -------
     ndarray (4, ...)
-        ``p * q``, scalar first.
+        ``p * q``, scalar first [-].
     """
     p0, p1, p2, p3 = p
     q0, q1, q2, q3 = q
@@ -99,12 +99,12 @@ def quat_normalise_c(q):
     Parameters
     ----------
     q : ndarray (4, ...)
-        Quaternions, scalar first.
+        Quaternions, scalar first [-].
 
     Returns
     -------
     ndarray (4, ...)
-        ``q / |q|``.
+        ``q / |q|`` [-].
     """
     return q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
 
@@ -115,7 +115,7 @@ def mat_from_quat_c(q):
     Parameters
     ----------
     q : ndarray (4, ...)
-        Unit quaternions, scalar first (``q_ab``).
+        Unit quaternions, scalar first (``q_ab``) [-].
 
     Returns
     -------
@@ -160,12 +160,12 @@ class SegmentFrame:
     Parameters
     ----------
     q_frame : ndarray (4,)
-        ``q_n^b``: turn of the navigation frame over the segment.
+        ``q_n^b``: turn of the navigation frame over the segment [-].
     vel_matrices : ndarray (3, 3, b)
         ``A^(b-1-j) C_{n(j)}^{n(j+1/2)} C(q_n^j)``: maps the rotated increment of sample
-        ``j`` to the velocity at the segment end.
+        ``j`` to the velocity at the segment end [-] (rotations).
     vel_transition : ndarray (3, 3)
-        ``A^b``.
+        ``A^b`` [-] (a rotation).
     vel_gravity : ndarray (3,)
         ``sum_j A^(b-1-j) g^n dt`` [m/s].
     """
@@ -225,16 +225,16 @@ class IntervalFrames:
     n : int
         Samples covered.
     seg_ends : ndarray (S + 1,) of int
-        Segment bounds in samples from the first, ``seg_ends[0] == 0``.
+        Segment bounds [samples] from the first, ``seg_ends[0] == 0``.
     q_frames : ndarray (S, 4)
-        ``q_frame`` of every segment.
+        ``q_frame`` of every segment [-].
     vel_transitions : ndarray (S, 3, 3)
-        ``vel_transition`` of every segment.
+        ``vel_transition`` of every segment [-].
     vel_gravity : ndarray (S, 3)
         ``vel_gravity`` of every segment [m/s].
     vel_matrices : ndarray (n, 3, 3)
         ``vel_matrices`` of the segments, sample by sample (sample ``j`` of a segment
-        uses its own segment's matrix ``j``).
+        uses its own segment's matrix ``j``) [-].
     """
 
     n: int
@@ -291,7 +291,7 @@ def navigate(q, v, dtheta, dvel, prev_dtheta, prev_dvel, frame):
     Parameters
     ----------
     q : ndarray (4, R)
-        ``q_ns`` at the segment start.
+        ``q_ns`` at the segment start [-].
     v : ndarray (3, R)
         Velocity in n at the segment start [m/s].
     dtheta, dvel : ndarray (3, b, R)
@@ -304,7 +304,7 @@ def navigate(q, v, dtheta, dvel, prev_dtheta, prev_dvel, frame):
     Returns
     -------
     q_end : ndarray (4, R)
-        Normalised ``q_ns`` at the segment end.
+        Normalised ``q_ns`` at the segment end [-].
     v_end : ndarray (3, R)
         Velocity at the segment end [m/s].
     """
@@ -349,7 +349,7 @@ def integrate(q0, v0, dtheta, dvel, dt, rate_n, gravity_n, segment=100, prev=Non
     Parameters
     ----------
     q0 : ndarray (4, R)
-        Initial ``q_ns``.
+        Initial ``q_ns`` [-].
     v0 : ndarray (3, R)
         Initial velocity [m/s].
     dtheta, dvel : ndarray (3, K, R)
@@ -361,12 +361,13 @@ def integrate(q0, v0, dtheta, dvel, dt, rate_n, gravity_n, segment=100, prev=Non
     segment : int
         Samples per vectorised segment.
     prev : tuple of ndarray (3, R), optional
-        Increments of the sample before the first one (default zero).
+        Angle [rad] and velocity [m/s] increments of the sample before the first one
+        (default zero).
 
     Returns
     -------
     q, v : ndarray (4, R), (3, R)
-        Final attitude quaternion and velocity.
+        Final attitude quaternion ``q_ns`` [-] and velocity in n [m/s].
     """
     q = np.array(q0, dtype=float)
     v = np.array(v0, dtype=float)

@@ -247,12 +247,12 @@ class IdealIncrements:
     dvel : ndarray, shape (N, 3)
         Velocity increments ``int f^s dt`` [m/s].
     mat_ns_fine : ndarray, shape (n_fine + 1, 3, 3)
-        True ``C_s^n = C_b^n C_s^b`` at the fine-alignment sample instants (sway included).
+        True ``C_s^n = C_b^n C_s^b`` at the fine-alignment sample instants (sway included) [-].
     mat_bs_fine : ndarray, shape (n_fine + 1, 3, 3)
-        Gimbal orientation ``C_s^b`` at the same instants.
+        Gimbal orientation ``C_s^b`` at the same instants [-].
     mat_nb_fine : ndarray, shape (n_fine + 1, 3, 3)
         True body attitude ``C_b^n(t) = C_b^n(0) exp([theta(t) x])`` at the same instants
-        (``problem.attitude.mat_nb`` on a static base).
+        (``problem.attitude.mat_nb`` on a static base) [-].
     velocity_fine : ndarray, shape (n_fine + 1, 3)
         True velocity relative to the Earth in n at the same instants [m/s] (zero without
         vibration).
@@ -274,7 +274,7 @@ class BaseMotion:
     Parameters
     ----------
     mat_nb : ndarray, shape (..., 3, 3)
-        Body attitude ``C_b^n(t)``.
+        Body attitude ``C_b^n(t)`` [-].
     rate_nb_b : ndarray, shape (..., 3)
         Body rate relative to n in b, ``w_nb^b = J_r(theta) dtheta/dt`` [rad/s].
     velocity : ndarray, shape (..., 3)

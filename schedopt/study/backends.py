@@ -197,7 +197,8 @@ class DaskBackend:
     client : distributed.Client, optional
         An existing client (not closed by :meth:`close`).
     timeout : str or float
-        How long to try to connect to ``scheduler`` (Dask time, e.g. ``"30s"``).
+        How long to try to connect to ``scheduler`` [s] as a number, or a Dask time string
+        (e.g. ``"30s"``).
 
     Notes
     -----
