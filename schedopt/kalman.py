@@ -72,7 +72,7 @@ def gain(p, h, r, xp=NP):
     p : array (..., n, n)
         Covariance before the update [SI^2].
     h : array (m, n) or (..., m, n)
-        Measurement matrix.
+        Measurement matrix [measurement units per state unit].
     r : array (m, m) or (..., m, m)
         Measurement-noise covariance [SI^2 of the measurement].
     xp : namespace
@@ -81,7 +81,7 @@ def gain(p, h, r, xp=NP):
     Returns
     -------
     array (..., n, m)
-        The gain.
+        The gain [state units per measurement unit].
     """
     hp = h @ p
     return xp.transpose(xp.solve(hp @ xp.transpose(h) + r, hp))
@@ -101,9 +101,9 @@ def update(p, h, r, weight=1.0, xp=NP):
     p : array (..., n, n)
         Covariance before the update [SI^2].
     h : array (m, n) or (..., m, n)
-        Measurement matrix.
+        Measurement matrix [measurement units per state unit].
     r : array (m, m) or (..., m, m)
-        Covariance of one measurement's noise.
+        Covariance of one measurement's noise [SI^2 of the measurement].
     weight : float, array (...) or symbol
         Number of measurements ``w >= 0`` [-]; NumPy arrays broadcast against the
         batch dimensions of ``p``.
@@ -133,11 +133,11 @@ def update_joseph(p, k, h, r, xp=NP):
     p : array (..., n, n)
         Covariance before the update [SI^2].
     k : array (..., n, m)
-        Gain applied.
+        Gain applied [state units per measurement unit].
     h : array (m, n) or (..., m, n)
-        Measurement matrix.
+        Measurement matrix [measurement units per state unit].
     r : array (m, m) or (..., m, m)
-        Measurement-noise covariance.
+        Measurement-noise covariance [SI^2 of the measurement].
     xp : namespace
         :data:`schedopt._xp.NP` or the CasADi namespace.
 
@@ -232,11 +232,11 @@ def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     qd : array (..., K, n, n)
         Discrete process-noise covariances [SI^2].
     h : array (m, n)
-        Measurement matrix.
+        Measurement matrix [measurement units per state unit].
     r : array (m, m)
-        Measurement-noise covariance.
+        Measurement-noise covariance [SI^2 of the measurement].
     measured : array (K,) of bool, optional
-        Whether interval ``k`` ends with a measurement (default all).
+        Whether interval ``k`` ends with a measurement (default all) [-].
     joseph : bool
         Update in Joseph form instead of the standard form.
 
@@ -245,7 +245,8 @@ def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     covariances : ndarray (..., K + 1, n, n)
         ``p0``, then the covariance at the end of every interval, after its update [SI^2].
     gains : ndarray (..., K, n, m)
-        Gain of every interval, zero where there is no measurement.
+        Gain of every interval, zero where there is no measurement [state units per
+        measurement unit].
     """
     p0 = np.asarray(p0, dtype=float)
     phi = np.asarray(phi, dtype=float)
@@ -287,7 +288,7 @@ def transition_products(phi):
     Returns
     -------
     ndarray (K, n, n)
-        Product of the first ``k + 1`` transitions at index ``k``.
+        Product of the first ``k + 1`` transitions at index ``k`` [-].
     """
     phi = np.asarray(phi, dtype=float)
     out = np.empty_like(phi)
