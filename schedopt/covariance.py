@@ -54,7 +54,7 @@ class CovarianceHistory:
     times : ndarray (K,)
         Times after the start of the fine alignment [s]; ``times[0] == 0``.
     covariance : ndarray (K, n, n)
-        Covariance after the update at each time (SI^2).
+        Covariance after the update at each time [state units^2].
     states : tuple of str
         State names, in the order of the covariance rows.
     attitude_sigma : ndarray (K, 3)
@@ -90,7 +90,7 @@ class CovarianceHistory:
         Parameters
         ----------
         p0 : ndarray (n, n), optional
-            Prior covariance (SI^2).
+            Prior covariance [state units^2].
 
         Returns
         -------
@@ -111,12 +111,12 @@ class Intervals:
     times : ndarray (K,)
         End time of every interval [s] (the start of the first is 0).
     phi : ndarray (K, n, n)
-        Transition matrix over each interval.
+        Transition matrix over each interval [state units per state unit].
     qd : ndarray (K, n, n)
-        Discrete process-noise covariance of each interval (SI^2).
+        Discrete process-noise covariance of each interval [state units^2].
     update : ndarray (K,) of bool
         True where a measurement is taken at the end of the interval (false only for
-        a final partial interval).
+        a final partial interval) [-].
     """
 
     times: np.ndarray
@@ -317,14 +317,14 @@ class Grid:
         Parameters
         ----------
         mat_nb : array (..., 3, 3)
-            Attitude ``C_b^n``; batch dimensions (runs) give one transition each.
+            Attitude ``C_b^n``; batch dimensions (runs) give one transition each [-].
         interval : int, optional
             Only this interval (default: all).
 
         Returns
         -------
         phi : ndarray (..., K, n, n)
-            Transition matrices (``K = 1`` for one interval).
+            Transition matrices (``K = 1`` for one interval) [state units per state unit].
         qd : ndarray (K, n, n)
             Discrete process-noise covariances [SI^2] (independent of the attitude).
         """
@@ -419,7 +419,7 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     c : ModelConstants
     schedule : Schedule
     mat_nb : ndarray (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
     dt : float
         Measurement interval [s]: intervals end at ``dt, 2 dt, ...`` and at the end of
         the schedule. Ignored when ``times`` is given.
@@ -429,7 +429,7 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
         Explicit increasing interval end times [s] (e.g. measurements on the IMU
         sample grid); past the schedule's end the last position holds.
     update : array_like (K,) of bool, optional
-        Whether each explicit interval ends with a measurement (default all).
+        Whether each explicit interval ends with a measurement (default all) [-].
 
     Returns
     -------
@@ -463,7 +463,7 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     rotation_step : float
         Largest sub-step inside rotations [s].
     p0 : ndarray (n, n), optional
-        Initial covariance (default :func:`schedopt.errormodel.initial_covariance`).
+        Initial covariance (default :func:`schedopt.errormodel.initial_covariance`) [state units^2].
 
     Returns
     -------

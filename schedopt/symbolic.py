@@ -390,7 +390,8 @@ class SymbolicSchedule:
             i = _AXIS_INDEX[axis]
             if k > 0:
                 change = angle - g[i]
-                rot = {"axis": axis, "change": change, "start_gimbal": list(g), "pieces": [], "riccati_pieces": []}
+                rot = {"axis": axis, "change": change, "start_gimbal": list(g), "pieces": [], "riccati_pieces":
+                []}
                 if mechanism.ideal:
                     rot["duration"] = ca.SX(0)
                 else:
@@ -423,7 +424,7 @@ class SymbolicSchedule:
         fn : casadi.Function
             ``(C_s^n (3, 3), rate_bs_s (3, 1)) -> matrix``.
         mat_nb : ndarray (3, 3)
-            Attitude ``C_b^n``.
+            Attitude ``C_b^n`` [-].
 
         Returns
         -------
@@ -453,7 +454,7 @@ def drift_matrix(ss, mat_nb):
     ss : SymbolicSchedule
         The schedule.
     mat_nb : ndarray (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
 
     Returns
     -------
@@ -603,7 +604,7 @@ class TransitionSeries:
     a : ndarray (6, 6)
         Velocity/attitude block of the system matrix [1/s].
     qy : ndarray (6, 6)
-        Noise intensity of the velocity/attitude states.
+        Noise intensity of the velocity/attitude states [state units^2/s].
     h_max : float
         Longest step the series must cover [s].
     """
@@ -663,12 +664,14 @@ def compose(t1, t2):
     Parameters
     ----------
     t1, t2 : tuple of ndarray (n, n)
-        Maps ``(A, G, H)``, applied ``t1`` first.
+        Maps ``(A, G, H)``, applied ``t1`` first
+        [A: state units per state unit; G: 1/state units^2; H: state units^2].
 
     Returns
     -------
     tuple of ndarray (n, n)
-        ``(A, G, H)`` of the composition, ``G`` and ``H`` symmetrised.
+        ``(A, G, H)`` of the composition, ``G`` and ``H`` symmetrised
+        [A: state units per state unit; G: 1/state units^2; H: state units^2].
     """
     a1, g1, h1 = t1
     a2, g2, h2 = t2
@@ -685,14 +688,15 @@ def apply(t, p):
     Parameters
     ----------
     t : tuple of ndarray (n, n)
-        Map ``(A, G, H)`` (:func:`compose`).
+        Map ``(A, G, H)`` (:func:`compose`)
+        [A: state units per state unit; G: 1/state units^2; H: state units^2].
     p : ndarray (n, n)
-        Covariance before the map (need not be invertible).
+        Covariance before the map (need not be invertible) [state units^2].
 
     Returns
     -------
     ndarray (n, n)
-        Covariance after the map, symmetrised.
+        Covariance after the map, symmetrised [state units^2].
     """
     a, g, h = t
     x = np.linalg.solve(np.eye(p.shape[0]) + p @ g, p)
@@ -768,7 +772,7 @@ class DwellTable:
         Parameters
         ----------
         v : ndarray (L,) or MX (L, 1)
-            Packed map (a row of ``values`` or an interpolated one).
+            Packed map (a row of ``values`` or an interpolated one) [entries of the maps in state units].
         symbolic : bool
             ``v`` is a CasADi expression; return the CasADi blocks.
 
@@ -806,12 +810,12 @@ class DwellTable:
         ----------
         u : float
             Position in the table, in table entries (strides of ``stride`` filter
-            steps); whole numbers give the tabulated maps.
+            steps); whole numbers give the tabulated maps [table entries].
 
         Returns
         -------
         ndarray (L,)
-            Packed map (:meth:`unpack`).
+            Packed map (:meth:`unpack`) [entries of the maps in state units, see unpack].
         """
         k = int(np.clip(np.floor(u), 0, self.count - 1))
         s = u - k
@@ -1006,14 +1010,14 @@ class RiccatiModel:
         Parameters
         ----------
         c_ns : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the dwell.
+            ``C_s^n`` of the dwell [-].
         xp : namespace, optional
             :data:`schedopt._xp.NP` (default) or the CasADi namespace.
 
         Returns
         -------
         ndarray or CasADi ((n - 6), (n - 6))
-            ``M(C)``, unscaled.
+            ``M(C)``, unscaled [sensor-coordinate units per error-state unit].
         """
         from ._xp import NP
 
@@ -1040,18 +1044,19 @@ class RiccatiModel:
         Parameters
         ----------
         c_ns : ndarray or CasADi (3, 3)
-            ``C_s^n`` at the instant.
+            ``C_s^n`` at the instant [-].
         rate_s : sequence of 3 or (3, 1)
             Gimbal rate ``w_bs^s`` [rad/s].
         c_ref : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the dwell whose coordinates the state is in.
+            ``C_s^n`` of the dwell whose coordinates the state is in [-].
         xp : namespace
             :data:`schedopt._xp.NP` or the CasADi namespace.
 
         Returns
         -------
         ndarray or CasADi (6, n - 6)
-            ``B'``: rows velocity (E, N, U) then attitude, unscaled.
+            ``B'``: rows velocity (E, N, U) then attitude, unscaled
+            [velocity and attitude rate per sensor-coordinate unit].
         """
         w_s, f_s = self._inputs(c_ns, [rate_s[0], rate_s[1], rate_s[2]], xp)
         w_r, f_r = self._inputs(c_ref, None, xp)
@@ -1086,14 +1091,14 @@ class RiccatiModel:
         Parameters
         ----------
         c_from, c_to : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the two dwells.
+            ``C_s^n`` of the two dwells [-].
         xp : namespace
             :data:`schedopt._xp.NP` or the CasADi namespace.
 
         Returns
         -------
         ndarray or CasADi (n - 6, n - 6)
-            ``T`` with ``xi' = T xi``.
+            ``T`` with ``xi' = T xi`` [-] (between sensor coordinates of one kind).
         """
         w1, f1 = self._inputs(c_from, None, xp)
         w2, f2 = self._inputs(c_to, None, xp)
@@ -1121,7 +1126,7 @@ class RiccatiModel:
         Parameters
         ----------
         c_ns : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the first dwell.
+            ``C_s^n`` of the first dwell [-].
         xp : namespace
             :data:`schedopt._xp.NP` or the CasADi namespace.
 
@@ -1148,7 +1153,7 @@ class RiccatiModel:
         Parameters
         ----------
         c_ns : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the dwell.
+            ``C_s^n`` of the dwell [-].
         xp : namespace
             :data:`schedopt._xp.NP` or the CasADi namespace.
 
@@ -1245,7 +1250,7 @@ class RiccatiModel:
         Parameters
         ----------
         mat_ns : ndarray (3, 3)
-            ``C_s^n`` of the position.
+            ``C_s^n`` of the position [-].
         steps : int
             Number of measurement intervals (at most ``count * stride`` of the table;
             exact when a multiple of its ``stride``).
@@ -1322,14 +1327,14 @@ class RiccatiModel:
         Parameters
         ----------
         c_from, c_to : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the two dwells.
+            ``C_s^n`` of the two dwells [-].
         xp : namespace, optional
             :data:`schedopt._xp.NP` for NumPy; None: CasADi.
 
         Returns
         -------
         ndarray or CasADi (n - 6, n - 6)
-            Scaled ``T~``.
+            Scaled ``T~`` [-] (scaled coordinates).
         """
         if xp is not None and xp.name == "numpy":
             ds = self.scale[6:]
@@ -1348,11 +1353,11 @@ class RiccatiModel:
         Parameters
         ----------
         c_ns : ndarray or CasADi (3, 3)
-            ``C_s^n`` at the instant.
+            ``C_s^n`` at the instant [-].
         rate_s : sequence of 3 or (3, 1)
             Gimbal rate ``w_bs^s`` [rad/s].
         c_ref : ndarray or CasADi (3, 3)
-            ``C_s^n`` of the reference dwell.
+            ``C_s^n`` of the reference dwell [-].
         xp : namespace, optional
             :data:`schedopt._xp.NP` for NumPy; None: CasADi.
 
@@ -1498,7 +1503,7 @@ def attitude_variance(p, model, mat_nb):
     model : RiccatiModel
         Gives the scale of the attitude states.
     mat_nb : ndarray (3, 3)
-        Attitude ``C_b^n``.
+        Attitude ``C_b^n`` [-].
 
     Returns
     -------
