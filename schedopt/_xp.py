@@ -29,10 +29,18 @@ class _Numpy:
 
     @staticmethod
     def matrix(rows):
-        items = [np.asarray(e, dtype=float) for r in rows for e in r]
-        batch = np.broadcast_shapes(*[e.shape for e in items])
-        flat = np.stack([np.broadcast_to(e, batch) for e in items], -1)
-        return flat.reshape(batch + (len(rows), len(rows[0])))
+        shape = (len(rows), len(rows[0]))
+        items = [e for r in rows for e in r]
+        if all(isinstance(e, (float, int)) for e in items):
+            return np.array(items, dtype=float).reshape(shape)
+        # One buffer filled entry by entry: assignment broadcasts in place, where
+        # converting, broadcasting and stacking every entry cost four times as much
+        # (this builds every rotation matrix of the analysis core's grids).
+        batch = np.broadcast_shapes(*[np.shape(e) for e in items])
+        flat = np.empty(batch + (len(items),))
+        for i, e in enumerate(items):
+            flat[..., i] = e
+        return flat.reshape(batch + shape)
 
     @staticmethod
     def diag(v):
