@@ -23,7 +23,9 @@ that makes the model's gradient the analysis core's, :mod:`.evaluation`).
 
 Programmes with a Riccati term (heading, drift estimation) are MX graphs of
 shared per-step Functions (:class:`schedopt.symbolic.RiccatiModel`) solved with a
-limited-memory Hessian; the others are SX graphs with the exact Hessian. One IPOPT
+limited-memory Hessian (IPOPT evaluates their objective with its gradient in one
+sweep where the trial point is likely to be accepted, :class:`_SharedObjective`);
+the others are SX graphs with the exact Hessian. One IPOPT
 solver serves every run; the iteration cap of a run (a screening run stops early)
 is applied through IPOPT's iteration callback.
 """
@@ -178,6 +180,110 @@ class _IterationCap(ca.Callback):
                 self.joined = int(np.argmax(near))
                 return [1]
         return [0]
+
+
+class _SharedObjective(ca.Callback):
+    """The objective ``f(x, p)`` of a limited-memory programme, for IPOPT.
+
+    IPOPT asks for ``f`` at every trial point and, when it accepts the point, for the
+    gradient there; the graph's gradient Function evaluates ``f`` on its way (its
+    forward sweep), so computing both at a trial point saves the separate forward
+    sweep of ``f`` whenever the point is accepted, and costs the reverse sweep in vain
+    when it is not. The last trial point decides: after an accepted point the next
+    trial is evaluated with its gradient, after a rejected one (IPOPT backtracking)
+    ``f`` alone. The values are those of the graph's own Functions either way.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        ``(x, p) -> f``.
+    fg : casadi.Function
+        ``(x, p) -> (f, gradient of f over (x, p))``.
+    """
+
+    def __init__(self, f, fg):
+        ca.Callback.__init__(self)
+        self.f, self.fg = f, fg
+        self.nx, self.npar = f.size1_in(0), f.size1_in(1)
+        self.key, self.value, self.grad = None, None, None
+        #: Whether the last trial point was asked for its gradient (accepted).
+        self.accepted = True
+        self._reverse = None
+        self.construct("objective", {})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nx if i == 0 else self.npar)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.scalar()
+
+    @staticmethod
+    def _key(x, p):
+        return np.array(x).tobytes() + np.array(p).tobytes()
+
+    def eval(self, arg):
+        key = self._key(arg[0], arg[1])
+        if key != self.key:
+            if self.accepted:
+                f, g = self.fg(arg[0], arg[1])
+                self.grad = np.array(g).ravel()
+            else:
+                f, self.grad = self.f(arg[0], arg[1]), None
+            self.key, self.value, self.accepted = key, float(f), False
+        return [self.value]
+
+    def gradient(self, x, p):
+        """Gradient (nx + npar,) of ``f`` over ``(x, p)``, from the last trial point when it is there."""
+        key = self._key(x, p)
+        if key == self.key:
+            self.accepted = True
+            if self.grad is None:
+                self.grad = np.array(self.fg(x, p)[1]).ravel()
+            return self.grad
+        return np.array(self.fg(x, p)[1]).ravel()
+
+    def has_reverse(self, nadj):
+        return nadj == 1
+
+    def get_reverse(self, nadj, name, inames, onames, opts):
+        # Kept on the object: CasADi holds no reference to a Python callback it is given.
+        self._reverse = _SharedGradient(self, name)
+        return self._reverse
+
+
+class _SharedGradient(ca.Callback):
+    """Reverse derivative ``(x, p, f, adj) -> (adj df/dx, adj df/dp)`` of a :class:`_SharedObjective`."""
+
+    def __init__(self, objective, name):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        o = self.objective
+        return ca.Sparsity.dense(o.nx) if i == 0 else ca.Sparsity.dense(o.npar) if i == 1 else ca.Sparsity.scalar()
+
+    def get_sparsity_out(self, i):
+        o = self.objective
+        return ca.Sparsity.dense(o.nx if i == 0 else o.npar)
+
+    def eval(self, arg):
+        o = self.objective
+        g = o.gradient(arg[0], arg[1])
+        adj = float(arg[3])
+        return [adj * g[:o.nx], adj * g[o.nx:]]
 
 
 def riccati_graph(x, ss, problem, model, xv):
@@ -379,7 +485,12 @@ class FamilyNLP:
                          "ipopt.acceptable_tol": LBFGS_ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
                          "ipopt.acceptable_obj_change_tol": LBFGS_OBJ_CHANGE_TOL,
                          "ipopt.max_iter": int(min(sv.max_iter, LBFGS_MAX_ITER))})
-        self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f, "g": gg, "p": par}, opts)
+        f_solver = f
+        if self.symbolic == "mx":
+            fg = ca.Function("objective_gradient", [xv, par], [f, ca.gradient(f, ca.vertcat(xv, par))])
+            self._objective = _SharedObjective(ca.Function("objective", [xv, par], [f]), fg)
+            f_solver = self._objective(xv, par)
+        self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f_solver, "g": gg, "p": par}, opts)
         self.build_s = time.perf_counter() - t_build
 
         lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
