@@ -198,7 +198,7 @@ class _SharedObjective(ca.Callback):
     f : casadi.Function
         ``(x, p) -> f``.
     fg : casadi.Function
-        ``(x, p) -> (f, gradient of f over (x, p))``.
+        ``(x, p) -> (f, gradient of f over x, gradient of f over p)``.
     """
 
     def __init__(self, f, fg):
@@ -225,28 +225,43 @@ class _SharedObjective(ca.Callback):
 
     @staticmethod
     def _key(x, p):
-        return np.array(x).tobytes() + np.array(p).tobytes()
+        # The exact bits of the point (a DM's nonzeros are fast to read; NumPy's
+        # conversion of a DM costs ten times as much).
+        return np.array(x.nonzeros() + p.nonzeros()).tobytes()
 
     def eval(self, arg):
         key = self._key(arg[0], arg[1])
         if key != self.key:
             if self.accepted:
-                f, g = self.fg(arg[0], arg[1])
-                self.grad = np.array(g).ravel()
+                f, gx, gp = self.fg(arg[0], arg[1])
+                self.grad = (gx, gp)
             else:
                 f, self.grad = self.f(arg[0], arg[1]), None
             self.key, self.value, self.accepted = key, float(f), False
         return [self.value]
 
     def gradient(self, x, p):
-        """Gradient (nx + npar,) of ``f`` over ``(x, p)``, from the last trial point when it is there."""
+        """Gradients ``(df/dx, df/dp)`` (DM), from the last trial point when it is there.
+
+        Parameters
+        ----------
+        x : DM (nx,)
+            Decision vector.
+        p : DM (npar,)
+            Parameters.
+
+        Returns
+        -------
+        tuple of DM
+            ``(df/dx (nx,), df/dp (npar,))``.
+        """
         key = self._key(x, p)
         if key == self.key:
             self.accepted = True
             if self.grad is None:
-                self.grad = np.array(self.fg(x, p)[1]).ravel()
+                self.grad = tuple(self.fg(x, p)[1:])
             return self.grad
-        return np.array(self.fg(x, p)[1]).ravel()
+        return tuple(self.fg(x, p)[1:])
 
     def has_reverse(self, nadj):
         return nadj == 1
@@ -280,10 +295,9 @@ class _SharedGradient(ca.Callback):
         return ca.Sparsity.dense(o.nx if i == 0 else o.npar)
 
     def eval(self, arg):
-        o = self.objective
-        g = o.gradient(arg[0], arg[1])
+        gx, gp = self.objective.gradient(arg[0], arg[1])
         adj = float(arg[3])
-        return [adj * g[:o.nx], adj * g[o.nx:]]
+        return [gx, gp] if adj == 1.0 else [adj * gx, adj * gp]
 
 
 def riccati_graph(x, ss, problem, model, xv):
@@ -487,7 +501,8 @@ class FamilyNLP:
                          "ipopt.max_iter": int(min(sv.max_iter, LBFGS_MAX_ITER))})
         f_solver = f
         if self.symbolic == "mx":
-            fg = ca.Function("objective_gradient", [xv, par], [f, ca.gradient(f, ca.vertcat(xv, par))])
+            grad = ca.gradient(f, ca.vertcat(xv, par))
+            fg = ca.Function("objective_gradient", [xv, par], [f, grad[:2 * n], grad[2 * n:]])
             self._objective = _SharedObjective(ca.Function("objective", [xv, par], [f]), fg)
             f_solver = self._objective(xv, par)
         self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f_solver, "g": gg, "p": par}, opts)
