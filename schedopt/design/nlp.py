@@ -716,10 +716,16 @@ class FamilyNLP:
         if self.symbolic != "sx":
             raise ValueError("flat_directions needs the exact-Hessian (SX) programme")
         if self._hessian_fn is None:
+            # IPOPT's own Hessian of the Lagrangian (upper triangle), built with the
+            # solver: differentiating the Lagrangian twice again costs as much as the
+            # whole programme's construction.
+            hess = self.solver.get_function("nlp_hess_l")
             lam = ca.SX.sym("lam", self._g.shape[0])
-            lag = self._f + ca.dot(lam, self._g)
+            h = hess(self._xv, self._par, 1.0, lam)
+            if hess.sparsity_out(0).is_triu():
+                h = ca.triu2symm(h)
             self._hessian_fn = ca.Function("lagrangian_hessian", [self._xv, self._par, lam],
-                                           [ca.hessian(lag, self._xv)[0], ca.jacobian(self._g, self._xv)])
+                                           [h, ca.jacobian(self._g, self._xv)])
         x = np.concatenate([sol.angles, sol.dwells / self.total])
         h, jg = self._hessian_fn(x, self._params(x, None, None), sol.lam_g)
         h, jg = np.array(h), np.array(jg)
