@@ -23,7 +23,9 @@ that makes the model's gradient the analysis core's, :mod:`.evaluation`).
 
 Programmes with a Riccati term (heading, drift estimation) are MX graphs of
 shared per-step Functions (:class:`schedopt.symbolic.RiccatiModel`) solved with a
-limited-memory Hessian; the others are SX graphs with the exact Hessian. One IPOPT
+limited-memory Hessian (IPOPT evaluates their objective with its gradient in one
+sweep where the trial point is likely to be accepted, :class:`_SharedObjective`);
+the others are SX graphs with the exact Hessian. One IPOPT
 solver serves every run; the iteration cap of a run (a screening run stops early)
 is applied through IPOPT's iteration callback.
 """
@@ -178,6 +180,124 @@ class _IterationCap(ca.Callback):
                 self.joined = int(np.argmax(near))
                 return [1]
         return [0]
+
+
+class _SharedObjective(ca.Callback):
+    """The objective ``f(x, p)`` of a limited-memory programme, for IPOPT.
+
+    IPOPT asks for ``f`` at every trial point and, when it accepts the point, for the
+    gradient there; the graph's gradient Function evaluates ``f`` on its way (its
+    forward sweep), so computing both at a trial point saves the separate forward
+    sweep of ``f`` whenever the point is accepted, and costs the reverse sweep in vain
+    when it is not. The last trial point decides: after an accepted point the next
+    trial is evaluated with its gradient, after a rejected one (IPOPT backtracking)
+    ``f`` alone. The values are those of the graph's own Functions either way.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        ``(x, p) -> f``.
+    fg : casadi.Function
+        ``(x, p) -> (f, gradient of f over x, gradient of f over p)``.
+    """
+
+    def __init__(self, f, fg):
+        ca.Callback.__init__(self)
+        self.f, self.fg = f, fg
+        self.nx, self.npar = f.size1_in(0), f.size1_in(1)
+        self.key, self.value, self.grad = None, None, None
+        #: Whether the last trial point was asked for its gradient (accepted).
+        self.accepted = True
+        self._reverse = None
+        self.construct("objective", {})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nx if i == 0 else self.npar)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.scalar()
+
+    @staticmethod
+    def _key(x, p):
+        # The exact bits of the point (a DM's nonzeros are fast to read; NumPy's
+        # conversion of a DM costs ten times as much).
+        return np.array(x.nonzeros() + p.nonzeros()).tobytes()
+
+    def eval(self, arg):
+        key = self._key(arg[0], arg[1])
+        if key != self.key:
+            if self.accepted:
+                f, gx, gp = self.fg(arg[0], arg[1])
+                self.grad = (gx, gp)
+            else:
+                f, self.grad = self.f(arg[0], arg[1]), None
+            self.key, self.value, self.accepted = key, float(f), False
+        return [self.value]
+
+    def gradient(self, x, p):
+        """Gradients ``(df/dx, df/dp)`` (DM), from the last trial point when it is there.
+
+        Parameters
+        ----------
+        x : DM (nx,)
+            Decision vector.
+        p : DM (npar,)
+            Parameters.
+
+        Returns
+        -------
+        tuple of DM
+            ``(df/dx (nx,), df/dp (npar,))``.
+        """
+        key = self._key(x, p)
+        if key == self.key:
+            self.accepted = True
+            if self.grad is None:
+                self.grad = tuple(self.fg(x, p)[1:])
+            return self.grad
+        return tuple(self.fg(x, p)[1:])
+
+    def has_reverse(self, nadj):
+        return nadj == 1
+
+    def get_reverse(self, nadj, name, inames, onames, opts):
+        # Kept on the object: CasADi holds no reference to a Python callback it is given.
+        self._reverse = _SharedGradient(self, name)
+        return self._reverse
+
+
+class _SharedGradient(ca.Callback):
+    """Reverse derivative ``(x, p, f, adj) -> (adj df/dx, adj df/dp)`` of a :class:`_SharedObjective`."""
+
+    def __init__(self, objective, name):
+        ca.Callback.__init__(self)
+        self.objective = objective
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        o = self.objective
+        return ca.Sparsity.dense(o.nx) if i == 0 else ca.Sparsity.dense(o.npar) if i == 1 else ca.Sparsity.scalar()
+
+    def get_sparsity_out(self, i):
+        o = self.objective
+        return ca.Sparsity.dense(o.nx if i == 0 else o.npar)
+
+    def eval(self, arg):
+        gx, gp = self.objective.gradient(arg[0], arg[1])
+        adj = float(arg[3])
+        return [gx, gp] if adj == 1.0 else [adj * gx, adj * gp]
 
 
 def riccati_graph(x, ss, problem, model, xv):
@@ -379,7 +499,13 @@ class FamilyNLP:
                          "ipopt.acceptable_tol": LBFGS_ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
                          "ipopt.acceptable_obj_change_tol": LBFGS_OBJ_CHANGE_TOL,
                          "ipopt.max_iter": int(min(sv.max_iter, LBFGS_MAX_ITER))})
-        self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f, "g": gg, "p": par}, opts)
+        f_solver = f
+        if self.symbolic == "mx":
+            grad = ca.gradient(f, ca.vertcat(xv, par))
+            fg = ca.Function("objective_gradient", [xv, par], [f, grad[:2 * n], grad[2 * n:]])
+            self._objective = _SharedObjective(ca.Function("objective", [xv, par], [f]), fg)
+            f_solver = self._objective(xv, par)
+        self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f_solver, "g": gg, "p": par}, opts)
         self.build_s = time.perf_counter() - t_build
 
         lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
@@ -590,10 +716,16 @@ class FamilyNLP:
         if self.symbolic != "sx":
             raise ValueError("flat_directions needs the exact-Hessian (SX) programme")
         if self._hessian_fn is None:
+            # IPOPT's own Hessian of the Lagrangian (upper triangle), built with the
+            # solver: differentiating the Lagrangian twice again costs as much as the
+            # whole programme's construction.
+            hess = self.solver.get_function("nlp_hess_l")
             lam = ca.SX.sym("lam", self._g.shape[0])
-            lag = self._f + ca.dot(lam, self._g)
+            h = hess(self._xv, self._par, 1.0, lam)
+            if hess.sparsity_out(0).is_triu():
+                h = ca.triu2symm(h)
             self._hessian_fn = ca.Function("lagrangian_hessian", [self._xv, self._par, lam],
-                                           [ca.hessian(lag, self._xv)[0], ca.jacobian(self._g, self._xv)])
+                                           [h, ca.jacobian(self._g, self._xv)])
         x = np.concatenate([sol.angles, sol.dwells / self.total])
         h, jg = self._hessian_fn(x, self._params(x, None, None), sol.lam_g)
         h, jg = np.array(h), np.array(jg)
