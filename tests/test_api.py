@@ -70,6 +70,33 @@ def test_public_callable_passes_numpydoc_validation(name):
     assert not errors, f"{name}: " + "; ".join(errors)
 
 
+def _resolve(name):
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for part in parts[i:]:
+            obj = getattr(obj, part)
+        return obj
+    raise LookupError(name)
+
+
+@pytest.mark.parametrize("name", [n for n, _ in PUBLIC] + CLASSES)
+def test_numeric_entries_carry_their_unit(name):
+    """Every float or array parameter, return and yield states its unit in brackets ([rad], [s],
+    [-] for dimensionless values): the code works in SI and radians, and a reader must not guess."""
+    docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc is in the [test] extra")
+    obj = _resolve(name)
+    doc = docscrape.ClassDoc(obj) if inspect.isclass(obj) else docscrape.FunctionDoc(obj)
+    missing = [f"{section} {entry.name or '(unnamed)'}: {entry.type}"
+               for section in ("Parameters", "Returns", "Yields") for entry in doc[section]
+               if any(k in entry.type for k in ("float", "ndarray", "array"))
+               and "[" not in entry.type + " ".join(entry.desc)]
+    assert not missing, f"{name}: no [unit] for " + "; ".join(missing)
+
+
 def test_unknown_simulation_options_are_rejected(paper_problem):
     from schedopt.problem import reference_schedule
     from schedopt.sim import simulate

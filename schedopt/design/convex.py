@@ -83,7 +83,7 @@ def orientation_grid(axis, step, initial_gimbal=(0.0, 0.0, 0.0)):
     angles : ndarray (J,)
         Gimbal angles [rad].
     mats : ndarray (J, 3, 3)
-        ``C_s^b`` with the other gimbals at ``initial_gimbal``.
+        ``C_s^b`` with the other gimbals at ``initial_gimbal`` [-].
     """
     j = max(3, int(np.ceil(2 * np.pi / step - 1e-9)))
     angles = 2 * np.pi * np.arange(j) / j
@@ -100,7 +100,7 @@ def drift_rates(problem, mats_bs):
     problem : Problem
         The problem; its attitude ``C_b^n`` turns ``C_s^b`` into ``C_s^n``.
     mats_bs : ndarray (J, 3, 3)
-        Candidate IMU orientations ``C_s^b``.
+        Candidate IMU orientations ``C_s^b`` [-].
 
     Returns
     -------
@@ -119,7 +119,7 @@ def drift_allocation(problem, mats_bs, budget, offset=None, lower=None):
     problem : Problem
         The problem (attitude, IMU, fine-alignment time).
     mats_bs : ndarray (J, 3, 3)
-        Candidate ``C_s^b``.
+        Candidate ``C_s^b`` [-].
     budget : float
         Total time to allocate [s].
     offset : ndarray (R,), optional
@@ -167,7 +167,7 @@ def information_matrices(problem, mats_bs):
     problem : Problem
         The problem; its attitude ``C_b^n`` turns ``C_s^b`` into ``C_s^n``.
     mats_bs : ndarray (J, 3, 3)
-        Candidate IMU orientations ``C_s^b``.
+        Candidate IMU orientations ``C_s^b`` [-].
 
     Returns
     -------
@@ -186,12 +186,12 @@ def d_optimal_allocation(problem, mats_bs, budget, offset=None, lower=None, stat
     problem : Problem
         The problem (site, attitude, IMU noise, priors).
     mats_bs : ndarray (J, 3, 3)
-        Candidate ``C_s^b``.
+        Candidate ``C_s^b`` [-].
     budget : float
         Total time [s].
     offset : ndarray (9, 9), optional
         Information outside the allocation (rotations); the prior (identity) is
-        always added.
+        always added [1/prior-sigma^2 of the drift states].
     lower : ndarray (J,), optional
         Lower bounds [s].
     states : sequence of int
@@ -263,7 +263,7 @@ def schedule_mats(schedule):
     Returns
     -------
     ndarray (N, 3, 3)
-        ``C_s^b`` during the dwell of every position.
+        ``C_s^b`` during the dwell of every position [-].
     """
     return mat_bs_from_gimbal(schedule.gimbal_angles)
 

@@ -90,7 +90,7 @@ def needs(weights, problem):
     Parameters
     ----------
     weights : dict of str to float
-        ``{term: weight}`` of the objective (:func:`schedopt.design.designer.objective_weights`).
+        ``{term: weight}`` of the objective (:func:`schedopt.design.designer.objective_weights`) [-].
     problem : Problem
         Its ``objective.heading_sigma_max`` asks for the heading too.
 
@@ -189,7 +189,7 @@ def core_objective(weights, terms, heading_ref_var):
     weights : dict of str to float
         ``{term: weight}`` of the objective; with one term the heading and the
         criteria enter in log form, with several the heading ratio and the
-        exponentials of the criteria are weighted.
+        exponentials of the criteria are weighted [-].
     terms : dict
         Core terms (:func:`core_terms`) holding every term of ``weights``.
     heading_ref_var : float
@@ -353,7 +353,7 @@ def refine(nlp, x, evaluate, start=None, iterations=REFINE_ITERATIONS):
     nlp : FamilyNLP
         The programme the point solves.
     x : ndarray (2N,)
-        Its decision vector.
+        Its decision vector [rad for the angles, - for the dwell fractions].
     evaluate : CoreEvaluator
         Core objective of the programme's points.
     start : tuple, optional
@@ -364,7 +364,8 @@ def refine(nlp, x, evaluate, start=None, iterations=REFINE_ITERATIONS):
     Returns
     -------
     x : ndarray (2N,)
-        The refined point (``x`` itself if no step improved the core).
+        The refined point (``x`` itself if no step improved the core)
+        [rad for the angles, - for the dwell fractions].
     value : tuple
         ``evaluate`` at it.
     report : dict

@@ -95,9 +95,11 @@ class LocalSolution:
         Start of the run, clipped into the bounds: angles [rad], then dwells as
         fractions of the fine-alignment time [-].
     lam_g : ndarray (m,), optional
-        IPOPT's multipliers of the constraint rows (None after an evaluation error).
+        IPOPT's multipliers of the constraint rows (None after an evaluation error)
+        [objective units per constraint unit].
     lam_x : ndarray (2N,), optional
-        IPOPT's multipliers of the variable bounds (None after an evaluation error).
+        IPOPT's multipliers of the variable bounds (None after an evaluation error)
+        [objective units per unit of x].
     """
 
     axes: tuple
@@ -366,7 +368,7 @@ class FamilyNLP:
         Weight of ``||x - anchor||^2`` added to the objective, the anchor being
         given to :meth:`solve` (0: none). With no objective term and a
         ``drift_general_max`` constraint, the programme projects the anchor onto the
-        drift-optimal set.
+        drift-optimal set [objective units per unit of x squared].
     cruise_substeps : int
         Riccati sub-steps of every cruise phase (:mod:`schedopt.symbolic`).
     model : RiccatiModel, optional
@@ -528,9 +530,10 @@ class FamilyNLP:
         x : array_like (2N,)
             Decision vector: angles [rad], then dwells over the fine-alignment time [-].
         anchor : array_like (2N,), optional
-            Point of the proximal term (default ``x``: the term vanishes).
+            Point of the proximal term (default ``x``: the term vanishes)
+            [rad for the angles, - for the dwell fractions].
         lin : array_like (2N,), optional
-            Linear term ``c`` of the objective (default 0).
+            Linear term ``c`` of the objective (default 0) [objective units per unit of x].
 
         Returns
         -------
@@ -557,7 +560,8 @@ class FamilyNLP:
         g : ndarray (m,)
             Constraint rows (:meth:`evaluate`) [-].
         x : ndarray (2N,), optional
-            Decision vector whose bound violation counts too (None: rows only).
+            Decision vector whose bound violation counts too (None: rows only)
+            [rad for the angles, - for the dwell fractions].
 
         Returns
         -------
@@ -621,7 +625,8 @@ class FamilyNLP:
         Returns
         -------
         ndarray (2N,)
-            ``angle`` for every angle, then ``dwell / T`` for every dwell fraction.
+            ``angle`` for every angle, then ``dwell / T`` for every dwell fraction
+            [rad for the angles, - for the dwell fractions].
         """
         return np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
 
@@ -643,13 +648,14 @@ class FamilyNLP:
             Label of the start, kept in :attr:`LocalSolution.origin` (``:joined`` or
             ``:capped`` appended where the run stopped that way).
         anchor : array_like (2N,), optional
-            Point of the proximal term (default ``x0``).
+            Point of the proximal term (default ``x0``) [rad for the angles, - for the dwell fractions].
         max_iter : int, optional
             Iteration cap of this run (default: the programme's own IPOPT cap).
         lin : array_like (2N,), optional
-            Linear term of the objective (default 0).
+            Linear term of the objective (default 0) [objective units per unit of x].
         known : array_like (K, 2N), optional
-            Decision vectors of solutions already found (default: none).
+            Decision vectors of solutions already found (default: none)
+            [rad for the angles, - for the dwell fractions].
 
         Returns
         -------

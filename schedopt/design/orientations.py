@@ -23,7 +23,7 @@ def rotation_angle(mat_a, mat_b):
     Parameters
     ----------
     mat_a, mat_b : array_like (3, 3)
-        Rotation matrices (e.g. two ``C_s^b``).
+        Rotation matrices (e.g. two ``C_s^b``) [-].
 
     Returns
     -------

@@ -264,7 +264,8 @@ class ScenarioNLP:
         ----------
         x : array_like (nx,) or (2N,)
             Decision vector; in ``worst`` mode a (2N,) vector gets the epigraph variable
-            at the largest member value.
+            at the largest member value
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
 
         Returns
         -------
@@ -291,7 +292,8 @@ class ScenarioNLP:
         g : ndarray (m,)
             Constraint rows (:meth:`evaluate`) [-].
         x : ndarray (nx,), optional
-            Full decision vector whose bound violation counts too (None: rows only).
+            Full decision vector whose bound violation counts too (None: rows only)
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
 
         Returns
         -------
@@ -311,7 +313,8 @@ class ScenarioNLP:
         Parameters
         ----------
         x2 : array_like (2N,) or (nx,)
-            Schedule coordinates (an epigraph variable after them is ignored).
+            Schedule coordinates (an epigraph variable after them is ignored)
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
 
         Returns
         -------
@@ -336,7 +339,8 @@ class ScenarioNLP:
         -------
         ndarray (nx,)
             ``angle`` for every angle, ``dwell / T`` for every dwell fraction, and
-            ``inf`` for the epigraph variable in ``worst`` mode.
+            ``inf`` for the epigraph variable in ``worst`` mode
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
         """
         r = np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
         return np.append(r, np.inf) if self.mode == "worst" else r
@@ -351,14 +355,16 @@ class ScenarioNLP:
         Parameters
         ----------
         x0 : array_like (nx,) or (2N,)
-            Start (a (2N,) start gets the epigraph variable in ``worst`` mode).
+            Start (a (2N,) start gets the epigraph variable in ``worst`` mode)
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
         origin : str
             Label of the start, kept in :attr:`LocalSolution.origin` (``:joined`` or
             ``:capped`` appended where the run stopped that way).
         max_iter : int, optional
             Iteration cap of this run (default: the programme's own IPOPT cap).
         known : array_like (K, nx), optional
-            Decision vectors of solutions already found (default: none).
+            Decision vectors of solutions already found (default: none)
+            [rad for the angles, - for the dwell fractions and the epigraph variable].
 
         Returns
         -------
