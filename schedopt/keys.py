@@ -22,15 +22,15 @@ from .spec import FIRST_STAGES, GIMBAL_AXES, OBJECTIVE_TERMS, OBJECTIVES, STATE_
 #: Kinds of value: a number, a number or 3 / 6 numbers (per axis), an integer, a boolean,
 #: a string, a list of distinct gimbal axes, a list of gimbal axes (one per position), a
 #: list of numbers, a table of weights, a table of uncertain problem keys, an array of
-#: scenario tables.
+#: scenario tables, a list of problem keys.
 KINDS = ("num", "vec3", "vec6", "int", "bool", "str", "axes", "axes_seq", "numlist", "weights", "ranges",
-         "scenarios")
+         "scenarios", "keylist")
 
 _BASE_TEXT = {"num": "a number", "vec3": "a number or a list of 3 numbers",
               "vec6": "a number or a list of 6 numbers", "int": "an integer", "bool": "true or false",
               "str": "a string", "axes": "a list of distinct gimbal axes", "axes_seq": "a list of gimbal axes",
               "numlist": "a list of numbers", "weights": "a table of weights", "ranges": "a table",
-              "scenarios": "an array of tables"}
+              "scenarios": "an array of tables", "keylist": "a list of problem keys"}
 
 
 def _g(x):
@@ -234,6 +234,9 @@ def _oscillation(table, what, unit, factor, hi, axes):
 KEYS = tuple([
     Key("problem", "name", "str", "name", label="problem name"),
     Key("problem", "description", "str", "description", label="description"),
+    Key("problem", "assumed", "keylist", "assumed", label="values assumed, not given by the source",
+        note="keys whose values the problem's source does not give (e.g. \"imu.gyro.arw_dpsh\"); every "
+             "prediction shown with this problem names them"),
     Key("site", "latitude_deg", "num", "site.latitude", "deg", units.DEG, "latitude [deg]", -90, 90, True, True,
         required=True),
     Key("site", "height_m", "num", "site.height", "m", 1.0, "height [m]", -10000, 100000, True, True),

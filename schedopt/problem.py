@@ -150,6 +150,17 @@ def _convert(src, k, value):
                 raise ProblemError(src, f"{name}.{w}", why, k.allowed)
             out[w] = float(v)
         return tuple(out.items())
+    if kind == "keylist":
+        from .keys import BY_PATH
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            bad()
+        for v in value:
+            key = BY_PATH.get(v)
+            if key is None or key.field is None or key.kind not in ("num", "vec3", "vec6", "int", "numlist"):
+                bad(f"{v!r} is not a problem key that holds a number")
+        if len(set(value)) != len(value):
+            bad("keys repeat")
+        return tuple(value)
     if kind == "ranges":
         if not isinstance(value, dict) or not value:
             bad("must be a table of problem keys")
@@ -361,7 +372,7 @@ def _build(t, src):
         problem = Problem(name=name, site=site, imu=imu, attitude=attitude, alignment=alignment,
                           mechanism=mechanism, family=family, objective=objective, solver=solver,
                           reference=reference, description=meta.get("description", ""), source=str(src),
-                          truth=truth, uncertainty=uncertainty)
+                          truth=truth, uncertainty=uncertainty, assumed=tuple(meta.get("assumed", ())))
     except SpecError as e:
         allowed = "<= imu.sample_rate_hz" if e.key.startswith("filter.") else f"{list(mechanism.axes)}"
         raise ProblemError(src, e.key, e.message, allowed) from None
@@ -648,7 +659,7 @@ def _engineering(k, v):
         return [float(x) / k.factor for x in v]
     if k.kind == "num":
         return float(v) / k.factor
-    if k.kind in ("axes", "axes_seq"):
+    if k.kind in ("axes", "axes_seq", "keylist"):
         return list(v)
     if k.kind == "weights":
         return dict(v)
@@ -716,6 +727,52 @@ def describe(problem):
     if problem.data is not None:
         out["data"] = [(k, v, "") for k, v in problem.data.to_dict().items()]
     return out
+
+
+def assumed_values(problem):
+    """The values of the problem that its source does not give (``[problem] assumed``).
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    list of dict
+        ``{"key", "value", "unit"}`` per assumed key, the value in the key's engineering
+        unit (a list for a per-axis key) [unit of the key]; empty when nothing is marked.
+    """
+    from .keys import BY_PATH
+    out = []
+    for path in problem.assumed:
+        k = BY_PATH[path]
+        out.append({"key": path, "value": _engineering(k, _field_value(problem, k.field)), "unit": k.unit})
+    return out
+
+
+def format_assumed(problem):
+    """One line naming the assumed values, or "" when the problem marks none.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    str
+        ``"assumed, not given by the source: imu.gyro.arw_dpsh = 0.0005 deg/sqrt(h), ..."``.
+    """
+    items = assumed_values(problem)
+    if not items:
+        return ""
+
+    def text(v):
+        if isinstance(v, list):
+            return "[" + ", ".join(f"{x:g}" for x in v) + "]" if len(set(v)) > 1 else f"{v[0]:g}"
+        return f"{v:g}"
+
+    return ("assumed, not given by the source (the predictions rest on them): "
+            + ", ".join(f"{a['key']} = {text(a['value'])} {a['unit']}".rstrip() for a in items))
 
 
 def with_values(problem, values, source="values"):

@@ -696,6 +696,9 @@ class Problem(_Frozen):
     data : schedopt.recording.Description or None
         Layout of recorded IMU files aligned with this problem (the ``[data]`` table,
         ``schedopt align``).
+    assumed : tuple of str
+        Problem keys whose values the problem's source does not give (``[problem]
+        assumed``); outputs built on the problem name them.
     """
 
     name: str
@@ -713,6 +716,7 @@ class Problem(_Frozen):
     truth: Truth | None = None
     uncertainty: Uncertainty | None = None
     data: object = None
+    assumed: tuple = ()
 
     @property
     def world(self):

@@ -194,3 +194,21 @@ def test_dry_run_streams_a_huge_study():
     assert "3375000 points" in lines[0]
     assert lines[-1].strip().startswith("48 ")
     assert first < 30.0
+
+
+@pytest.mark.parametrize("argv", [
+    ["design", PAPER, "--starts", "2"],
+    ["simulate", PAPER, "--runs", "2", "--no-progress"],
+    ["compare", PAPER],
+    ["observability", PAPER],
+])
+def test_predictions_of_the_paper_problem_name_its_assumed_values(capsys, argv):
+    """The paper gives no noise densities: every command that shows a prediction says which
+    values were assumed, in the text and as the JSON key ``assumed``."""
+    code, out, _ = _run(capsys, *argv)
+    assert code == 0
+    assert "assumed, not given by the source" in out and "imu.gyro.arw_dpsh = 0.0005 deg/sqrt(h)" in out
+    code, out, _ = _run(capsys, *argv, "--json")
+    assert code == 0
+    keys = [a["key"] for a in json.loads(out)["assumed"]]
+    assert "imu.gyro.arw_dpsh" in keys and "imu.gyro.bias_dph" not in keys

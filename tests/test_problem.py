@@ -265,3 +265,34 @@ def test_command_line_schedule_must_fit_the_fine_alignment(paper_problem, tmp_pa
 ])
 def test_sizes_beyond_an_alignment_are_refused(text, key):
     _raises(text, key)
+
+
+def test_assumed_values_are_named_with_their_values():
+    """[problem] assumed marks the values the problem's source does not give; outputs name them."""
+    from schedopt.problem import assumed_values, format_assumed
+    p = load_problem(PROBLEMS / "paper_two_position.toml")
+    items = {a["key"]: a for a in assumed_values(p)}
+    assert items["imu.gyro.arw_dpsh"] == {"key": "imu.gyro.arw_dpsh", "value": pytest.approx(0.0005, rel=1e-12),
+                                          "unit": "deg/sqrt(h)"}
+    assert items["filter.velocity_noise_mps"]["value"] == pytest.approx(1e-4, rel=1e-12)
+    assert "imu.gyro.bias_dph" not in items                   # the paper gives the drift
+    line = format_assumed(p)
+    assert line.startswith("assumed, not given by the source") and "imu.accel.vrw_ugpshz = 2 ug/sqrt(Hz)" in line
+    plain = load_problem(PROBLEMS / "mems.toml")
+    assert assumed_values(plain) == [] and format_assumed(plain) == ""
+
+
+@pytest.mark.parametrize("value,why", [
+    ('["imu.gyro.nonsense"]', "not a problem key"),
+    ('["problem.name"]', "not a problem key that holds a number"),
+    ('["site.latitude_deg", "site.latitude_deg"]', "keys repeat"),
+    ('"imu.gyro.arw_dpsh"', "wrong type"),
+])
+def test_assumed_keys_are_checked(value, why):
+    import re
+    base = (PROBLEMS / "paper_two_position.toml").read_text()
+    text = re.sub(r"^assumed = \[.*?\]\n", f"assumed = {value}\n", base, count=1, flags=re.S | re.M)
+    assert text != base
+    with pytest.raises(ProblemError, match="problem.assumed") as err:
+        loads_problem(text, "a.toml")
+    assert why in str(err.value)

@@ -421,6 +421,10 @@ def test_cli_report(tmp_path, capsys):
         assert os.path.isfile(res["files"][key])
     data = json.loads((out / "results.json").read_text())
     assert data["monte_carlo"] is None and "monte_carlo" not in [f["id"] for f in data["figures"]]
+    # The paper gives no noise densities: the report says which values were assumed.
+    assert "imu.gyro.arw_dpsh" in [a["key"] for a in data["assumed"]]
+    assert 'id="assumed"' in (out / "report.html").read_text()
+    assert "Assumed, not given by the source" in (out / "report.md").read_text()
     assert main(["report", str(PROBLEMS / "paper_single_position.toml"), "--no-design", "--out", str(out),
                  "--runs", "0"]) == 2
     assert "--runs" in capsys.readouterr().err

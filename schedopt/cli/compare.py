@@ -4,7 +4,7 @@ import argparse
 
 from .. import budget
 from ..compare import DEFAULT_DESIGN_POSITIONS, collect_plans, compare, format_robustness, format_table
-from ..problem import ProblemError, load_problem
+from ..problem import ProblemError, assumed_values, format_assumed, load_problem
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, print_json
 
 
@@ -153,7 +153,7 @@ def run(args):
                      workers=args.workers, sort=args.sort, descending=args.descending,
                      progress=args.progress, robust=args.robust)
     if args.json:
-        print_json(result.to_dict())
+        print_json(dict(result.to_dict(), assumed=assumed_values(problem)))
         return 0
     print(f"problem: {problem.name} ({problem.source})")
     if result.sort:
@@ -163,6 +163,8 @@ def run(args):
         print(f"skipped {s['name']} ({s['source']}): {s['reason']}")
     if result.robustness is not None:
         print(format_robustness(result.robustness))
+    if format_assumed(problem):
+        print(format_assumed(problem))
     for w in result.warnings:
         print(f"warning ({', '.join(w['plans'])}): {w['message']} [{w['code']}]")
     return 0

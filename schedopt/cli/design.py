@@ -3,7 +3,7 @@
 import math
 
 from .. import budget, units, validity
-from ..problem import ProblemError, load_problem
+from ..problem import ProblemError, assumed_values, format_assumed, load_problem
 from ..spec import OBJECTIVES, SpecError
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
 
@@ -178,9 +178,11 @@ def _run(args, problem, design, design_pareto):
             print(f"wrote {path}")
     warnings = (res.metrics or {}).get("warnings") or validity.check(res.problem)
     if args.json:
-        print_json(dict(res.to_dict(), warnings=warnings))
+        print_json(dict(res.to_dict(), warnings=warnings, assumed=assumed_values(res.problem)))
     else:
         _print_result(res)
+        if format_assumed(res.problem):
+            print(format_assumed(res.problem))
         for line in validity.format_warnings(warnings):
             print(line)
     return 0 if res.success else 1

@@ -4,6 +4,7 @@
 from .. import budget, covariance, units, validity
 from ..metrics import state_unit
 from ..observability import ROTATION_MODES, analyze
+from ..problem import assumed_values, format_assumed
 from ..spec import STATE_MODELS
 from ._common import add_force_arg, add_json_arg, add_problem_arg, add_schedule_args, load, print_json
 
@@ -55,6 +56,7 @@ def report(problem, schedule, states=None, rotations="segment"):
         "predicted_sigma_arcsec": {k: float(v / units.ARCSEC) for k, v in zip(_EULER, hist.attitude_sigma[-1])},
         "schedule": schedule.to_dict(),
         "warnings": validity.check(problem, schedule),
+        "assumed": assumed_values(problem),
     }
 
 
@@ -91,6 +93,8 @@ def run(args):
     ps = out["predicted_sigma_arcsec"]
     print(f"predicted final 1-sigma: heading {ps['heading']:.4g} arcsec, pitch {ps['pitch']:.4g} arcsec, "
           f"roll {ps['roll']:.4g} arcsec")
+    if format_assumed(problem):
+        print(format_assumed(problem))
     for line in validity.format_warnings(out["warnings"]):
         print(line)
     return 0

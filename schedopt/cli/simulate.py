@@ -1,6 +1,7 @@
 """``schedopt simulate``: Monte Carlo validation of a schedule with the built-in Kalman alignment."""
 
 from .. import budget, units, validity
+from ..problem import assumed_values, format_assumed
 from ..sim import simulate
 from ..recording import FORMATS
 from ..sim.montecarlo import OPTIONS
@@ -93,6 +94,7 @@ def run(args):
                    fixed_errors=args.fixed_errors)
     out = res.to_dict(per_run=args.per_run)
     out["warnings"] = validity.check(problem, schedule) + validity.consistency(res)
+    out["assumed"] = assumed_values(problem)
     if args.format:
         out["recordings"] = _write_recordings(args, problem, schedule)
     if args.out:
@@ -149,6 +151,8 @@ def run(args):
         print(f"recorded IMU data of {len(out['recordings'])} run(s) (align with schedopt align FILE --problem "
               f"{args.problem} --nominal problem to reproduce the simulator's quiet-base estimate): "
               + ", ".join(out["recordings"]))
+    if format_assumed(problem):
+        print(format_assumed(problem))
     for line in validity.format_warnings(out["warnings"]):
         print(line)
     return 0

@@ -41,7 +41,7 @@ from ..compare import (Comparison, PlanSet, collect_plans, compare, format_angle
 from ..covariance import predict
 from ..figures import observability_table
 from ..observability import analyze
-from ..problem import ProblemError, describe
+from ..problem import ProblemError, assumed_values, describe, format_assumed
 from .._io import _umask, atomic_write_bytes, atomic_write_text, jsonable, process_alive
 from . import figures as rfig
 
@@ -641,6 +641,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         data = jsonable({
             "version": RESULTS_VERSION, "created_utc": created, "title": title, "command": command,
             "problem": _describe_json(problem),
+            "assumed": assumed_values(problem),
             "other_problems": {n: _describe_json(q) for n, q in others.items()},
             "comparison": comparison.to_dict(),
             "monte_carlo": {"runs": int(runs), "seed": int(seed)} if simulated else None,
@@ -658,7 +659,7 @@ def build_report(problem, out_dir, plans=None, *, simulate=True, runs=100, seed=
         context = {
             "warnings": comparison.warnings, "practically_unobservable": _practically_unobservable(results),
             "title": title, "created": created, "command": command, "problem": problem,
-            "summary": _summary(problem),
+            "summary": _summary(problem), "assumed": format_assumed(problem),
             "others": [{"name": n, "source": q.source, "description": q.description,
                         "differences": _differences(q, problem)} for n, q in others.items()],
             "header": header, "cells": cells, "marks": marks, "legend": table_legend(comparison.rows),
