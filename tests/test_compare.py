@@ -208,7 +208,7 @@ def test_cli_json_is_one_object_with_a_list_of_rows(capsys):
                  "--no-design", "--sort", "horizontal_drift_residual", "--descending", "--json"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"problem", "sort", "rows", "skipped", "warnings"}
+    assert set(out) == {"problem", "sort", "rows", "skipped", "warnings", "assumed"}
     assert out["problem"] == "paper_two_position"
     assert out["sort"] == {"column": "horizontal_drift_residual", "descending": True}
     assert isinstance(out["rows"], list) and len(out["rows"]) == 5
