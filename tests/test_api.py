@@ -5,6 +5,8 @@ import inspect
 import pkgutil
 
 import pytest
+from numpydoc import docscrape
+from numpydoc.validate import validate
 
 import schedopt
 
@@ -65,7 +67,6 @@ _CHECKS = {"GL08", "PR01", "PR02", "RT01", "YD01"}
 def test_public_callable_passes_numpydoc_validation(name):
     """Every parameter documented, none invented, a Returns (or Yields) section where a value comes back;
     the same checks the API reference build runs (docs/conf.py), here with the object's name."""
-    validate = pytest.importorskip("numpydoc.validate", reason="numpydoc is in the [test] extra").validate
     errors = [f"{code} {msg}" for code, msg in validate(name)["errors"] if code in _CHECKS]
     assert not errors, f"{name}: " + "; ".join(errors)
 
@@ -87,7 +88,6 @@ def _resolve(name):
 def test_numeric_entries_carry_their_unit(name):
     """Every float or array parameter, return and yield states its unit in brackets ([rad], [s],
     [-] for dimensionless values): the code works in SI and radians, and a reader must not guess."""
-    docscrape = pytest.importorskip("numpydoc.docscrape", reason="numpydoc is in the [test] extra")
     obj = _resolve(name)
     doc = docscrape.ClassDoc(obj) if inspect.isclass(obj) else docscrape.FunctionDoc(obj)
     missing = [f"{section} {entry.name or '(unnamed)'}: {entry.type}"

@@ -1,12 +1,9 @@
 """The API reference builds with Sphinx, numpydoc's validation as errors (issue: 'API reference')."""
 
-import importlib
 import pkgutil
 import shutil
 import subprocess
 import sys
-
-import pytest
 
 import schedopt
 from conftest import ROOT
@@ -26,7 +23,6 @@ def test_the_reference_lists_every_public_module():
 
 
 def test_the_reference_builds_without_a_warning(tmp_path):
-    pytest.importorskip("numpydoc", reason="numpydoc is in the [test] extra")
     src = tmp_path / "docs"
     shutil.copytree(DOCS, src, ignore=shutil.ignore_patterns("_build", "generated"))
     out = tmp_path / "html"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..problem import ProblemError, load_problem, schedule_from_args
+from ..problem import ProblemError, format_assumed, load_problem, schedule_from_args
 
 #: Options whose value is a comma-separated list of numbers that may start with a minus sign.
 NUMBER_LIST_FLAGS = ("--angles", "--dwells")
@@ -188,6 +188,19 @@ def dumps(obj):
 
 def print_json(obj):
     sys.stdout.write(dumps(obj) + "\n")
+
+
+def print_assumed(problem):
+    """Print the line naming the problem's assumed values (nothing when it marks none).
+
+    Parameters
+    ----------
+    problem : Problem
+        Its ``[problem] assumed`` keys (:func:`schedopt.problem.format_assumed`).
+    """
+    line = format_assumed(problem)
+    if line:
+        print(line)
 
 
 def fmt_matrix(m, fmt="{:14.6f}"):

@@ -4,8 +4,9 @@ import argparse
 
 from .. import budget
 from ..compare import DEFAULT_DESIGN_POSITIONS, collect_plans, compare, format_robustness, format_table
-from ..problem import ProblemError, assumed_values, format_assumed, load_problem
-from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, print_json
+from ..problem import ProblemError, assumed_values, load_problem
+from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, print_assumed,
+                      print_json)
 
 
 def _positions(text):
@@ -163,8 +164,7 @@ def run(args):
         print(f"skipped {s['name']} ({s['source']}): {s['reason']}")
     if result.robustness is not None:
         print(format_robustness(result.robustness))
-    if format_assumed(problem):
-        print(format_assumed(problem))
+    print_assumed(problem)
     for w in result.warnings:
         print(f"warning ({', '.join(w['plans'])}): {w['message']} [{w['code']}]")
     return 0

@@ -3,9 +3,10 @@
 import math
 
 from .. import budget, units, validity
-from ..problem import ProblemError, assumed_values, format_assumed, load_problem
+from ..problem import ProblemError, assumed_values, load_problem
 from ..spec import OBJECTIVES, SpecError
-from ._common import add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path, print_json
+from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, check_out_path,
+                      print_assumed, print_json)
 
 
 def register(sub):
@@ -181,8 +182,7 @@ def _run(args, problem, design, design_pareto):
         print_json(dict(res.to_dict(), warnings=warnings, assumed=assumed_values(res.problem)))
     else:
         _print_result(res)
-        if format_assumed(res.problem):
-            print(format_assumed(res.problem))
+        print_assumed(res.problem)
         for line in validity.format_warnings(warnings):
             print(line)
     return 0 if res.success else 1

@@ -4,9 +4,10 @@
 from .. import budget, covariance, units, validity
 from ..metrics import state_unit
 from ..observability import ROTATION_MODES, analyze
-from ..problem import assumed_values, format_assumed
+from ..problem import assumed_values
 from ..spec import STATE_MODELS
-from ._common import add_force_arg, add_json_arg, add_problem_arg, add_schedule_args, load, print_json
+from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_schedule_args, load, print_assumed,
+                      print_json)
 
 _EULER = ("pitch", "roll", "heading")
 
@@ -93,8 +94,7 @@ def run(args):
     ps = out["predicted_sigma_arcsec"]
     print(f"predicted final 1-sigma: heading {ps['heading']:.4g} arcsec, pitch {ps['pitch']:.4g} arcsec, "
           f"roll {ps['roll']:.4g} arcsec")
-    if format_assumed(problem):
-        print(format_assumed(problem))
+    print_assumed(problem)
     for line in validity.format_warnings(out["warnings"]):
         print(line)
     return 0

@@ -1,12 +1,12 @@
 """``schedopt simulate``: Monte Carlo validation of a schedule with the built-in Kalman alignment."""
 
 from .. import budget, units, validity
-from ..problem import assumed_values, format_assumed
+from ..problem import assumed_values
 from ..sim import simulate
 from ..recording import FORMATS
 from ..sim.montecarlo import OPTIONS
 from ._common import (add_force_arg, add_json_arg, add_problem_arg, add_progress_args, add_schedule_args,
-                      check_out_path, dumps, load, print_json)
+                      check_out_path, dumps, load, print_assumed, print_json)
 
 
 def register(sub):
@@ -151,8 +151,7 @@ def run(args):
         print(f"recorded IMU data of {len(out['recordings'])} run(s) (align with schedopt align FILE --problem "
               f"{args.problem} --nominal problem to reproduce the simulator's quiet-base estimate): "
               + ", ".join(out["recordings"]))
-    if format_assumed(problem):
-        print(format_assumed(problem))
+    print_assumed(problem)
     for line in validity.format_warnings(out["warnings"]):
         print(line)
     return 0
