@@ -17,6 +17,7 @@ import sys
 from dataclasses import dataclass
 
 from .problem import ProblemError
+from .spec import SCENARIO_OBJECTIVES
 
 #: Work estimated to take longer than this is refused unless forced [s] (one hour).
 MAX_SECONDS = 3600.0
@@ -200,7 +201,7 @@ def design(problem, positions=None, starts=None, objective=None, min_time=None):
                                  [problem.family.axes[0]])
     core = predict(problem, probe)
     n_scen = 1
-    if problem.uncertainty is not None and (kind in ("robust_heading", "expected_heading") or min_time):
+    if problem.uncertainty is not None and (kind in SCENARIO_OBJECTIVES or min_time):
         from .uncertainty import scenarios
         n_scen = len(scenarios(problem))
     factor = {"expected_heading": n_scen, "robust_heading": min(n_scen, ROBUST_HELD_SCENARIOS)}.get(kind, 1)

@@ -16,8 +16,9 @@ import numpy as np
 from . import units
 from .keys import KEYS, OPTIONAL_TABLES, TABLES, by_field, table_keys
 from .schedule import Schedule
-from .spec import (GIMBAL_AXES, OBJECTIVE_TERMS, Alignment, Attitude, Family, Imu, Mechanism, Objective, Oscillation,
-                   Problem, ReferencePlan, Site, SensorErrors, Solver, SpecError, Truth, Uncertainty)
+from .spec import (GIMBAL_AXES, OBJECTIVE_TERMS, SCENARIO_OBJECTIVES, Alignment, Attitude, Family, Imu, Mechanism,
+                   Objective, Oscillation, Problem, ReferencePlan, Site, SensorErrors, Solver, SpecError, Truth,
+                   Uncertainty)
 
 
 class ProblemError(ValueError):
@@ -362,7 +363,7 @@ def _build(t, src):
         except SpecError as e:
             k = SCHEMA["uncertainty"].get(e.key)
             raise ProblemError(src, f"uncertainty.{e.key}", e.message, k.allowed if k else "") from None
-    if objective.kind in ("robust_heading", "expected_heading") and uncertainty is None:
+    if objective.kind in SCENARIO_OBJECTIVES and uncertainty is None:
         raise ProblemError(src, "objective.kind", f"{objective.kind!r} is taken over the scenarios of an "
                            "[uncertainty] section, and the file has none",
                            "an [uncertainty] section, or another objective kind")
