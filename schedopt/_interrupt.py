@@ -42,6 +42,16 @@ def received():
     return _received
 
 
+def active():
+    """Whether this thread runs inside :func:`handling` (its handlers are in force).
+
+    Returns
+    -------
+    bool
+    """
+    return threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is _handler
+
+
 def check():
     """Raise :class:`Interrupted` if a signal arrived (a library may have swallowed it)."""
     if _received is not None:

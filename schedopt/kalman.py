@@ -8,7 +8,8 @@ leading batch dimensions (runs, time steps) that broadcast as in ``numpy.matmul`
 namespace of :mod:`schedopt._xp` (``xp=casadi_namespace()``), so that a symbolic
 recursion evaluates the same expressions. :func:`riccati` runs its loop compiled by
 numba: compiled once per environment and cached on disk (the first call after an
-installation takes some seconds), then about 2 us per 12-state interval.
+installation takes some seconds, in a child process under a command's interrupt
+handlers: ``schedopt._jit``), then about 2 us per 12-state interval.
 
 Forms
     propagation ``P- = Phi P Phi^T + Qd``;
@@ -34,6 +35,7 @@ measurement, ``Phi`` and ``H`` in the ratio of the units they map.
 
 import numpy as np
 
+from . import _jit
 from ._xp import NP
 from .errormodel import IDX_PHI
 
@@ -216,6 +218,14 @@ def _compiled_loop():
     return _COMPILED
 
 
+def warm():
+    """Compile :func:`_riccati_loop` (or load it from the cache) with the argument types
+    that :func:`riccati` passes, on a one-state, one-interval run."""
+    one = np.ones((1, 1, 1, 1))
+    _compiled_loop()(np.ones((1, 1, 1)), one, one, np.ones((1, 1)), np.ones((1, 1)), np.ones(1, dtype=bool),
+                     False, np.empty((1, 2, 1, 1)), np.zeros((1, 1, 1, 1)))
+
+
 def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     """Covariance history of a Kalman filter over a sequence of intervals.
 
@@ -272,8 +282,11 @@ def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     h = plain(h)
     covs = np.empty((b, n_k + 1, n, n))
     gains = np.zeros((b, n_k, n, h.shape[0]))
-    _compiled_loop()(p0b, runs(phi, (n_k, n, n)), runs(qd, (n_k, n, n)), h, plain(r), plain(measured, bool),
-                     bool(joseph), covs, gains)
+    loop = _compiled_loop()
+    if not getattr(loop, "signatures", True):
+        _jit.prepare("riccati")        # compile (or load) with signals free: it may take seconds
+    loop(p0b, runs(phi, (n_k, n, n)), runs(qd, (n_k, n, n)), h, plain(r), plain(measured, bool),
+         bool(joseph), covs, gains)
     return covs.reshape(batch + covs.shape[1:]), gains.reshape(batch + gains.shape[1:])
 
 

@@ -73,3 +73,46 @@ def test_signal_stops_the_command_and_writes_nothing_half(tmp_path, command, sig
         assert not (tmp_path / "study" / "results.csv").exists()
     leftovers = [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp") or ".report-tmp-" in p.name]
     assert leftovers == []
+
+
+def _cold_env(tmp_path):
+    """An environment whose numba cache is empty: the kernels compile on first use."""
+    return dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+
+
+def test_a_cold_kernel_compiles_in_a_child_process(tmp_path):
+    # Under the interrupt handlers the first compilation runs in a child, which writes the
+    # cache; this process only loads the kernel (a cache hit, no miss).
+    code = ("from schedopt import _interrupt, _jit\n"
+            "from schedopt.sim import _compiled\n"
+            "with _interrupt.handling():\n"
+            "    _jit.prepare('simulator')\n"
+            "s = _compiled.dispatcher().stats\n"
+            "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))\n")
+    out = subprocess.run([sys.executable, "-c", code], env=_cold_env(tmp_path), capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["1", "0"], out.stdout
+
+
+def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path):
+    # With an empty cache, simulate spends its first seconds compiling the covariance
+    # kernel; the signal must not wait for the compiler.
+    argv = ["simulate", PAPER, "--runs", "40000", "--out", str(tmp_path / "sim.json")]
+    proc = subprocess.Popen([sys.executable, "-m", "schedopt", *argv], cwd=tmp_path, env=_cold_env(tmp_path),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(3.0)
+        assert proc.poll() is None, proc.communicate()
+        os.kill(proc.pid, signal.SIGTERM)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143, err[-2000:]
+    assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err, err[-2000:]
+    assert took < 4.0, took             # the compilation alone takes about 10 s
+    assert not (tmp_path / "sim.json").exists()

@@ -31,7 +31,9 @@ Runs are independent
     chunk or a process.
 
 Compilation happens on the first call in a fresh environment and is cached on disk
-(``cache=True``, next to this module); see :data:`COMPILE_NOTE`.
+(``cache=True``, next to this module); see :data:`COMPILE_NOTE`. Under a command's
+interrupt handlers a cold cache is filled by a child process (``schedopt._jit``), so
+that a signal never waits for the compiler.
 """
 
 import os
@@ -41,6 +43,8 @@ from contextlib import contextmanager
 
 import numpy as np
 from numba import njit, typed
+
+from .. import _jit
 
 #: What a first call costs (measured on a 2-core Xeon VM under load: 4.5 s compile, 0.7 s cache load).
 COMPILE_NOTE = ("the kernel compiles on the first simulation in a fresh environment "
@@ -95,7 +99,7 @@ def _signals_held():
 
 def _call(*args):
     if not _kernel.signatures:
-        warm()                 # compile (or load) with signals free: it may take seconds
+        _jit.prepare("simulator")      # compile (or load) with signals free: it may take seconds
     with _signals_held():
         _kernel(*args)
 
@@ -421,6 +425,16 @@ def _no_model():
         gens = typed.List([np.random.default_rng(0)])
     return (np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(21), np.zeros(4, dtype=np.int64), np.zeros((24, 1)),
             np.zeros((6, 1)), np.zeros((6, 1)), gens, gens)
+
+
+def dispatcher():
+    """The numba dispatcher of the kernel (for :mod:`schedopt._jit`).
+
+    Returns
+    -------
+    numba dispatcher
+    """
+    return _kernel
 
 
 def warm():
