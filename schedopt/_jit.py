@@ -71,12 +71,16 @@ def _compile_in_child(names):
     root = str(Path(__file__).resolve().parent.parent)
     code = ("import sys; root = sys.argv[1]; sys.path.insert(0, root) if root not in sys.path else None; "
             "from schedopt._jit import warm_here; warm_here(sys.argv[2:])")
-    proc = subprocess.Popen([sys.executable, "-c", code, root, *names], stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", code, root, *names], stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:                     # no interpreter to start (an embedded Python)
+        return False
     try:
         while proc.poll() is None:
             time.sleep(POLL_S)          # a signal handler raises here, in plain Python
             _interrupt.check()
+        _interrupt.check()              # a Ctrl-C that also ended the child
     finally:
         if proc.poll() is None:
             proc.kill()
