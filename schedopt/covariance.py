@@ -381,33 +381,42 @@ class Grid:
             subs = np.arange(self._offsets[interval], stop)
         mat_nb = np.asarray(mat_nb, dtype=float)
         batch = mat_nb.shape[:-2]
-        c_ns = mat_nb.reshape((-1, 1, 3, 3)) @ mat_bs_from_gimbal(self.gimbal[subs])
-        w = rate_bs_s_from_gimbal(self.gimbal[subs], self.gimbal_rate[subs])
+        # The sub-steps of one dwell share F and Q (one row, self._row); those of equal
+        # length share their discretisation, which is computed once.
+        _, first, same = np.unique(np.stack([self._row[subs], self.sub_length[subs]], axis=1), axis=0,
+                                   return_index=True, return_inverse=True)
+        uni = subs[first]
+        c_ns = mat_nb.reshape((-1, 1, 3, 3)) @ mat_bs_from_gimbal(self.gimbal[uni])
+        w = rate_bs_s_from_gimbal(self.gimbal[uni], self.gimbal_rate[uni])
         f = em.system_matrix(c, c_ns, (w[:, 0], w[:, 1], w[:, 2]))
         q = em.noise_matrix(c, c_ns[0])
-        h = self.sub_length[subs][:, None, None]
-        sq = _squarings(self.sub_length[subs])
-        p_s = np.empty(f.shape)
-        q_s = np.empty(f.shape[1:])
+        h = self.sub_length[uni][:, None, None]
+        sq = _squarings(self.sub_length[uni])
+        p_u = np.empty(f.shape)
+        q_u = np.empty(f.shape[1:])
         for k in np.unique(sq):
             sel = sq == k
-            p_s[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], squarings=int(k))
-            q_s[sel] = qd[0] if qd.ndim == 4 else qd
+            p_u[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], squarings=int(k))
+            q_u[sel] = qd[0] if qd.ndim == 4 else qd
+        same = same.ravel()
+        # Sub-steps run in time order, so interval k owns the contiguous ones from start[k];
+        # the m-th sub-step of every interval that has one is applied in one batched step.
         owner = self.sub_interval[subs]
-        phi = np.empty((len(c_ns), len(ks), n, n))
-        qd = np.zeros((len(ks), n, n))
-        for i, k in enumerate(ks):
-            sel = np.flatnonzero(owner == k)
-            acc = np.broadcast_to(np.eye(n), (len(c_ns), n, n)).copy()
-            noise = np.zeros((n, n))
-            for j in sel:
-                acc = p_s[:, j] @ acc
-                # The noise is that of the first attitude of the batch: through the coupling of
-                # noisy sensor states it depends on the attitude, here by the small differences
-                # between the runs' navigated attitudes only.
-                noise = p_s[0, j] @ noise @ p_s[0, j].T + q_s[j]
-            phi[:, i] = acc
-            qd[i] = 0.5 * (noise + noise.T)
+        start = np.searchsorted(owner, ks)
+        count = np.searchsorted(owner, ks, side="right") - start
+        acc = np.broadcast_to(np.eye(n), (len(c_ns), len(ks), n, n)).copy()
+        noise = np.zeros((len(ks), n, n))
+        for m in range(int(count.max(initial=0))):
+            live = np.flatnonzero(count > m)
+            j = same[start[live] + m]
+            p_j = p_u[:, j]
+            acc[:, live] = p_j @ acc[:, live]
+            # The noise is that of the first attitude of the batch: through the coupling of
+            # noisy sensor states it depends on the attitude, here by the small differences
+            # between the runs' navigated attitudes only.
+            noise[live] = p_j[0] @ noise[live] @ np.swapaxes(p_j[0], -1, -2) + q_u[j]
+        phi = acc
+        qd = 0.5 * (noise + np.swapaxes(noise, -1, -2))
         return phi.reshape(batch + phi.shape[1:]), qd
 
 
