@@ -162,6 +162,13 @@ def main():
         verdict = "within" if med <= budget else "OVER"
         print(f"{f'{n} states ({states})':34s} {med:7.2f}ms {best:7.2f}ms {budget:6.1f}ms  {old_med:8.2f}ms "
               f"{old_med / med:7.1f}x  P {diff:.1e}, sigma {sig_diff:.1e} relative  [{verdict} budget]")
+    # A model with sensor dynamics (Gauss-Markov biases, 18 states) takes the general
+    # discretisation path of the core: every distinct sub-step by a full Van Loan series.
+    gm = load_problem(PROBLEM.parent / "mems_north_finder.toml")
+    gm_plan = reference_schedule(gm)
+    med, best = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 10)
+    print(f"{'mems_north_finder (Gauss-Markov, general path)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
+          f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s)")
     plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
     for name, func, repeat in [
         ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),
