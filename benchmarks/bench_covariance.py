@@ -162,7 +162,7 @@ def main():
         verdict = "within" if med <= budget else "OVER"
         print(f"{f'{n} states ({states})':34s} {med:7.2f}ms {best:7.2f}ms {budget:6.1f}ms  {old_med:8.2f}ms "
               f"{old_med / med:7.1f}x  P {diff:.1e}, sigma {sig_diff:.1e} relative  [{verdict} budget]")
-    # A model with sensor dynamics (Gauss-Markov biases, 18 states) takes the general
+    # A model with sensor dynamics (Gauss-Markov biases, 24 states) takes the general
     # discretisation path of the core: every distinct sub-step by a full Van Loan series.
     gm = load_problem(PROBLEM.parent / "mems_north_finder.toml")
     gm_plan = reference_schedule(gm)
