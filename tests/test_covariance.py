@@ -321,3 +321,21 @@ def test_general_discretisation_equals_the_structured_one(monkeypatch):
     g._general = False
     one_b = g.transitions(p.attitude.mat_nb[None], interval=100)
     assert_allclose(one_a[0], one_b[0], rtol=0, atol=1e-12 * np.abs(one_b[0]).max())
+
+
+def test_general_transitions_of_a_batch_are_those_of_each_attitude():
+    # Runs with different attitudes share the sub-step grid; each run's transitions are those
+    # it gets alone (the noise is that of the first attitude, as documented).
+    from schedopt.problem import schedule_from_args
+    from schedopt.rotation import mat_from_euler
+    p = make_problem(states="scale_factor", gyro_sf=30.0, accel_sf=50.0, heading=40.0, pitch=2.0)
+    s = schedule_from_args(p, None, [0.0, 170.0, 20.0], [60.0, 70.0, 80.0])
+    g = cov.Grid(em.constants(p), s, np.arange(1.0, np.floor(s.total) + 1.0))
+    g._general = True
+    other = mat_from_euler(*np.radians([1.0, -2.0, 75.0]))
+    both = np.stack([p.attitude.mat_nb, other])
+    phi, qd = g.transitions(both)
+    for r, m in enumerate(both):
+        phi_r, qd_r = g.transitions(m)
+        assert np.array_equal(phi[r], phi_r)
+    assert np.array_equal(qd, g.transitions(both[0])[1])
