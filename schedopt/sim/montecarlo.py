@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .. import _interrupt
+from .. import _interrupt, _jit
 from .. import errormodel as em
 from .. import kalman as kalman_core
 from .. import units
@@ -653,7 +653,8 @@ def _abort(pool):
 def _run_pool(ctx, chunks, record, workers, make_bar):
     mp_context = _pool_context()
     if ctx.opts["kernel"] == "compiled" and mp_context.get_start_method() == "fork":
-        engine.compiled_module().warm()     # forked workers inherit the compiled kernel
+        engine.compiled_module()                     # an ImportError that says what to do
+        _jit.prepare("simulator")                    # forked workers inherit the compiled kernel
     pool = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp_context,
                                initializer=_worker_init)
     parts = [None] * len(chunks)
