@@ -194,3 +194,23 @@ def test_long_intervals_are_cut_at_segment_boundaries_without_changing_a_number(
     assert calls_cut == [(r, r + 1, k) for k in range(0, 1000, 200) for r in range(3)]
     for a, b in zip(whole, cut):
         assert_allclose(b, a, rtol=0, atol=0)
+
+
+def test_the_kernels_run_as_python_under_numba_disable_jit(tmp_path):
+    # numba's debugging switch turns the kernels into plain functions: the simulator and
+    # the covariance loop must run them as such, and give the compiled kernels' numbers.
+    import json
+    import os
+    import subprocess
+    import sys
+    from conftest import PROBLEMS
+    argv = [sys.executable, "-m", "schedopt", "simulate", str(PROBLEMS / "paper_two_position.toml"), "--runs", "2",
+            "--json"]
+    out = {}
+    for flag in ("0", "1"):
+        proc = subprocess.run(argv, env=dict(os.environ, NUMBA_DISABLE_JIT=flag), capture_output=True, text=True,
+                              timeout=300, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        out[flag] = json.loads(proc.stdout)
+    for key in ("heading_error_arcsec", "pitch_error_arcsec", "roll_error_arcsec"):
+        assert_allclose(out["1"][key]["rms"], out["0"][key]["rms"], rtol=1e-9)
