@@ -16,6 +16,7 @@ user cache folder, a numba whose cache internals differ), the kernel is compiled
 the process as before, so nothing depends on this for correctness.
 """
 
+import importlib
 import subprocess
 import sys
 import time
@@ -34,9 +35,8 @@ POLL_S = 0.05
 
 
 def _parts(name):
-    import importlib
     module, dispatcher, warm = KERNELS[name]
-    mod = importlib.import_module(module)
+    mod = sys.modules.get(module) or importlib.import_module(module)
     return getattr(mod, dispatcher)(), getattr(mod, warm)
 
 
@@ -103,10 +103,12 @@ def warm_here(names):
 def prepare(name):
     """Make kernel ``name`` ready to run without compiling where an interrupt waits.
 
-    Does nothing once the kernel is compiled in this process. Otherwise, under
-    :func:`schedopt._interrupt.handling` with a cold cache, it compiles the kernel in a
-    child process first (see the module notes); then it loads the kernel here, from
-    the cache (or compiles it here where there is no usable cache).
+    Callers call it before every use. It does nothing once the kernel is compiled in
+    this process, or where the kernel is a plain function (no numba, or
+    ``NUMBA_DISABLE_JIT``). Otherwise, under :func:`schedopt._interrupt.handling` with a
+    cold cache, it compiles the kernel in a child process first (see the module notes);
+    then it loads the kernel here, from the cache (or compiles it here where there is
+    no usable cache).
 
     Parameters
     ----------

@@ -282,11 +282,9 @@ def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     h = plain(h)
     covs = np.empty((b, n_k + 1, n, n))
     gains = np.zeros((b, n_k, n, h.shape[0]))
-    loop = _compiled_loop()
-    if not getattr(loop, "signatures", True):
-        _jit.prepare("riccati")        # compile (or load) with signals free: it may take seconds
-    loop(p0b, runs(phi, (n_k, n, n)), runs(qd, (n_k, n, n)), h, plain(r), plain(measured, bool),
-         bool(joseph), covs, gains)
+    _jit.prepare("riccati")            # compile (or load) with signals free: it may take seconds
+    _compiled_loop()(p0b, runs(phi, (n_k, n, n)), runs(qd, (n_k, n, n)), h, plain(r), plain(measured, bool),
+                     bool(joseph), covs, gains)
     return covs.reshape(batch + covs.shape[1:]), gains.reshape(batch + gains.shape[1:])
 
 

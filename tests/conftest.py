@@ -1,6 +1,7 @@
 """Shared problem factories (one place for the test problems)."""
 
 import os
+import pkgutil
 from pathlib import Path
 
 import matplotlib
@@ -57,6 +58,13 @@ angle_max_deg = 360.0
 first_angle_deg = 0.0
 axes = {axes}
 """
+
+
+def public_modules():
+    """Names of schedopt's public modules: no part starting with "_", the CLI left out."""
+    import schedopt
+    return sorted(m.name for m in pkgutil.walk_packages(schedopt.__path__, "schedopt.")
+                  if not any(p.startswith("_") for p in m.name.split(".")[1:]) and m.name.split(".")[1] != "cli")
 
 
 def make_problem(**kw):

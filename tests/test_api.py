@@ -2,44 +2,37 @@
 
 import importlib
 import inspect
-import pkgutil
 
 import pytest
 from numpydoc import docscrape
 from numpydoc.validate import validate
 
-import schedopt
+from conftest import public_modules
 
 
 def _public_callables():
-    for m in pkgutil.walk_packages(schedopt.__path__, "schedopt."):
-        parts = m.name.split(".")[1:]
-        if any(p.startswith("_") for p in parts) or parts[0] == "cli":
-            continue
-        mod = importlib.import_module(m.name)
+    for modname in public_modules():
+        mod = importlib.import_module(modname)
         for name, obj in vars(mod).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
                 continue
             if inspect.isfunction(obj):
-                yield f"{m.name}.{name}", obj
+                yield f"{modname}.{name}", obj
             elif inspect.isclass(obj):
                 for k, v in vars(obj).items():
                     if inspect.isfunction(v) and not k.startswith("_"):
-                        yield f"{m.name}.{name}.{k}", v
+                        yield f"{modname}.{name}.{k}", v
 
 
 PUBLIC = sorted(_public_callables(), key=lambda kv: kv[0])
 
 
 def _public_classes():
-    for m in pkgutil.walk_packages(schedopt.__path__, "schedopt."):
-        parts = m.name.split(".")[1:]
-        if any(p.startswith("_") for p in parts) or parts[0] == "cli":
-            continue
-        mod = importlib.import_module(m.name)
+    for modname in public_modules():
+        mod = importlib.import_module(modname)
         for name, obj in vars(mod).items():
             if not name.startswith("_") and inspect.isclass(obj) and obj.__module__ == mod.__name__:
-                yield f"{m.name}.{name}"
+                yield f"{modname}.{name}"
 
 
 CLASSES = sorted(_public_classes())

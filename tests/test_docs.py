@@ -1,25 +1,18 @@
 """The API reference builds with Sphinx, numpydoc's validation as errors (issue: 'API reference')."""
 
-import pkgutil
 import shutil
 import subprocess
 import sys
 
-import schedopt
-from conftest import ROOT
+from conftest import ROOT, public_modules
 
 DOCS = ROOT / "docs"
-
-
-def _public_modules():
-    return sorted(m.name for m in pkgutil.walk_packages(schedopt.__path__, "schedopt.")
-                  if not any(p.startswith("_") for p in m.name.split(".")[1:]) and m.name.split(".")[1] != "cli")
 
 
 def test_the_reference_lists_every_public_module():
     listed = [line.strip() for line in (DOCS / "api.rst").read_text().splitlines()
               if line.strip().startswith("schedopt.")]
-    assert sorted(listed) == _public_modules()
+    assert sorted(listed) == public_modules()
 
 
 def test_the_reference_builds_without_a_warning(tmp_path):

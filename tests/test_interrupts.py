@@ -19,9 +19,9 @@ PAPER = str(PROBLEMS / "paper_two_position.toml")
 DUAL = str(PROBLEMS / "three_position_dual_axis.toml")
 
 
-def _run_and_signal(argv, signum, cwd, wait_s=4.0):
+def _run_and_signal(argv, signum, cwd, wait_s=4.0, env=None):
     """Start ``schedopt argv``, signal it after ``wait_s`` seconds; return (code, seconds to stop, stderr)."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "schedopt", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -99,20 +99,8 @@ def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path):
     # With an empty cache, simulate spends its first seconds compiling the covariance
     # kernel; the signal must not wait for the compiler.
     argv = ["simulate", PAPER, "--runs", "40000", "--out", str(tmp_path / "sim.json")]
-    proc = subprocess.Popen([sys.executable, "-m", "schedopt", *argv], cwd=tmp_path, env=_cold_env(tmp_path),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        time.sleep(3.0)
-        assert proc.poll() is None, proc.communicate()
-        os.kill(proc.pid, signal.SIGTERM)
-        t0 = time.monotonic()
-        _, err = proc.communicate(timeout=60)
-        took = time.monotonic() - t0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 143, err[-2000:]
+    code, took, err = _run_and_signal(argv, signal.SIGTERM, tmp_path, wait_s=3.0, env=_cold_env(tmp_path))
+    assert code == 143, err[-2000:]
     assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err, err[-2000:]
     assert took < 4.0, took             # the compilation alone takes about 10 s
     assert not (tmp_path / "sim.json").exists()

@@ -98,8 +98,7 @@ def _signals_held():
 
 
 def _call(*args):
-    if not getattr(_kernel, "signatures", True):       # (a plain function under NUMBA_DISABLE_JIT)
-        _jit.prepare("simulator")      # compile (or load) with signals free: it may take seconds
+    _jit.prepare("simulator")          # compile (or load) with signals free: it may take seconds
     with _signals_held():
         _kernel(*args)
 
