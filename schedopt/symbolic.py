@@ -54,6 +54,13 @@ noise are the same at every orientation (``C_s^n C_s^n^T = I``). Hence:
 * between positions the coordinates change by ``xi' = C_{k+1} C_k^T xi + ...``
   (:meth:`RiccatiModel.transform`).
 
+The per-step maps (dwell, rotation sub-step, change of coordinates) reach the
+designer as MX Functions of dense matrix products and a QR solve: every product is
+one instruction of CasADi's virtual machine, a compiled loop, and so are the
+products of their reverse derivatives; written as SX scalar code the same
+arithmetic costs about three times as much with its gradient. SX callers
+(:func:`riccati`) get that scalar form (``sym="sx"``); a test holds the two together.
+
 States are scaled by their prior 1-sigma so that the covariance starts near the
 identity. Zero-prior states are known exactly and stay out (their rows would be
 zero next to huge scaled entries); a drift or bias whose own prior is zero stays in
@@ -864,25 +871,44 @@ def _remember(key, value):
     _SHARED[key] = value
 
 
-@lru_cache(maxsize=8)
-def _apply_function(n):
-    """SX Function ``(P~, A_y, G, H_yy) -> H + A (P^-1 + G)^-1 A^T`` (push-through form)."""
-    ps = ca.SX.sym("p", n, n)
-    ay = ca.SX.sym("ay", 6, n)
-    g = ca.SX.sym("g", n, n)
-    hy = ca.SX.sym("h", 6, 6)
-    a = ca.vertcat(ay, ca.horzcat(ca.SX(n - 6, 6), ca.SX.eye(n - 6)))
-    x = ca.solve(ca.SX.eye(n) + ps @ g, ps)
-    out = a @ x @ a.T
-    out[0:6, 0:6] = out[0:6, 0:6] + hy
+def _symbols(sym):
+    """The CasADi symbol class of ``sym`` (``"mx"`` or ``"sx"``)."""
+    if sym not in ("mx", "sx"):
+        raise ValueError(f"sym must be 'mx' or 'sx', not {sym!r}")
+    return ca.MX if sym == "mx" else ca.SX
+
+
+def _kind(x):
+    """``"sx"`` for an SX expression, else ``"mx"`` (the kind of the per-step Functions to call)."""
+    return "sx" if isinstance(x, ca.SX) else "mx"
+
+
+@lru_cache(maxsize=16)
+def _apply_function(n, sym="mx"):
+    """Function ``(P~, A_y, G, H_yy) -> H + A (P^-1 + G)^-1 A^T`` (push-through form).
+
+    ``sym="mx"`` (the designer's): dense matrix products and a QR solve, each one
+    instruction of CasADi's virtual machine; ``"sx"``: the same arithmetic as scalar
+    code, for callers whose expressions are SX (an MX solve has no SX form).
+    """
+    s = _symbols(sym)
+    ps = s.sym("p", n, n)
+    ay = s.sym("ay", 6, n)
+    g = s.sym("g", n, n)
+    hy = s.sym("h", 6, 6)
+    a = ca.vertcat(ay, ca.horzcat(s(n - 6, 6), s.eye(n - 6)))
+    m = s.eye(n) + ps @ g
+    x = ca.solve(m, ps, "qr") if sym == "mx" else ca.solve(m, ps)
+    out = a @ x @ a.T + ca.diagcat(hy, s(n - 6, n - 6))
     return ca.Function("apply", [ps, ay, g, hy], [0.5 * (out + out.T)])
 
 
-@lru_cache(maxsize=8)
-def _transform_function(n):
-    p = ca.SX.sym("p", n, n)
-    t = ca.SX.sym("t", n - 6, n - 6)
-    full = ca.blockcat([[ca.SX.eye(6), ca.SX(6, n - 6)], [ca.SX(n - 6, 6), t]])
+@lru_cache(maxsize=16)
+def _transform_function(n, sym="mx"):
+    s = _symbols(sym)
+    p = s.sym("p", n, n)
+    t = s.sym("t", n - 6, n - 6)
+    full = ca.blockcat([[s.eye(6), s(6, n - 6)], [s(n - 6, 6), t]])
     q = full @ p @ full.T
     return ca.Function("transform", [p, t], [0.5 * (q + q.T)])
 
@@ -1209,23 +1235,29 @@ class RiccatiModel:
                  np.array([self.rate, self.n, self.use_gyro, self.use_accel])]
         return (b"".join(np.ascontiguousarray(v, dtype=float).tobytes() for v in parts),) + extra
 
-    def dwell_function(self):
+    def dwell_function(self, sym="mx"):
         """MX Function ``(P~, tau) -> P~`` of a dwell of ``tau`` [s] (scaled covariance).
+
+        Parameters
+        ----------
+        sym : {"mx", "sx"}
+            Kind of the map applied (:func:`_apply_function`): ``"sx"`` for SX callers.
 
         Returns
         -------
         casadi.Function
             ``(P~ (n, n), tau [s]) -> P~ (n, n)``, shared between models with the same numbers.
         """
-        if "dwell" not in self._functions:
-            key = self._key("dwell", self.table.count)
+        name = f"dwell_{sym}"
+        if name not in self._functions:
+            key = self._key("dwell", self.table.count, sym)
             if key not in _SHARED:
                 pm = ca.MX.sym("p", self.n, self.n)
                 tau = ca.MX.sym("tau")
                 ay_, g_, h_ = self.table.function()(self.rate / self.table.stride * tau)
-                _remember(key, ca.Function("dwell", [pm, tau], [_apply_function(self.n)(pm, ay_, g_, h_)]))
-            self._functions["dwell"] = _SHARED[key]
-        return self._functions["dwell"]
+                _remember(key, ca.Function("dwell", [pm, tau], [_apply_function(self.n, sym)(pm, ay_, g_, h_)]))
+            self._functions[name] = _SHARED[key]
+        return self._functions[name]
 
     @property
     def table(self):
@@ -1267,8 +1299,8 @@ class RiccatiModel:
         jac = em.euler_error_jacobian(self.problem.attitude.mat_nb) * self.scale[3:6][None, :]
         return float(kalman.attitude_variance(p, jac)[2])
 
-    def substep_function(self, h_max):
-        """SX Function ``(P~, h, M0, M1, M2) -> P~`` of a rotation sub-step of ``h <= h_max`` [s].
+    def substep_function(self, h_max, sym="mx"):
+        """Function ``(P~, h, M0, M1, M2) -> P~`` of a rotation sub-step of ``h <= h_max`` [s].
 
         Propagation with ``Phi_yb = int_0^h exp(A (h - s)) B(s) ds``, whose first three
         terms ``sum_j A^j / j! M_j`` use the exact moments ``M_j = int (h - s)^j B~(s) ds``
@@ -1279,6 +1311,9 @@ class RiccatiModel:
         ----------
         h_max : float
             Longest sub-step the power series must cover [s].
+        sym : {"mx", "sx"}
+            ``"mx"``: matrix operations (the designer's); ``"sx"``: the same arithmetic
+            as scalar code, for SX callers.
 
         Returns
         -------
@@ -1286,12 +1321,13 @@ class RiccatiModel:
             ``(P~ (n, n), h [s], M0, M1, M2 (6, n - 6)) -> P~ (n, n)``, shared between
             models with the same numbers.
         """
-        key = self._key("substep", float(h_max))
+        key = self._key("substep", float(h_max), sym)
         if key not in _SHARED:
             n = self.n
-            p = ca.SX.sym("p", n, n)
-            h = ca.SX.sym("h")
-            m0, m1, m2 = (ca.SX.sym(f"m{j}", 6, n - 6) for j in range(3))
+            s = _symbols(sym)
+            p = s.sym("p", n, n)
+            h = s.sym("h")
+            m0, m1, m2 = (s.sym(f"m{j}", 6, n - 6) for j in range(3))
             dy = self.scale[:6]
             series = TransitionSeries(self.series.a, self.series.qy, h_max)
             phi, gam, qyd = series(h)
@@ -1311,15 +1347,20 @@ class RiccatiModel:
             _remember(key, ca.Function("substep", [p, h, m0, m1, m2], [q]))
         return _SHARED[key]
 
-    def transform_function(self):
-        """SX Function ``(P~, T~) -> P~`` changing the sensor coordinates (scaled ``T~``).
+    def transform_function(self, sym="mx"):
+        """Function ``(P~, T~) -> P~`` changing the sensor coordinates (scaled ``T~``).
+
+        Parameters
+        ----------
+        sym : {"mx", "sx"}
+            ``"mx"``: matrix operations (the designer's); ``"sx"``: scalar code, for SX callers.
 
         Returns
         -------
         casadi.Function
             ``(P~ (n, n), T~ (n - 6, n - 6)) -> P~ (n, n)``.
         """
-        return _transform_function(self.n)
+        return _transform_function(self.n, sym)
 
     def scaled_transform(self, c_from, c_to, xp=None):
         """:meth:`transform` in scaled coordinates (CasADi; NumPy when ``xp`` is given as NP).
@@ -1449,24 +1490,29 @@ def riccati_from_segments(model, p0, segments):
 
     Returns
     -------
-    MX (n, n)
-        Scaled covariance in the model coordinates of the last dwell.
+    SX or MX (n, n)
+        Scaled covariance in the model coordinates of the last dwell, of the kind of ``p0``.
     """
-    dwell = model.dwell_function()
-    tr = model.transform_function()
+    sym = _kind(p0)
+    dwell = model.dwell_function(sym)
+    tr = model.transform_function(sym)
     p = p0
     for seg in segments:
         if seg[0] == "dwell":
             p = dwell(p, seg[1])
         elif seg[0] == "substep":
-            p = model.substep_function(seg[5])(p, *seg[1:5])
+            p = model.substep_function(seg[5], sym)(p, *seg[1:5])
         else:
             p = tr(p, seg[1])
     return p
 
 
 def riccati(ss, problem, states=None, model=None):
-    """Final filter covariance along a symbolic schedule (MX, scaled model coordinates).
+    """Final filter covariance along a symbolic schedule (SX, scaled model coordinates).
+
+    The expression is scalar code throughout; the designer evaluates the same segments
+    as an MX graph of matrix operations instead (:func:`schedopt.design.nlp.riccati_graph`),
+    about three times faster with its gradient.
 
     Parameters
     ----------
@@ -1481,7 +1527,7 @@ def riccati(ss, problem, states=None, model=None):
 
     Returns
     -------
-    p : MX (n, n)
+    p : SX (n, n)
         Scaled covariance in the model coordinates of the last dwell.
     model : RiccatiModel
         The model used (``model`` or the one built here).

@@ -240,6 +240,31 @@ def test_riccati_model_on_the_measurement_grid_is_the_discrete_filter(name):
     assert_allclose(sig, truth, rtol=1e-7)
 
 
+@pytest.mark.parametrize("name", ["paper_two_position", "three_position_dual_axis", "mems_north_finder"])
+def test_riccati_model_sx_and_mx_forms_agree(name):
+    # Two forms of one model: the designer's MX graph of matrix operations (a QR solve
+    # in every dwell) and the scalar SX code an SX caller gets (sy.riccati).
+    from schedopt.design.nlp import riccati_graph
+
+    p = load_problem(PROBLEMS / f"{name}.toml")
+    s = reference_schedule(p)
+    n = s.n_positions
+    t = p.alignment.fine_time
+    x = ca.SX.sym("x", 2 * n)
+    ss = sy.SymbolicSchedule([x[i] for i in range(n)], [t * x[n + i] for i in range(n)], s.axes, p.mechanism,
+                             max_change=p.family.angle_max - p.family.angle_min)
+    model = sy.RiccatiModel(p)
+    p_sx, _, _ = sy.riccati(ss, p, model=model)
+    xv = ca.MX.sym("x", 2 * n)
+    p_mx, _ = riccati_graph(x, ss, p, model, xv)
+    assert isinstance(p_sx, ca.SX) and isinstance(p_mx, ca.MX)
+    x0 = np.concatenate([s.angles, np.full(n, (t - s.rotation_time) / (n * t))])
+    v_sx = np.array(ca.Function("sx", [x], [p_sx])(x0))
+    v_mx = np.array(ca.Function("mx", [xv], [p_mx])(x0))
+    assert np.all(np.isfinite(v_sx))
+    assert_allclose(v_mx, v_sx, rtol=1e-9, atol=1e-12 * np.abs(v_sx).max())
+
+
 @pytest.mark.parametrize("name", ["paper_two_position", "three_position_single_axis", "tactical_fog"])
 def test_riccati_model_agrees_with_the_analysis_core(name):
     p = load_problem(PROBLEMS / f"{name}.toml")
