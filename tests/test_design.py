@@ -433,3 +433,51 @@ def test_north_finding_problems_design_four_position_indexing(name, tmp_path):
     plans = C.PlanSet([quad, C.Plan("designed 4-position", res.schedule, p, "designed", "design", res)])
     rep = build_report(p, tmp_path / "r", plans, simulate=True, runs=6, seed=1)
     assert rep.html.exists() and len(rep.comparison.rows) == 2
+
+
+def test_convex_starts_do_not_depend_on_what_was_solved_before():
+    # convex keeps one parametrised cvxpy problem per structure. Warm-started from the
+    # last solve (cvxpy's default), it returned another of the equally optimal dwell
+    # allocations of the drift residual (here paper_single_position's), so a design's
+    # starts, and through them its result, depended on the designs run before it.
+    from schedopt.design import starts
+    from schedopt.design.designer import prepare
+
+    def run(name):
+        p = prepare(load_problem(PROBLEMS / f"{name}.toml"), 3, "drift", False, None, None, None, None)
+        return starts.convex_starts(p, ("z",) * 3, {"drift": 1.0})[0]
+
+    convex._COMPILED.clear()
+    fresh = run("paper_two_position")
+    convex._COMPILED.clear()
+    run("paper_single_position")
+    after = run("paper_two_position")
+    assert len(fresh) == len(after) > 0
+    for (a0, d0, _), (a1, d1, _) in zip(fresh, after):
+        assert np.array_equal(a0, a1) and np.array_equal(d0, d1)
+
+
+def test_tunable_programme_runs_as_the_plain_and_as_the_projection_programme():
+    # One tunable programme serves the observability multi-start (scale 1, no proximal
+    # term) and the tie-break's projection (proximal weight): the same runs as the two
+    # programmes it replaces, bit for bit.
+    from schedopt.design.nlp import FamilyNLP
+    from schedopt.design.tiebreak import PROJECTION_WEIGHT
+
+    p = load_problem(PROBLEMS / "three_position_single_axis.toml")
+    axes = ("z",) * 3
+    plain = FamilyNLP(p, axes, {"observability": 1.0})
+    proj = FamilyNLP(p, axes, {"observability": 1.0}, proximal=PROJECTION_WEIGHT)
+    tun = FamilyNLP(p, axes, {"observability": 1.0}, tunable=True)
+    s = reference_schedule(p)
+    x0 = plain.x_of(s.angles + 0.3, s.dwells * 0.9)
+    pairs = [(plain.solve(x0, "a"), tun.solve(x0, "a")),
+             (proj.solve(x0, "b", anchor=x0), tun.solve(x0, "b", anchor=x0, proximal=PROJECTION_WEIGHT))]
+    for u, v in pairs:
+        assert u.success and v.success
+        assert u.iterations == v.iterations
+        assert np.array_equal(u.angles, v.angles) and np.array_equal(u.dwells, v.dwells)
+        assert u.objective == v.objective
+    assert pairs[0][0].objective != pairs[1][0].objective
+    with pytest.raises(ValueError, match="tunable"):
+        plain.solve(x0, "c", scale=2.0)

@@ -57,7 +57,10 @@ def _solve(prob):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=name)
+                # warm_start=False: cvxpy would warm-start the cached problem's solver from the
+                # last solve, and where the optimum is not unique (dwell allocations of one
+                # residual) the answer would then depend on what was solved before
+                prob.solve(solver=name, warm_start=False)
         except (cp.error.SolverError, ValueError):
             continue
         if prob.status in ("optimal", "optimal_inaccurate"):

@@ -422,9 +422,17 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
     state["starts"] = sum(len(p) for _, p in plan)
     runs = state["runs"]
 
+    # The observability tie-break projects onto the optimal set with this programme
+    # (tunable: scaled, with a proximal term) where its constraints are the projection's.
+    # Its Hessian is dense either way, so the multi-start's runs are those of the plain
+    # programme bit for bit. Not for drift: there the proximal diagonal would change the
+    # Hessian's sparsity, hence the linear solver's pivoting and the rounding of every run.
+    tunable = (set(weights) == {"observability"} and n >= 3 and obj.drift_residual_max is None
+               and obj.heading_sigma_max is None)
+
     def make_nlp(seq, start_list):
         nlp = FamilyNLP(prob, seq, weights, drift_max=obj.drift_residual_max, heading_max=obj.heading_sigma_max,
-                        heading_ref_var=href, model=model)
+                        heading_ref_var=href, model=model, tunable=tunable)
         state["build_s"] += nlp.build_s
         if obj.heading_sigma_max is not None:
             _calibrate_limit(prob, nlp, *start_list[0][:2])

@@ -19,7 +19,11 @@ the misalignments, ``drift_estimation`` = ``exp`` of the Riccati ``D`` criterion
 the gyro drifts. A single heading, observability or drift-estimation term is
 minimised as its logarithm. Two parameters shape the objective without a rebuild:
 a proximal term ``w ||x - anchor||^2`` and a linear term ``c . x`` (the correction
-that makes the model's gradient the analysis core's, :mod:`.evaluation`).
+that makes the model's gradient the analysis core's, :mod:`.evaluation`). A
+*tunable* programme also takes the scale of its objective terms and the proximal
+weight as parameters, so that the multi-start and the projection of the tie-break
+(:mod:`.tiebreak`) share one solver: an exact Hessian of an SX programme at N = 8
+takes about half a second to build.
 
 Programmes with a Riccati term (heading, drift estimation) are MX graphs of
 shared per-step Functions (:class:`schedopt.symbolic.RiccatiModel`) solved with a
@@ -376,11 +380,16 @@ class FamilyNLP:
     observability_max : float or None
         Constraint on the quasi-static criterion [-] (used to break ties between
         observability-optimal schedules).
+    tunable : bool
+        The scale of the objective terms and the proximal weight are parameters,
+        given per run to :meth:`solve` (default 1 and ``proximal``). With a scale
+        of 1 and no proximal weight the programme's values are those of the plain
+        programme, bit for bit (a product with 1 and a sum with 0 are exact).
     """
 
     def __init__(self, problem, axes, weights, drift_max=None, heading_max=None, heading_ref_var=1.0,
                  drift_general_max=None, proximal=0.0, cruise_substeps=sy.CRUISE_SUBSTEPS, model=None,
-                 observability_max=None):
+                 observability_max=None, tunable=False):
         t_build = time.perf_counter()
         self.problem = problem
         self.axes = tuple(axes)
@@ -441,12 +450,16 @@ class FamilyNLP:
             if k in self.weights:
                 f = f + self.weights[k] * (terms[k] if single else ca.exp(terms[k]))
         # Parameters: the anchor of the proximal term, the heading limit and the
-        # linear correction, so that none of them needs a rebuild.
-        par = sym.sym("p", 4 * n + 1)
-        anchor, hlim, lin = par[:2 * n], par[2 * n], par[2 * n + 1:]
+        # linear correction (and for a tunable programme the scale of the terms and
+        # the proximal weight), so that none of them needs a rebuild.
+        self.tunable = bool(tunable)
+        par = sym.sym("p", 4 * n + 1 + (2 if self.tunable else 0))
+        anchor, hlim, lin = par[:2 * n], par[2 * n], par[2 * n + 1:4 * n + 1]
         self.heading_limit = heading_max
         self.proximal = float(proximal)
-        if self.proximal > 0:
+        if self.tunable:
+            f = par[4 * n + 1] * f + par[4 * n + 2] * ca.sumsqr(xv - anchor)
+        elif self.proximal > 0:
             f = f + self.proximal * ca.sumsqr(xv - anchor)
         f = f + ca.dot(lin, xv)
         g = [g_time_v]
@@ -517,12 +530,17 @@ class FamilyNLP:
         self.lbx, self.ubx = lo, hi
 
     # -- evaluation ------------------------------------------------------------------
-    def _params(self, x, anchor, lin):
+    def _params(self, x, anchor, lin, scale=None, proximal=None):
         a = x if anchor is None else np.asarray(anchor, dtype=float)
         c = np.zeros(2 * self.n) if lin is None else np.asarray(lin, dtype=float)
-        return np.concatenate([a, [1.0 if self.heading_limit is None else self.heading_limit], c])
+        head = [a, [1.0 if self.heading_limit is None else self.heading_limit], c]
+        if self.tunable:
+            head.append([1.0 if scale is None else float(scale), self.proximal if proximal is None else float(proximal)])
+        elif scale is not None or proximal is not None:
+            raise ValueError("scale and proximal are parameters of a tunable programme only (tunable=True)")
+        return np.concatenate(head)
 
-    def evaluate(self, x, anchor=None, lin=None):
+    def evaluate(self, x, anchor=None, lin=None, scale=None, proximal=None):
         """Model objective, constraint rows and terms at ``x`` (2N,).
 
         Parameters
@@ -534,6 +552,11 @@ class FamilyNLP:
             [rad for the angles, - for the dwell fractions].
         lin : array_like (2N,), optional
             Linear term ``c`` of the objective (default 0) [objective units per unit of x].
+        scale : float, optional
+            Scale of the objective terms (tunable programmes; default 1) [-].
+        proximal : float, optional
+            Proximal weight (tunable programmes; default the programme's ``proximal``)
+            [objective units per unit of x squared].
 
         Returns
         -------
@@ -546,7 +569,7 @@ class FamilyNLP:
             ``heading_var`` [rad^2], ``drift_estimation`` [-].
         """
         x = np.asarray(x, dtype=float)
-        out = self.evaluate_fn(x, self._params(x, anchor, lin))
+        out = self.evaluate_fn(x, self._params(x, anchor, lin, scale, proximal))
         f = float(out[0])
         g = np.array(out[1]).ravel()
         terms = {k: float(v) for k, v in zip(self.term_keys, out[2:])}
@@ -630,7 +653,7 @@ class FamilyNLP:
         """
         return np.concatenate([np.full(self.n, angle), np.full(self.n, dwell / self.total)])
 
-    def solve(self, x0, origin="", anchor=None, max_iter=None, lin=None, known=None):
+    def solve(self, x0, origin="", anchor=None, max_iter=None, lin=None, known=None, scale=None, proximal=None):
         """Run IPOPT from ``x0`` (clipped into the bounds) -> :class:`LocalSolution`.
 
         ``anchor`` (2N,) is the point of the proximal term (default ``x0``);
@@ -656,6 +679,11 @@ class FamilyNLP:
         known : array_like (K, 2N), optional
             Decision vectors of solutions already found (default: none)
             [rad for the angles, - for the dwell fractions].
+        scale : float, optional
+            Scale of the objective terms of this run (tunable programmes; default 1) [-].
+        proximal : float, optional
+            Proximal weight of this run (tunable programmes; default the programme's
+            ``proximal``) [objective units per unit of x squared].
 
         Returns
         -------
@@ -669,8 +697,8 @@ class FamilyNLP:
         self._cap.radius = self.join_radius()
         t0 = time.perf_counter()
         try:
-            res = self.solver(x0=x0, p=self._params(x0, anchor, lin), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
-                              ubg=self.ubg)
+            res = self.solver(x0=x0, p=self._params(x0, anchor, lin, scale, proximal), lbx=self.lbx, ubx=self.ubx,
+                              lbg=self.lbg, ubg=self.ubg)
             st = self.solver.stats()
             status = str(st.get("return_status", "unknown"))
             iters = int(st.get("iter_count", -1))
@@ -685,7 +713,7 @@ class FamilyNLP:
             origin = f"{origin}:joined"
         elif max_iter is not None and self._cap.count > max_iter and not origin.endswith(":screen"):
             origin = f"{origin}:capped"
-        f, g, terms = self.evaluate(x, anchor, lin)
+        f, g, terms = self.evaluate(x, anchor, lin, scale, proximal)
         n = self.n
         if not np.isfinite(f):
             success = False

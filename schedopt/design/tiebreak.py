@@ -23,6 +23,9 @@ The projection minimises ``r_g^2 / r*^2 + w ||x - x_h||^2`` from the heading poi
 well posed: along the set the proximal term picks the nearest point, across it the
 residual's curvature ``~1`` (in units of ``r*^2``) leaves an excess of order ``w^2``
 times the squared distance, about 1e-9 of ``r*^2`` for ``w = PROJECTION_WEIGHT``.
+The observability projection runs on the multi-start's own programme where that is
+tunable (:class:`schedopt.design.nlp.FamilyNLP`), instead of building another exact
+Hessian.
 """
 
 import numpy as np
@@ -182,6 +185,12 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
         # exp(criterion) in units of its optimum (the weighted sum's form)
         penalty = {"observability": TIE_BREAK_PENALTY * np.exp(-v0)}
         proj_weights = {"observability": 1.0}
+    (term, weight), = proj_weights.items()
+    proj, proj_kw = None, {}
+    if nlp.tunable and nlp.constraint_names == ["time"] and set(nlp.weights) == {term}:
+        # the multi-start's own programme, scaled, with the proximal weight
+        proj, proj_kw = nlp, {"scale": weight / nlp.weights[term], "proximal": PROJECTION_WEIGHT}
+    built = proj is None
     top = value(best)
     on = distinct([s for s in good if value(s) <= top + 10 * tol], TIE_BREAK_CANDIDATES)
     # A loose constraint keeps the heading programme well posed (the exact optimal
@@ -193,7 +202,6 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     model_ranked = sorted((hn.evaluate(hn.x_of(s.angles, s.dwells))[2]["heading_var"], i, s)
                           for i, s in enumerate(on))
     ranked = sorted((_core_heading(problem, s), i, s) for _, i, s in model_ranked[:TIE_BREAK_SHORTLIST])
-    proj = None
     back = []
     for _, _, s in [c for c in ranked if c[2].axes == best.axes][:TIE_BREAK_STARTS]:
         sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break", max_iter=REFINE_RUN_ITER)
@@ -204,7 +212,7 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
         if proj is None:
             proj = FamilyNLP(problem, best.axes, proj_weights, proximal=PROJECTION_WEIGHT)
         x = proj.x_of(sol.angles, sol.dwells)
-        back_sol = proj.solve(x, "tie_break_projection", anchor=x)
+        back_sol = proj.solve(x, "tie_break_projection", anchor=x, **proj_kw)
         check()
         runs.append(back_sol)
         back.append(back_sol)
@@ -214,5 +222,5 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     rep.update({"applied": True, "candidates": len(scored), "heading_arcsec": h / units.ARCSEC,
                 "heading_range_arcsec": [min(c[0] for c in scored) / units.ARCSEC,
                                          max(c[0] for c in scored) / units.ARCSEC],
-                "build_s": hn.build_s + (proj.build_s if proj is not None else 0.0)})
+                "build_s": hn.build_s + (proj.build_s if built and proj is not None else 0.0)})
     return chosen, rep
