@@ -190,7 +190,6 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     if nlp.tunable and nlp.constraint_names == ["time"] and set(nlp.weights) == {term}:
         # the multi-start's own programme, scaled, with the proximal weight
         proj, proj_kw = nlp, {"scale": weight / nlp.weights[term], "proximal": PROJECTION_WEIGHT}
-    built = proj is None
     top = value(best)
     on = distinct([s for s in good if value(s) <= top + 10 * tol], TIE_BREAK_CANDIDATES)
     # A loose constraint keeps the heading programme well posed (the exact optimal
@@ -222,5 +221,5 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     rep.update({"applied": True, "candidates": len(scored), "heading_arcsec": h / units.ARCSEC,
                 "heading_range_arcsec": [min(c[0] for c in scored) / units.ARCSEC,
                                          max(c[0] for c in scored) / units.ARCSEC],
-                "build_s": hn.build_s + (proj.build_s if built and proj is not None else 0.0)})
+                "build_s": hn.build_s + (proj.build_s if proj is not None and proj is not nlp else 0.0)})
     return chosen, rep
