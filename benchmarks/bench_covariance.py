@@ -5,11 +5,15 @@ The designer evaluates the prediction in its inner loop. Budgets: 3 ms for the
 (``time.process_time``) over repeated runs, printed beside the budget, with the
 speed-up over the previous implementation (per-piece Van Loan discretisation of the
 full model, sub-steps composed by pairwise reduction, and a Python Riccati loop),
-which is kept here, and only here, for that comparison, timed in the same run.
+which is kept here, and only here, for that comparison, timed in the same run. The
+24-state Gauss-Markov model of ``mems_north_finder`` (the core's general path, no
+budget) is timed beside the previous discretisation, the Taylor series of the whole
+``2n x 2n`` Van Loan matrix.
 
 Run: ``python benchmarks/bench_covariance.py`` (imports the installed package).
 """
 
+import contextlib
 import os
 import statistics
 import time
@@ -71,7 +75,7 @@ def _old_intervals(c, schedule, mat_nb, dt, rotation_step):
         if key not in cache:
             c_ns = mat_nb @ schedule.mat_bs(0.5 * (s0 + s1))
             sq = max(0, int(np.ceil(np.log2(max(h, 1e-300) * 16.0))))
-            cache[key] = em.discretize(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), h, squarings=sq)
+            cache[key] = _full_van_loan(em.system_matrix(c, c_ns), em.noise_matrix(c, c_ns), h, squarings=sq)
         phis[i], qds[i] = cache[key]
     if rot:
         rot = np.array(rot)
@@ -83,7 +87,7 @@ def _old_intervals(c, schedule, mat_nb, dt, rotation_step):
         c_ns = mat_nb @ schedule.mat_bs(tv)
         f = em.system_matrix(c, c_ns, schedule.rate_bs_s(tv).T)
         hs = np.broadcast_to((h / m)[:, None], valid.shape)[valid]
-        p_v, q_v = em.discretize(f, em.noise_matrix(c, c_ns), hs[:, None, None], order=6, squarings=0)
+        p_v, q_v = _full_van_loan(f, em.noise_matrix(c, c_ns), hs[:, None, None], order=6, squarings=0)
         sub_phi = np.broadcast_to(np.eye(n), valid.shape + (n, n)).copy()
         sub_qd = np.zeros(valid.shape + (n, n))
         sub_phi[valid], sub_qd[valid] = p_v, q_v
@@ -100,6 +104,36 @@ def _old_intervals(c, schedule, mat_nb, dt, rotation_step):
         else:
             out_phi[o], out_qd[o] = _old_compose(out_phi[o], out_qd[o], phis[i], qds[i])
     return out_phi, 0.5 * (out_qd + np.swapaxes(out_qd, -1, -2)), update
+
+
+def _full_van_loan(f, q, dt, xp=None, order=10, squarings=4):
+    """The previous :func:`schedopt.errormodel.discretize` (NumPy): the Taylor series of the
+    whole ``2n x 2n`` Van Loan matrix, squared as a whole."""
+    f = np.asarray(f, dtype=float)
+    q = np.broadcast_to(np.asarray(q, dtype=float), f.shape)
+    n = f.shape[-1]
+    a = np.concatenate([np.concatenate([-f, q], -1),
+                        np.concatenate([np.zeros_like(f), np.swapaxes(f, -1, -2)], -1)], -2)
+    a = a * (dt / 2.0**squarings)
+    e = term = np.eye(2 * n)
+    for k in range(1, order + 1):
+        term = term @ a * (1.0 / k)
+        e = e + term
+    for _ in range(squarings):
+        e = e @ e
+    phi = np.swapaxes(e[..., n:, n:], -1, -2)
+    return phi, phi @ e[..., :n, n:]
+
+
+@contextlib.contextmanager
+def _previous_discretisation():
+    """Run the core with :func:`_full_van_loan` in place of the block-wise series."""
+    kept = em.discretize
+    em.discretize = _full_van_loan
+    try:
+        yield
+    finally:
+        em.discretize = kept
 
 
 def _old_predict(problem, schedule, states):
@@ -163,12 +197,18 @@ def main():
         print(f"{f'{n} states ({states})':34s} {med:7.2f}ms {best:7.2f}ms {budget:6.1f}ms  {old_med:8.2f}ms "
               f"{old_med / med:7.1f}x  P {diff:.1e}, sigma {sig_diff:.1e} relative  [{verdict} budget]")
     # A model with sensor dynamics (Gauss-Markov biases, 24 states) takes the general
-    # discretisation path of the core: every distinct sub-step by a full Van Loan series.
+    # discretisation path of the core: every distinct sub-step by its own Van Loan series,
+    # block by block; the previous series of the whole 2n x 2n matrix is timed beside it.
     gm = load_problem(PROBLEM.parent / "mems_north_finder.toml")
     gm_plan = reference_schedule(gm)
     med, best = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 10)
+    new_sigma = covariance.predict(gm, gm_plan).attitude_sigma
+    with _previous_discretisation():
+        old_med, _ = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 5)
+        old_sigma = covariance.predict(gm, gm_plan).attitude_sigma
     print(f"{'mems_north_finder (Gauss-Markov, general path)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
-          f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s)")
+          f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s); whole Van Loan matrix "
+          f"{old_med:.2f} ms: {old_med / med:.1f}x, sigma {np.max(np.abs(new_sigma / old_sigma - 1.0)):.1e} relative")
     plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
     for name, func, repeat in [
         ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),

@@ -404,9 +404,12 @@ class Grid:
         owner = self.sub_interval[subs]
         start = np.searchsorted(owner, ks)
         count = np.searchsorted(owner, ks, side="right") - start
-        acc = np.broadcast_to(np.eye(n), (len(c_ns), len(ks), n, n)).copy()
-        noise = np.zeros((len(ks), n, n))
-        for m in range(int(count.max(initial=0))):
+        # Every interval has at least one sub-step; the first starts from the identity and
+        # from zero noise, so it is taken as it is (the products with I and 0 are exact).
+        j = same[start]
+        acc = p_u[:, j]
+        noise = q_u[j]
+        for m in range(1, int(count.max(initial=0))):
             live = np.flatnonzero(count > m)
             j = same[start[live] + m]
             p_j = p_u[:, j]

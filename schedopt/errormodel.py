@@ -391,6 +391,15 @@ def measurement_noise(problem):
 def discretize(f, q, dt, xp=NP, order=10, squarings=4):
     """Van Loan discretisation by a scaled Taylor series, in any namespace.
 
+    The exponential of the Van Loan matrix ``[[-F, Q], [0, F^T]] h`` is block upper
+    triangular, and only two of its blocks are needed: ``exp(F h)`` and the integral
+    ``X(h) = int_0^h exp(-F s) Q exp(F^T s) ds``, with ``Qd(h) = exp(F h) X(h)``. The
+    series of both is summed block by block, the powers of ``-F h`` serving both
+    (three ``n x n`` products per term, where the ``2n x 2n`` matrix costs eight);
+    the squarings double the step with the identities ``Phi(2h) = Phi(h)^2`` and
+    ``Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h)`` (three products each). The result is
+    that of the full Van Loan exponential to rounding.
+
     Parameters
     ----------
     f : (n, n)
@@ -415,16 +424,23 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
         Discrete noise covariance ``int_0^dt exp(F s) Q exp(F s)^T ds`` [state units^2].
     """
     n = f.shape[-1]
-    a = xp.block([[-f, q], [xp.zeros(n, n), xp.transpose(f)]]) * (dt / 2.0**squarings)
-    e = xp.eye(2 * n)
-    term = xp.eye(2 * n)
+    h = dt / 2.0**squarings
+    fh, qh = f * h, q * h
+    fh_t = xp.transpose(fh)
+    # Term k of the series: U_k = (-F h)^k / k! and S_k, the upper-right block of the
+    # k-th power over k!; exp(F h) sums (-1)^k U_k.
+    u, s = xp.eye(n), None
+    phi, x = xp.eye(n), None
     for k in range(1, order + 1):
-        term = term @ a * (1.0 / k)
-        e = e + term
+        s_next = u @ qh if s is None else u @ qh + s @ fh_t
+        u = u @ fh * (-1.0 / k)
+        s = s_next * (1.0 / k)
+        phi = phi + u if k % 2 == 0 else phi - u
+        x = s if x is None else x + s
+    qd = phi @ x
     for _ in range(squarings):
-        e = e @ e
-    phi = xp.transpose(xp.sub(e, slice(n, 2 * n), slice(n, 2 * n)))
-    qd = phi @ xp.sub(e, slice(0, n), slice(n, 2 * n))
+        qd = phi @ qd @ xp.transpose(phi) + qd
+        phi = phi @ phi
     return phi, qd
 
 

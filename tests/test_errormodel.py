@@ -89,6 +89,28 @@ def test_van_loan_identities(states):
         assert _rel(phi_t, phi) < 1e-13 and _rel(qd_t, qd) < 1e-12
 
 
+def test_block_series_matches_the_whole_van_loan_exponential_batched():
+    """The block-wise series equals expm of the whole 2n x 2n Van Loan matrix, batch by batch,
+    for a Gauss-Markov model (sensor states with dynamics and noise), a noise intensity shared
+    by the batch and the squarings the core uses; a run with every entry doubled differs."""
+    p = make_problem(states="scale_factor", pitch=2.0, roll=-1.0, heading=20.0, arw=0.003, vrw=30.0)
+    c = em.constants(p)
+    rng = np.random.default_rng(11)
+    c_ns = p.attitude.mat_nb @ mat_bs(rng.uniform(-3.0, 3.0, (3, 4)))       # (4, 3, 3)
+    f = em.system_matrix(c, c_ns, rng.uniform(-0.5, 0.5, (3, 4)))
+    f[:, 6:, 6:] = -np.diag(rng.uniform(1e-3, 1e-2, f.shape[-1] - 6))      # first-order Markov sensors
+    q = em.noise_matrix(c, c_ns[0])
+    q[6:, 6:] = np.diag(rng.uniform(1e-14, 1e-12, f.shape[-1] - 6))
+    for h in (0.03, 0.05, 1.0, 7.5):
+        sq = max(0, int(np.ceil(np.log2(h * 16.0))))
+        phi, qd = em.discretize(f, q, np.full((4, 1, 1), h), squarings=sq)
+        assert phi.shape == qd.shape == f.shape
+        for k in range(4):
+            phi_x, qd_x = em.discretize_exact(f[k], q, h)
+            assert _rel(phi[k], phi_x) < 1e-13 and _rel(qd[k], qd_x) < 1e-12
+        other, _ = em.discretize_exact(2.0 * f[0], q, h)
+        assert _rel(phi[0], other) > 1e-3
+
 def test_scale_factor_columns_match_equivalent_errors():
     """F's drift, bias and scale-factor columns equal the equivalent errors of
     schedopt.equivalent (an independent implementation), rotation rate included."""

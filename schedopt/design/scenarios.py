@@ -718,9 +718,9 @@ def design_min_time(prob, seqs, state, progress=None):
                        objective=objective)
     best = min((c for c in cands.items if feasible(c)), key=lambda c: c["schedule"].total)
     sch = best["schedule"]
-    # The time is a sum of dwells and rotations: rounded, a whole number of measurement
-    # intervals reads as one.
-    t_star = float(np.round(sch.total, 9))
+    # The designed time is the schedule's own duration, to the last bit: the objective, the
+    # report and the designed problem's fine_time agree with the schedule's total_s.
+    t_star = float(sch.total)
     value = rb.reduce(best["sigmas"], setup.rule)
     objective.update(value=t_star, heading_sigma_arcsec=value / units.ARCSEC,
                      worst_arcsec=float(best["sigmas"].max() / units.ARCSEC),
