@@ -160,13 +160,17 @@ def _riccati_loop(p0, phi, qd, h, r, measured, joseph, covs, gains):
     ``gains`` (B, K, n, m) are filled. The operations are those of :func:`propagate`,
     :func:`gain`, :func:`update` and :func:`update_joseph`, written into preallocated
     buffers: the body runs as NumPy code and, compiled by numba, without the
-    interpreter's and the allocator's cost per interval.
+    interpreter's and the allocator's cost per interval. The gain solves with the
+    innovation covariance ``S = H P H^T + R`` through its Cholesky factor, written out
+    for the small ``m`` of a measurement (a LAPACK call costs more than the arithmetic);
+    an ``S`` that is not positive definite raises ``ValueError``.
     """
     n, m = p0.shape[1], h.shape[0]
     ht = np.ascontiguousarray(h.T)
     eye = np.eye(n)
     p, t, x, ikh = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
     hp, s, kk, kr = np.empty((m, n)), np.empty((m, m)), np.empty((n, m)), np.empty((n, m))
+    lo, kt = np.zeros((m, m)), np.empty((m, n))
     for b in range(p0.shape[0]):
         bf = b if phi.shape[0] > 1 else 0
         bq = b if qd.shape[0] > 1 else 0
@@ -183,7 +187,30 @@ def _riccati_loop(p0, phi, qd, h, r, measured, joseph, covs, gains):
                 np.dot(h, p, hp)
                 np.dot(hp, ht, s)
                 s += r
-                kt = np.linalg.solve(s, hp)                    # K^T (m, n)
+                # K^T = S^-1 H P (m, n): S = L L^T, then L Y = H P and L^T K^T = Y.
+                for j in range(m):
+                    d = s[j, j]
+                    for i in range(j):
+                        d -= lo[j, i] * lo[j, i]
+                    if not d > 0.0:
+                        raise ValueError("the innovation covariance H P H^T + R is not positive definite")
+                    lo[j, j] = np.sqrt(d)
+                    for i in range(j + 1, m):
+                        e = s[i, j]
+                        for q in range(j):
+                            e -= lo[i, q] * lo[j, q]
+                        lo[i, j] = e / lo[j, j]
+                for col in range(n):
+                    for i in range(m):
+                        e = hp[i, col]
+                        for q in range(i):
+                            e -= lo[i, q] * kt[q, col]
+                        kt[i, col] = e / lo[i, i]
+                    for i in range(m - 1, -1, -1):
+                        e = kt[i, col]
+                        for q in range(i + 1, m):
+                            e -= lo[q, i] * kt[q, col]
+                        kt[i, col] = e / lo[i, i]
                 kk[:] = kt.T
                 if joseph:
                     np.dot(kk, h, ikh)

@@ -238,3 +238,17 @@ def test_attitude_sigma_and_transition_products():
 def test_riccati_rejects_mismatched_lengths():
     with pytest.raises(ValueError, match="same 3 intervals"):
         kalman.riccati(np.eye(2), np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.eye(2), np.eye(2), [True, False])
+
+
+def test_riccati_rejects_an_innovation_covariance_that_is_not_positive_definite():
+    """A measurement of a state known exactly, without noise, has S = H P H^T + R = 0: the
+    gain does not exist, and the compiled and the interpreted loop both say so."""
+    p0, phi, qd = np.diag([0.0, 1.0]), np.eye(2)[None], np.zeros((1, 2, 2))
+    h, r = np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    with pytest.raises(ValueError, match="not positive definite"):
+        kalman.riccati(p0, phi, qd, h, r)
+    with pytest.raises(ValueError, match="not positive definite"):
+        kalman._riccati_loop(p0[None], phi[None], qd[None], h, r, np.ones(1, dtype=bool), False,
+                             np.empty((1, 2, 2, 2)), np.zeros((1, 1, 2, 1)))
+    covs, _ = kalman.riccati(p0, phi, qd, h, r + 1e-6)
+    assert covs[-1, 0, 0] == 0.0 and covs[-1, 1, 1] == 1.0
