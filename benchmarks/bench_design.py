@@ -95,11 +95,11 @@ def main(argv=None):
     print("before this designer (recorded on this machine): 2 positions 0.13 s drift, 1.28 s heading; "
           "3 positions 2.67 s drift, 2.33 s heading; N = 8 about 10 s")
     for obj in ("drift", "observability", "heading", "drift_estimation"):
-        if obj == "drift_estimation":
-            _case("2 positions, drift_estimation (dual axis)", load_problem(PROBLEMS / "three_position_dual_axis.toml"),
-                  2, obj, args.repeats, BUDGET[2])
-            continue
         _case(f"2 positions, {obj} (paper_two_position)", paper, 2, obj, args.repeats, BUDGET[2])
+    # The drift of the rotation axis is estimable only with a second axis: two axis
+    # sequences, each with its own multi-start.
+    _case("2 positions, drift_estimation (dual axis)", load_problem(PROBLEMS / "three_position_dual_axis.toml"),
+          2, "drift_estimation", args.repeats, BUDGET[2])
     for obj in ("drift", "observability", "heading"):
         _case(f"3 positions, {obj} (three_position_single_axis)", three, 3, obj, args.repeats, BUDGET[3])
     for obj in ("drift", "observability", "heading"):
