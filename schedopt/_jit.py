@@ -33,6 +33,10 @@ KERNELS = {
 #: Seconds between two looks at the compiling child (the delay an interrupt can take).
 POLL_S = 0.05
 
+#: Kernels found compiled (or plain Python) in this process: a compiled kernel stays so,
+#: and asking numba for its signatures costs more than the short calls it precedes.
+_READY = set()
+
 
 def _parts(name):
     module, dispatcher, warm = KERNELS[name]
@@ -115,9 +119,11 @@ def prepare(name):
     name : str
         A key of :data:`KERNELS`.
     """
-    dispatcher, warm = _parts(name)       # warm calls the dispatcher itself, never prepare
-    if getattr(dispatcher, "signatures", True):       # compiled already, or plain Python
+    if name in _READY:
         return
-    if _interrupt.active() and cached(dispatcher) is False:
-        _compile_in_child([name])
-    warm()
+    dispatcher, warm = _parts(name)       # warm calls the dispatcher itself, never prepare
+    if not getattr(dispatcher, "signatures", True):   # neither compiled already nor plain Python
+        if _interrupt.active() and cached(dispatcher) is False:
+            _compile_in_child([name])
+        warm()
+    _READY.add(name)
