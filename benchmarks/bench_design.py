@@ -1,7 +1,8 @@
 """Time of the schedule designer (python benchmarks/bench_design.py [--repeats R] [--full]).
 
-Prints, for each case, the median wall and CPU (process) time of repeated designs
-in one process beside its budget (2 positions <= 0.2 s, 3 positions <= 1 s, N = 8 <=
+Prints, for each case, the median wall and CPU time (this process and the child a
+design with several axis sequences forks, :mod:`schedopt.design.parallel`) of repeated
+designs in one process beside its budget (2 positions <= 0.2 s, 3 positions <= 1 s, N = 8 <=
 3 s, any objective), the first (cold) call of the process, and the status, heading
 sigma and the share of the time spent in the final metrics
 (:func:`schedopt.metrics.evaluate`, outside the designer). Where the old code path
@@ -13,6 +14,7 @@ CPU column.
 """
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
@@ -31,13 +33,20 @@ PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 BUDGET = {2: 0.2, 3: 1.0, 8: 3.0}
 
 
+def _cpu():
+    # This process and its finished children: a design with several axis sequences
+    # screens part of them in a forked child (schedopt.design.parallel).
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def _timed(fn, repeats):
     walls, cpus, res = [], [], None
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu()
         res = fn()
         walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
+        cpus.append(_cpu() - c0)
     return statistics.median(walls), statistics.median(cpus), res
 
 
@@ -52,9 +61,9 @@ def _metrics_share(problem, res):
 
 def _case(label, problem, n, objective, repeats, budget):
     run = lambda: design(problem, positions=n, objective=objective, progress=False)  # noqa: E731
-    c0, t0 = time.process_time(), time.perf_counter()
+    t0 = time.perf_counter()
     run()
-    cold_wall, cold_cpu = time.perf_counter() - t0, time.process_time() - c0
+    cold_wall = time.perf_counter() - t0
     wall, cpu, res = _timed(run, repeats)
     h = res.metrics["predicted_sigma_arcsec"]["heading"] if res.schedule is not None else float("nan")
     verdict = "ok" if wall <= budget else ("cpu ok" if cpu <= budget else "OVER")

@@ -63,6 +63,9 @@ class _Lines:
 class _Bar:
     def __init__(self, total, desc, unit, stream, initial):
         from tqdm import tqdm
+        # No monitor thread (it only tunes bars that update rarely): a process with a
+        # second thread cannot fork safely, and the designer and the simulator fork.
+        tqdm.monitor_interval = 0
         self._bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, file=stream, leave=False,
                          dynamic_ncols=True)
 

@@ -51,6 +51,10 @@ class SpecError(ValueError):
         self.key = key
         self.message = message
 
+    def __reduce__(self):
+        # Pickled with its two arguments (a forked designer returns its errors pickled).
+        return type(self), (self.key, self.message)
+
 
 def _vec3(key, value, nonnegative=True):
     v = np.array(value, dtype=float).reshape(-1)

@@ -24,7 +24,7 @@ from .._interrupt import check
 from .._progress import Progress
 from ..schedule import Schedule
 from ..spec import SCENARIO_OBJECTIVES, Objective, SpecError
-from . import convex, evaluation, orientations, starts as starts_mod, status as status_mod
+from . import convex, evaluation, orientations, parallel, starts as starts_mod, status as status_mod
 from . import scenarios as scenarios_mod
 from .nlp import REFINE_RUN_ITER, RICCATI_TERMS, SCREEN_ITER, FamilyNLP
 from .result import DesignResult
@@ -240,28 +240,90 @@ def _refine_screened(nlp, screened, runs):
                         max_iter=REFINE_RUN_ITER) for s in refine]
 
 
-def _multistart(plan, make_nlp, runs, bar):
-    """The multi-start over every axis sequence.
+class Programmes(dict):
+    """``{axes: programme}`` of a multi-start, each built when first asked for.
 
-    All sequences are screened first; an axis sequence whose best screened point is
-    worse than the best of all by more than :data:`SEQUENCE_MARGIN` (of ``max(1,
-    |f|)``) is not refined further, the others are (:func:`_refine_screened`).
+    The multi-start builds the programmes of the sequences it screens here; those a
+    forked child screened (:mod:`.parallel`) are built on first use by a later stage.
+    Building is deterministic, so a programme built later equals the child's.
 
-    Returns
-    -------
-    nlps : dict
-        ``{axes: FamilyNLP}``.
+    Parameters
+    ----------
+    make_nlp : callable
+        ``make_nlp(axes, starts) -> programme``.
+    plan : list of (axes, starts)
+        The multi-start plan.
+
+    Attributes
+    ----------
+    parallel : dict or None
+        What the child did (:func:`schedopt.design.parallel.multistart`), None without one.
     """
-    nlps, screened = {}, {}
-    for seq, start_list in plan:
-        nlps[seq] = make_nlp(seq, start_list)
-        screened[seq] = _screen(nlps[seq], start_list, runs, bar)
+
+    def __init__(self, make_nlp, plan):
+        super().__init__()
+        self._make = make_nlp
+        self._starts = {seq: start_list for seq, start_list in plan}
+        self.parallel = None
+
+    def __missing__(self, seq):
+        nlp = self[seq] = self._make(seq, self._starts[seq])
+        return nlp
+
+
+def _refine_selection(plan, screened):
+    """The axis sequences refined after the screening (:func:`_multistart`), in plan order."""
     values = {seq: min((s.objective for s in sc if np.isfinite(s.objective) and s.violation <= SCREEN_VIOLATION),
                        default=np.inf) for seq, sc in screened.items()}
     top = min(values.values())
-    for seq in nlps:
-        if len(nlps) == 1 or values[seq] <= top + SEQUENCE_MARGIN * max(1.0, abs(top)):
-            _refine_screened(nlps[seq], screened[seq], runs)
+    return [seq for seq, _ in plan
+            if len(plan) == 1 or values[seq] <= top + SEQUENCE_MARGIN * max(1.0, abs(top))]
+
+
+def note_parallel(state, nlps):
+    """Record in the design's details what a forked child did for ``nlps`` (if one did).
+
+    Parameters
+    ----------
+    state : dict
+        The design's bookkeeping; ``state["details"]["parallel_screening"]`` gets the
+        child's report (:func:`schedopt.design.parallel.multistart`) appended.
+    nlps : Programmes
+        The programmes a multi-start returned.
+    """
+    if nlps.parallel is not None:
+        state["details"].setdefault("parallel_screening", []).append(nlps.parallel)
+
+
+def _multistart(plan, make_nlp, runs, bar):
+    """The multi-start over every axis sequence.
+
+    All sequences are screened first (two processes share the work where
+    :func:`schedopt.design.parallel.available`); an axis sequence whose best screened
+    point is worse than the best of all by more than :data:`SEQUENCE_MARGIN` (of
+    ``max(1, |f|)``) is not refined further, the others are (:func:`_refine_screened`).
+    The runs are appended to ``runs`` in plan order, the same either way.
+
+    Returns
+    -------
+    nlps : Programmes
+        ``{axes: FamilyNLP}``.
+    """
+    nlps = Programmes(make_nlp, plan)
+    if parallel.available(len(plan)):
+        screen_runs, refine_runs, nlps.parallel = parallel.multistart(plan, nlps, _screen, _refine_selection,
+                                                                       _refine_screened, bar)
+    else:
+        screen_runs, screened, refine_runs = {}, {}, {}
+        for seq, start_list in plan:
+            screen_runs[seq] = []
+            screened[seq] = _screen(nlps[seq], start_list, screen_runs[seq], bar)
+        for seq in _refine_selection(plan, screened):
+            refine_runs[seq] = []
+            _refine_screened(nlps[seq], screened[seq], refine_runs[seq])
+    for stage in (screen_runs, refine_runs):
+        for seq, _ in plan:
+            runs.extend(stage.get(seq, ()))
     return nlps
 
 
@@ -440,6 +502,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
 
     with Progress(state["starts"], "design", enabled=progress, unit="start") as bar:
         nlps = _multistart(plan, make_nlp, runs, bar)
+    note_parallel(state, nlps)
     good = [s for s in runs if _solved(s, capped_ok=riccati)]
     if not good:
         st, msg = status_mod.unsolved(prob, runs, lambda term: _least(prob, term))

@@ -196,7 +196,7 @@ def _start_plan(prob, seqs, extra, rng, first):
 
 def _search(prob, setup, seqs, idx, mode, extra, state, bar, rng, first):
     """Multi-start of the programme over the members ``idx``; returns ``(nlps, good)``."""
-    from .designer import _multistart, _solved
+    from .designer import _multistart, _solved, note_parallel
 
     def make_nlp(seq, start_list):
         nlp = ScenarioNLP(prob, seq, setup.members(idx), mode, setup.href,
@@ -208,6 +208,7 @@ def _search(prob, setup, seqs, idx, mode, extra, state, bar, rng, first):
     state["starts"] += sum(len(p) for _, p in plan)
     before = len(state["runs"])
     nlps = _multistart(plan, make_nlp, state["runs"], bar)
+    note_parallel(state, nlps)
     good = [s for s in state["runs"][before:] if _solved(s, capped_ok=True)]
     return nlps, good
 
@@ -678,7 +679,7 @@ def design_min_time(prob, seqs, state, progress=None):
     details["constraint_generation"] = rounds = []
     idx = list(range(len(setup.problems))) if setup.rule == "mean" else \
         sorted({int(np.argmax(c["sigmas"])) for c in sorted(cands.items, key=lambda c: c["schedule"].total)[:RANKED]})
-    from .designer import _multistart
+    from .designer import _multistart, note_parallel
     with Progress(None, "minimum-time design", enabled=progress, unit="start") as bar:
         for r in range(MAX_ROUNDS):
             members = setup.members(idx)
@@ -699,6 +700,7 @@ def design_min_time(prob, seqs, state, progress=None):
             state["starts"] += sum(len(sl) for _, sl in plan)
             before = len(state["runs"])
             nlps = _multistart(plan, make_nlp, state["runs"], bar)
+            note_parallel(state, nlps)
             good = [s for s in state["runs"][before:] if np.isfinite(s.objective) and s.violation <= 1e-6]
             new = []
             for s in _distinct(good, 2):
