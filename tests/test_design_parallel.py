@@ -72,3 +72,46 @@ def test_the_work_is_split_by_starts_and_the_first_sequence_stays_here():
             (("z", "x", "x"), [0] * 9)]
     assert parallel.split(plan) == ([0, 3], [1, 2])
     assert parallel.split(plan[:1]) == ([0], [])
+
+
+@pytest.mark.slow
+def test_a_signal_ends_the_child_with_the_design(tmp_path):
+    """SIGTERM while both processes search: the command ends (143) and leaves no process."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    argv = [sys.executable, "-m", "schedopt", "design", str(DUAL), "--positions", "4", "--starts", "200",
+            "--objective", "heading", "--out", str(tmp_path / "design")]
+    proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not _children(proc.pid):
+            time.sleep(0.1)
+        assert _children(proc.pid), "the design never forked its child"
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143, err[-2000:]
+    time.sleep(0.5)
+    with pytest.raises(ProcessLookupError):
+        os.killpg(proc.pid, 0)                    # nothing is left of the process group
+
+
+def _children(pid):
+    """Process ids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d))
+    return out

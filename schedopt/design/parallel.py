@@ -190,8 +190,6 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
         os.close(p2c_w)
         os.close(c2p_r)
         _child(plan, theirs, nlps, screen_one, refine_one, p2c_r, c2p_w)
-    os.close(p2c_r)
-    os.close(c2p_w)
     info = {"child_sequences": [list(plan[i][0]) for i in theirs], "child_refined": [], "child_wall_s": 0.0,
             "child_build_s": 0.0, "fallback": False}
     screened, screen_runs, refine_runs = {}, {}, {}
@@ -205,7 +203,9 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
         refine_runs[seq] = []
         refine_one(nlps[seq], screened[seq], refine_runs[seq])
 
-    try:
+    try:                                # from the fork on: whatever happens, the child ends
+        os.close(p2c_r)
+        os.close(c2p_w)
         for i in mine:
             screen_here(i)
         first = _message(_recv(c2p_r), "screened")
