@@ -40,7 +40,7 @@ _READY = set()
 
 def _parts(name):
     module, dispatcher, warm = KERNELS[name]
-    mod = sys.modules.get(module) or importlib.import_module(module)
+    mod = importlib.import_module(module)
     return getattr(mod, dispatcher)(), getattr(mod, warm)
 
 

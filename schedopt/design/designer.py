@@ -310,17 +310,8 @@ def _multistart(plan, make_nlp, runs, bar):
         ``{axes: FamilyNLP}``.
     """
     nlps = Programmes(make_nlp, plan)
-    if parallel.available(len(plan)):
-        screen_runs, refine_runs, nlps.parallel = parallel.multistart(plan, nlps, _screen, _refine_selection,
-                                                                       _refine_screened, bar)
-    else:
-        screen_runs, screened, refine_runs = {}, {}, {}
-        for seq, start_list in plan:
-            screen_runs[seq] = []
-            screened[seq] = _screen(nlps[seq], start_list, screen_runs[seq], bar)
-        for seq in _refine_selection(plan, screened):
-            refine_runs[seq] = []
-            _refine_screened(nlps[seq], screened[seq], refine_runs[seq])
+    screen_runs, refine_runs, nlps.parallel = parallel.multistart(plan, nlps, _screen, _refine_selection,
+                                                                   _refine_screened, bar)
     for stage in (screen_runs, refine_runs):
         for seq, _ in plan:
             runs.extend(stage.get(seq, ()))

@@ -153,7 +153,10 @@ def _message(msg, kind):
 
 
 def multistart(plan, nlps, screen_one, select, refine_one, bar):
-    """Screen and refine every plan entry, part of them in a forked child.
+    """Screen and refine every plan entry, part of them in a forked child where :func:`available`.
+
+    Without a child every entry is screened here, in plan order, then the selected ones
+    are refined, in plan order; with one, each process does that for its own entries.
 
     Parameters
     ----------
@@ -176,22 +179,12 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
     -------
     screen_runs, refine_runs : dict
         ``{axes: [LocalSolution]}`` of the two stages (refine: the selected sequences).
-    info : dict
-        ``child_sequences`` (the axes the child screened), ``child_refined`` (those it
-        refined), ``child_wall_s`` [s], ``child_build_s`` [s] (its programmes'
-        construction) and ``fallback`` (True where the child ended without its result and
-        this process did its part).
+    info : dict or None
+        None without a child; else ``child_sequences`` (the axes the child screened),
+        ``child_refined`` (those it refined), ``child_wall_s`` [s], ``child_build_s`` [s]
+        (its programmes' construction) and ``fallback`` (True where the child ended
+        without its result and this process did its part).
     """
-    mine, theirs = split(plan)
-    p2c_r, p2c_w = os.pipe()
-    c2p_r, c2p_w = os.pipe()
-    pid = os.fork()
-    if pid == 0:                        # pragma: no cover - the child's exit ends its coverage
-        os.close(p2c_w)
-        os.close(c2p_r)
-        _child(plan, theirs, nlps, screen_one, refine_one, p2c_r, c2p_w)
-    info = {"child_sequences": [list(plan[i][0]) for i in theirs], "child_refined": [], "child_wall_s": 0.0,
-            "child_build_s": 0.0, "fallback": False}
     screened, screen_runs, refine_runs = {}, {}, {}
 
     def screen_here(i):
@@ -203,6 +196,22 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
         refine_runs[seq] = []
         refine_one(nlps[seq], screened[seq], refine_runs[seq])
 
+    if not available(len(plan)):
+        for i in range(len(plan)):
+            screen_here(i)
+        for seq in select(plan, screened):
+            refine_here(seq)
+        return screen_runs, refine_runs, None
+    mine, theirs = split(plan)
+    p2c_r, p2c_w = os.pipe()
+    c2p_r, c2p_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                        # pragma: no cover - the child's exit ends its coverage
+        os.close(p2c_w)
+        os.close(c2p_r)
+        _child(plan, theirs, nlps, screen_one, refine_one, p2c_r, c2p_w)
+    info = {"child_sequences": [list(plan[i][0]) for i in theirs], "child_refined": [], "child_wall_s": 0.0,
+            "child_build_s": 0.0, "fallback": False}
     try:                                # from the fork on: whatever happens, the child ends
         os.close(p2c_r)
         os.close(c2p_w)
