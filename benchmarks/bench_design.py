@@ -34,10 +34,11 @@ BUDGET = {2: 0.2, 3: 1.0, 8: 3.0}
 
 
 def _cpu():
-    # This process and its finished children: a design with several axis sequences
-    # screens part of them in a forked child (schedopt.design.parallel).
+    # This process (process_time: os.times() counts in clock ticks of 10 ms, too coarse
+    # for a model evaluation) and its finished children: a design screens part of its
+    # sequences or starts in a forked child (schedopt.design.parallel).
     t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    return time.process_time() + t.children_user + t.children_system
 
 
 def _timed(fn, repeats):

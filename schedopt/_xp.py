@@ -24,8 +24,24 @@ class _Numpy:
     def block(rows):
         rows = [[np.asarray(b, dtype=float) for b in r] for r in rows]
         batch = np.broadcast_shapes(*[b.shape[:-2] for r in rows for b in r])
-        return np.concatenate([np.concatenate([np.broadcast_to(b, batch + b.shape[-2:]) for b in r], -1)
-                               for r in rows], -2)
+        width = sum(b.shape[-1] for b in rows[0])
+        for k, r in enumerate(rows):
+            if sum(b.shape[-1] for b in r) != width or len({b.shape[-2] for b in r}) != 1:
+                raise ValueError(f"block row {k}: heights {[b.shape[-2] for b in r]} and widths "
+                                 f"{[b.shape[-1] for b in r]} do not make a row {width} wide")
+        # One zeroed buffer filled block by block (assignment broadcasts in place), the
+        # constant zero blocks skipped, where broadcasting and concatenating every block
+        # costs three times as much.
+        out = np.zeros(batch + (sum(r[0].shape[-2] for r in rows), width))
+        top = 0
+        for r in rows:
+            height, left = r[0].shape[-2], 0
+            for b in r:
+                if b.ndim > 2 or b.any():
+                    out[..., top:top + height, left:left + b.shape[-1]] = b
+                left += b.shape[-1]
+            top += height
+        return out
 
     @staticmethod
     def matrix(rows):

@@ -293,20 +293,22 @@ class Grid:
         e = np.empty((len(uniq), ny, ny))
         gam = np.empty((len(uniq), ny, ny))
         qyd = np.empty((len(uniq), ny, ny))
-        sq = _squarings(uniq)
-        for s in np.unique(sq):
-            sel = sq == s
-            # exp([[A, I], [0, 0]] t) = [[E(t), Gamma(t)], [0, I]]; its noise is Q_y,d(t).
-            p_aug, q_d = em.discretize(f_aug, q_aug, uniq[sel][:, None, None], squarings=int(s))
-            e[sel], gam[sel], qyd[sel] = p_aug[:, :ny, :ny], p_aug[:, :ny, ny:], q_d[:, :ny, :ny]
+        # exp([[A, I], [0, 0]] t) = [[E(t), Gamma(t)], [0, I]]; its noise is Q_y,d(t). All
+        # lengths in one batch, with the squarings of the longest: a shorter one's Taylor
+        # step is then shorter than it need be, which costs less than a batch of its own.
+        p_aug, q_d = em.discretize(f_aug, q_aug, uniq[:, None, None], squarings=int(_squarings(uniq).max()))
+        e[:], gam[:], qyd[:] = p_aug[:, :ny, :ny], p_aug[:, :ny, ny:], q_d[:, :ny, :ny]
         n_p = len(self._piece_length)
         i_h, i_rest, i_len = inv[:n_p], inv[n_p:2 * n_p], inv[2 * n_p:]
         # E(h)^i Gamma(h) for every sub-step length h and power i the pieces need.
         hs, i_hp = np.unique(i_h, return_inverse=True)
         powers = np.empty((len(hs), int(self._power.max()) + 1, ny, ny))
         powers[:, 0] = gam[hs]
-        for i in range(1, powers.shape[1]):
-            powers[:, i] = e[hs] @ powers[:, i - 1]
+        step, done = e[hs], 1            # E(h)^done; the powers below `done` are filled
+        while done < powers.shape[1]:
+            more = min(done, powers.shape[1] - done)
+            powers[:, done:done + more] = step[:, None] @ powers[:, :more]
+            step, done = step @ step, done + more
         self._m = e[i_rest][self._piece] @ powers[i_hp[self._piece], self._power]
         self._e = e[i_len]
         self._qd = 0.5 * (qyd[i_len] + np.swapaxes(qyd[i_len], -1, -2))

@@ -1,6 +1,6 @@
-"""The multi-start over several axis sequences in two processes (schedopt.design.parallel):
-the same design as in one process, bit for bit, a child that dies changes nothing but the
-time, and an error in the child is the error of the design."""
+"""The multi-start in two processes (schedopt.design.parallel), split by axis sequences or,
+with one sequence, by starts: the same design as in one process, bit for bit, a child that
+dies changes nothing but the time, and an error in the child is the error of the design."""
 
 import json
 import os
@@ -27,9 +27,9 @@ def _without_timing(d):
     return d
 
 
-def _design(monkeypatch, enabled, **kw):
+def _design(monkeypatch, enabled, problem=DUAL, **kw):
     monkeypatch.setattr(parallel, "ENABLED", enabled)
-    res = design(load_problem(DUAL), positions=kw.pop("positions", 2), objective=kw.pop("objective"),
+    res = design(load_problem(problem), positions=kw.pop("positions", 2), objective=kw.pop("objective"),
                  progress=False, **kw)
     return res, json.dumps(_without_timing(res.to_dict()), sort_keys=True, default=str)
 
@@ -47,7 +47,7 @@ def test_two_processes_give_the_design_of_one_bit_for_bit(monkeypatch, objective
 
 def test_a_child_that_dies_leaves_its_part_to_the_parent(monkeypatch):
     _, text_one = _design(monkeypatch, False, objective="drift_estimation")
-    monkeypatch.setattr(parallel, "_child", lambda *args: os._exit(3))
+    monkeypatch.setattr(parallel, "_live", lambda *args: os._exit(3))
     two, text_two = _design(monkeypatch, True, objective="drift_estimation")
     assert two.solver.details["parallel_screening"][0]["fallback"]
     assert text_two == text_one
@@ -57,14 +57,52 @@ def test_an_error_in_the_child_is_the_design_error(monkeypatch):
     from schedopt.design import designer
     here, real = os.getpid(), designer._screen
 
-    def screen(nlp, start_list, runs, bar):
+    def screen(nlp, start_list, runs, bar, part=None, known=None):
         if os.getpid() != here:
             raise SpecError("axes_sequences", "raised in the child")
-        return real(nlp, start_list, runs, bar)
+        return real(nlp, start_list, runs, bar, part, known)
     monkeypatch.setattr(designer, "_screen", screen)
     with pytest.raises(SpecError, match="raised in the child") as err:
         _design(monkeypatch, True, objective="drift_estimation")
     assert err.value.key == "axes_sequences"
+
+
+@pytest.mark.parametrize("name, positions, objective, child_refines", [
+    ("paper_two_position", 2, "heading", False),          # limited memory, screening converges
+    ("three_position_single_axis", 3, "heading", True),   # limited memory, points to refine
+    ("three_position_single_axis", 3, "drift", False),    # exact Hessian, every start to the end
+])
+def test_one_sequence_shares_its_starts_bit_for_bit(monkeypatch, name, positions, objective, child_refines):
+    problem = PROBLEMS / f"{name}.toml"
+    one, text_one = _design(monkeypatch, False, problem, positions=positions, objective=objective)
+    two, text_two = _design(monkeypatch, True, problem, positions=positions, objective=objective)
+    shared = two.solver.details["parallel_screening"][0]
+    assert shared["split"] == "starts" and not shared["fallback"]
+    starts = shared["child_starts"]
+    assert starts and starts == list(range(starts[0], starts[0] + len(starts))) and starts[0] >= parallel.HEAD
+    assert bool(shared["child_refined"]) == child_refines
+    assert text_two == text_one
+
+
+def test_a_child_whose_half_must_see_this_halfs_solutions_is_ended(monkeypatch):
+    """No start screened before the fork: the first half converges (the equal-spacing
+    starts), so the child's half, screened without those solutions, cannot stand."""
+    problem = PROBLEMS / "paper_two_position.toml"
+    _, text_one = _design(monkeypatch, False, problem, objective="heading")
+    monkeypatch.setattr(parallel, "HEAD", 0)
+    two, text_two = _design(monkeypatch, True, problem, objective="heading")
+    shared = two.solver.details["parallel_screening"][0]
+    assert shared["split"] == "starts" and shared["fallback"] and shared["child_starts"] == []
+    assert text_two == text_one
+
+
+def test_a_child_that_dies_leaves_its_starts_to_the_parent(monkeypatch):
+    problem = PROBLEMS / "three_position_single_axis.toml"
+    _, text_one = _design(monkeypatch, False, problem, positions=3, objective="heading")
+    monkeypatch.setattr(parallel, "_live", lambda *args: os._exit(3))
+    two, text_two = _design(monkeypatch, True, problem, positions=3, objective="heading")
+    assert two.solver.details["parallel_screening"][0]["fallback"]
+    assert text_two == text_one
 
 
 def test_the_work_is_split_by_starts_and_the_first_sequence_stays_here():

@@ -252,3 +252,18 @@ def test_slow_gauss_markov_bias_is_a_constant_bias():
     g5, g6 = gap(1e5), gap(1e6)
     assert g6 < 2e-3 and 0.07 < g6 / g5 < 0.13
     assert gap(30.0) > 2e-2
+
+
+def test_numpy_block_is_numpys_block_with_batches_broadcast():
+    """The namespace's block matrix equals np.block of the broadcast blocks; rows that do
+    not fit are an error that says which row."""
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(4, 1, 2, 3)), rng.normal(size=(5, 2, 2))
+    z, c = np.zeros((3, 3)), rng.normal(size=(3, 2))
+    got = NP.block([[a, b], [z, c]])
+    want = np.block([[np.broadcast_to(a, (4, 5, 2, 3)), np.broadcast_to(b, (4, 5, 2, 2))],
+                     [np.broadcast_to(z, (4, 5, 3, 3)), np.broadcast_to(c, (4, 5, 3, 2))]])
+    assert got.shape == (4, 5, 5, 5)
+    np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="block row 1"):
+        NP.block([[a, b], [z, np.zeros((3, 3))]])

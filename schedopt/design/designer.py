@@ -202,24 +202,42 @@ def _run(nlp, x0, origin, runs, bar=None, **kw):
     return sol
 
 
-def _screen(nlp, start_list, runs, bar):
-    """First stage of the multi-start from every start.
+def _screen(nlp, start_list, runs, bar, part=None, known=None):
+    """First stage of the multi-start from every start (or the starts ``part``).
 
     Exact-Hessian programmes converge in a few cheap iterations and run to the end
     from every start. The limited-memory (Riccati) programmes take
     :data:`schedopt.design.nlp.SCREEN_ITER` iterations from every start; a screening
     run whose iterate comes within the join radius of a solution an earlier run
-    converged to stops there (it found a known basin).
+    converged to stops there (it found a known basin). Which of the two a programme
+    does depends on the whole list, whatever ``part`` is screened.
+
+    Parameters
+    ----------
+    nlp : FamilyNLP or ScenarioNLP
+        The programme.
+    start_list : list of (angles, dwells, origin)
+        Every start of the sequence.
+    runs : list
+        The runs, appended in order.
+    bar : Progress or None
+        Advanced by every run.
+    part : iterable of int, optional
+        Indices into ``start_list`` to screen, in order (default all).
+    known : list, optional
+        Decision vectors of the converged screening runs so far, which later runs join;
+        appended in place (default: a new list).
 
     Returns
     -------
     list of LocalSolution
         The runs that did not join a known solution.
     """
+    part = range(len(start_list)) if part is None else part
     if nlp.symbolic != "mx" or len(start_list) <= SCREEN_KEEP:
-        return [_run(nlp, nlp.x_of(a, d), o, runs, bar) for a, d, o in start_list]
-    screened, known = [], []
-    for a, d, o in start_list:
+        return [_run(nlp, nlp.x_of(a, d), o, runs, bar) for a, d, o in (start_list[i] for i in part)]
+    screened, known = [], [] if known is None else known
+    for a, d, o in (start_list[i] for i in part):
         s = _run(nlp, nlp.x_of(a, d), o + ":screen", runs, bar, max_iter=SCREEN_ITER, known=known)
         screened.append(s)
         if s.status in status_mod.SUCCESS and _usable(s):
@@ -227,17 +245,30 @@ def _screen(nlp, start_list, runs, bar):
     return [s for s in screened if not s.origin.endswith(":joined")]
 
 
-def _refine_screened(nlp, screened, runs):
-    """Second stage: the :data:`SCREEN_KEEP` best distinct screened points run to convergence."""
+def _refine_points(screened):
+    """The screened points of one sequence that the second stage runs to convergence.
+
+    Returns
+    -------
+    done : list of LocalSolution
+        Screened runs that converged already (all of them where the screening ran to the end).
+    points : list of LocalSolution
+        The :data:`SCREEN_KEEP` best distinct capped screening runs, best first (none
+        where the screening ran to the end).
+    """
     if not screened or not any(s.origin.endswith(":screen") for s in screened):
-        return screened
+        return screened, []
     done = [s for s in screened if s.status in status_mod.SUCCESS and _usable(s)]
     pool = [s for s in screened if s not in done and np.isfinite(s.objective) and s.violation <= SCREEN_VIOLATION]
     if not pool:
         pool = [s for s in screened if s not in done]
-    refine = _distinct(pool, SCREEN_KEEP)
-    return done + [_run(nlp, nlp.x_of(s.angles, s.dwells), s.origin.replace(":screen", ":refine"), runs,
-                        max_iter=REFINE_RUN_ITER) for s in refine]
+    return done, _distinct(pool, SCREEN_KEEP)
+
+
+def _refine_point(nlp, s, runs):
+    """Second stage for one capped screening run ``s``: IPOPT to convergence from it."""
+    return _run(nlp, nlp.x_of(s.angles, s.dwells), s.origin.replace(":screen", ":refine"), runs,
+                max_iter=REFINE_RUN_ITER)
 
 
 class Programmes(dict):
@@ -301,7 +332,7 @@ def _multistart(plan, make_nlp, runs, bar):
     All sequences are screened first (two processes share the work where
     :func:`schedopt.design.parallel.available`); an axis sequence whose best screened
     point is worse than the best of all by more than :data:`SEQUENCE_MARGIN` (of
-    ``max(1, |f|)``) is not refined further, the others are (:func:`_refine_screened`).
+    ``max(1, |f|)``) is not refined further, the others are (:func:`_refine_points`).
     The runs are appended to ``runs`` in plan order, the same either way.
 
     Returns
@@ -310,8 +341,8 @@ def _multistart(plan, make_nlp, runs, bar):
         ``{axes: FamilyNLP}``.
     """
     nlps = Programmes(make_nlp, plan)
-    screen_runs, refine_runs, nlps.parallel = parallel.multistart(plan, nlps, _screen, _refine_selection,
-                                                                   _refine_screened, bar)
+    screen_runs, refine_runs, nlps.parallel = parallel.multistart(
+        plan, nlps, bar, screen=_screen, select=_refine_selection, points=_refine_points, refine=_refine_point)
     for stage in (screen_runs, refine_runs):
         for seq, _ in plan:
             runs.extend(stage.get(seq, ()))

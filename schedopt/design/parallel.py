@@ -1,25 +1,37 @@
-"""The multi-start of a design over its axis sequences in two processes (POSIX ``fork``).
+"""The multi-start of a design in two processes (POSIX ``fork``).
 
-The multi-start screens every axis sequence with a programme of its own, then refines
-the sequences whose screening came near the best of all; the sequences do not depend on
-each other otherwise. A forked child screens part of them while this process screens the
-rest; this process then tells the child which of its sequences to refine, and both
-refine their own. The child starts from this process's state (the problem, the starting
-points, the Riccati model) and runs the same code on the same data in the same order per
-sequence, so the runs are those of a design in one process bit for bit; only their wall
-times differ. The child's programmes stay in the child: a later stage that needs one
-builds it here (:class:`schedopt.design.designer.Programmes`).
+The multi-start screens the starts of every axis sequence with a programme of its own,
+then runs the best capped screening points of the sequences whose screening came near
+the best of all to convergence (:mod:`.designer`). A forked child shares the work, and
+this process keeps every decision:
+
+- With several axis sequences, the child screens part of the sequences while this
+  process screens the rest; this process then tells the child which of its sequences
+  to refine, and each refines its own (the child builds the programmes of its part).
+- With one sequence, its programme is built here and its first :data:`HEAD` starts are
+  screened here; then the child, which inherits both, screens the second half of the
+  other starts while this process screens the first; this process then shares the
+  points to refine between the two.
+
+A limited-memory screening run stops where it comes near a solution an earlier run
+converged to. The child's half of the starts is screened with the solutions known at the
+fork, not with those this process's half finds after it, so it stands only where this
+process's half converged nowhere new (then every run of the child's half saw the
+solutions a search in one process would have shown it); otherwise this process ends the
+child and screens the second half itself. Either way the runs are those of a search in
+one process, bit for bit; only their wall times differ.
 
 Forking is used where it is safe and pays: Linux, at least two CPUs for this process, no
 other thread in it (a thread may hold a lock the child would inherit locked), not inside
 a worker process of its own (a study's workers are the parallelism there), and at least
-two sequences. A child that ends without its result is not an error: this process then
-does the child's part itself. An exception the child raised is raised here.
+two sequences or two starts. A child that ends without its result is not an error: this
+process then does the child's part itself. An exception the child raised is raised here.
 
 Interrupts: the child ignores SIGINT (Ctrl-C reaches the whole process group) and ends
 on SIGTERM; this process handles both, and ends the child before the interrupt goes on.
 """
 
+import gc
 import multiprocessing
 import os
 import pickle
@@ -33,19 +45,19 @@ import time
 ENABLED = True
 
 
-def available(n_sequences):
-    """Whether a design with ``n_sequences`` axis sequences screens them in two processes.
+def available(n_parts):
+    """Whether a multi-start of ``n_parts`` parts (sequences or starts) uses two processes.
 
     Parameters
     ----------
-    n_sequences : int
-        Number of axis sequences of the design.
+    n_parts : int
+        Number of axis sequences of the design, or of starts of its one sequence.
 
     Returns
     -------
     bool
     """
-    if not ENABLED or n_sequences < 2 or not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+    if not ENABLED or n_parts < 2 or not sys.platform.startswith("linux") or not hasattr(os, "fork"):
         return False
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -105,32 +117,13 @@ def _recv(fd):
         return None
 
 
-def _kept(local, kept):
-    ids = {id(s) for s in kept}
-    return [k for k, s in enumerate(local) if id(s) in ids]
-
-
-def _child(plan, part, nlps, screen_one, refine_one, fd_in, fd_out):
-    """The child's whole life: screen ``part``, refine the entries the parent selects, exit."""
+def _live(life, fd_in, fd_out):
+    """The child's whole life: ``life(recv, send)``, its exception sent back, then exit."""
     code = 1
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        t0 = time.perf_counter()
-        kept, out = {}, []
-        for i in part:
-            seq, start_list = plan[i]
-            local = []
-            kept[i] = screen_one(nlps[seq], start_list, local, None)
-            out.append((i, local, _kept(local, kept[i]), nlps[seq].build_s))
-        _send(fd_out, ("screened", out))
-        selected = _recv(fd_in)
-        refined = []
-        for i in selected or ():
-            local = []
-            refine_one(nlps[plan[i][0]], kept[i], local)
-            refined.append((i, local))
-        _send(fd_out, ("refined", refined, time.perf_counter() - t0))
+        life(lambda: _recv(fd_in), lambda obj: _send(fd_out, obj))
         code = 0
     except BaseException as e:          # noqa: BLE001 - every failure goes back to the parent
         try:
@@ -145,18 +138,94 @@ def _child(plan, part, nlps, screen_one, refine_one, fd_in, fd_out):
         os._exit(code)                  # never the parent's clean-up, buffers or atexit
 
 
-def _message(msg, kind):
-    """The payload of a child's message of ``kind``; raises the child's exception."""
-    if msg is not None and msg[0] == "error":
-        raise msg[1]
-    return msg if msg is not None and msg[0] == kind else None
+class _Child:
+    """A forked child living ``life(recv, send)`` (:func:`_live`), as a context manager.
+
+    Leaving the context ends the child: it is waited for where it finished its life,
+    killed otherwise (an interrupt or an error here, or a result no longer wanted).
+    """
+
+    def __init__(self, life):
+        p2c_r, p2c_w = os.pipe()
+        c2p_r, c2p_w = os.pipe()
+        gc.freeze()
+        pid = os.fork()
+        if pid == 0:                    # pragma: no cover - the child's exit ends its coverage
+            gc.disable()
+            os.close(p2c_w)
+            os.close(c2p_r)
+            _live(life, p2c_r, c2p_w)
+        gc.unfreeze()
+        os.close(p2c_r)
+        os.close(c2p_w)
+        self.pid, self._w, self._r = pid, p2c_w, c2p_r
+        #: False once the child ended without a message asked for (or was ended).
+        self.alive = True
+        self.finished = False
+
+    def send(self, obj):
+        """Send ``obj`` to the child -> whether it could be sent."""
+        if self.alive:
+            try:
+                _send(self._w, obj)
+            except OSError:             # the child is gone
+                self.alive = False
+        return self.alive
+
+    def recv(self, kind):
+        """The child's next message of ``kind`` (a tuple), None where it ended without one.
+
+        Raises the exception the child raised.
+        """
+        msg = _recv(self._r) if self.alive else None
+        if msg is not None and msg[0] == "error":
+            self.alive = False
+            raise msg[1]
+        if msg is None or msg[0] != kind:
+            self.alive = False
+            return None
+        return msg
+
+    def end(self, finished=False):
+        """End the child: wait for it where ``finished`` (its life is over), else kill it."""
+        if self.pid is None:
+            return
+        os.close(self._w)
+        os.close(self._r)
+        try:
+            if not finished:
+                os.kill(self.pid, signal.SIGKILL)
+            os.waitpid(self.pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        self.pid, self.alive = None, False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.end(finished=exc[0] is None and self.finished)
+        return False
 
 
-def multistart(plan, nlps, screen_one, select, refine_one, bar):
-    """Screen and refine every plan entry, part of them in a forked child where :func:`available`.
+#: Starts of a one-sequence design screened before the fork. The first starts are the
+#: structured ones (equal spacing first), the likeliest to converge in the screening;
+#: the child inherits what they found, so its half stands unless the starts screened
+#: here after the fork converge somewhere new.
+HEAD = 2
 
-    Without a child every entry is screened here, in plan order, then the selected ones
-    are refined, in plan order; with one, each process does that for its own entries.
+
+def _info(split_by):
+    return {"split": split_by, "child_sequences": [], "child_starts": [], "child_refined": [],
+            "child_wall_s": 0.0, "child_build_s": 0.0, "fallback": False}
+
+
+def multistart(plan, nlps, bar, *, screen, select, points, refine):
+    """Screen and refine every plan entry, sharing the work with a forked child where :func:`available`.
+
+    The stages are those of a search in one process: every sequence screened, in plan
+    order; the selected ones refined, in plan order, each from its points in order. Two
+    processes give the same runs in the same order (see the module's description).
 
     Parameters
     ----------
@@ -164,60 +233,90 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
         The multi-start plan.
     nlps : Programmes
         The programmes by axes, built on first use (here and, separately, in the child).
-    screen_one : callable
-        ``screen_one(programme, starts, runs, bar) -> screened``: the first stage for one
-        sequence, appending its runs to ``runs``.
+    bar : Progress or None
+        Advanced by every screening run (the child's when they arrive).
+    screen : callable
+        ``screen(programme, starts, runs, bar, part=None, known=None) -> screened``: the
+        first stage for one sequence (the starts ``part`` of it, the converged decision
+        vectors so far in ``known``), appending its runs to ``runs``.
     select : callable
         ``select(plan, screened) -> axes``: the sequences to refine, from ``{axes:
         screened}`` of all.
-    refine_one : callable
-        ``refine_one(programme, screened, runs)``: the second stage for one sequence.
-    bar : Progress or None
-        Advanced by every screening run (the child's when they arrive).
+    points : callable
+        ``points(screened) -> (done, points)``: the screened runs of one sequence that
+        are final, and the points the second stage runs to convergence.
+    refine : callable
+        ``refine(programme, point, runs)``: the second stage from one point, appending
+        its run to ``runs``.
 
     Returns
     -------
     screen_runs, refine_runs : dict
         ``{axes: [LocalSolution]}`` of the two stages (refine: the selected sequences).
     info : dict or None
-        None without a child; else ``child_sequences`` (the axes the child screened),
-        ``child_refined`` (those it refined), ``child_wall_s`` [s], ``child_build_s`` [s]
-        (its programmes' construction) and ``fallback`` (True where the child ended
-        without its result and this process did its part).
+        None without a child; else ``split`` (``"sequences"`` or ``"starts"``),
+        ``child_sequences`` (the axes the child screened), ``child_starts`` (the start
+        indices it screened, one sequence), ``child_refined`` (the axes it refined, or
+        the indices of the points), ``child_wall_s`` [s], ``child_build_s`` [s] (its
+        programmes' construction) and ``fallback`` (True where this process did part of
+        the child's share: the child ended without its result, or its screening could not
+        stand because this process's half converged).
     """
+    if len(plan) >= 2 and available(len(plan)):
+        return _by_sequences(plan, nlps, bar, screen, select, points, refine)
+    if len(plan) == 1 and available(len(plan[0][1])):
+        return _by_starts(plan, nlps, bar, screen, points, refine)
+    screened, screen_runs, refine_runs = {}, {}, {}
+    for seq, start_list in plan:
+        screen_runs[seq] = []
+        screened[seq] = screen(nlps[seq], start_list, screen_runs[seq], bar)
+    for seq in select(plan, screened):
+        refine_runs[seq] = _refine_all(nlps[seq], screened[seq], points, refine)
+    return screen_runs, refine_runs, None
+
+
+def _refine_all(nlp, screened, points, refine):
+    runs = []
+    for p in points(screened)[1]:
+        refine(nlp, p, runs)
+    return runs
+
+
+def _kept(local, kept):
+    ids = {id(s) for s in kept}
+    return [k for k, s in enumerate(local) if id(s) in ids]
+
+
+def _by_sequences(plan, nlps, bar, screen, select, points, refine):
+    """The child screens part of the sequences, and refines those of them selected."""
+    mine, theirs = split(plan)
+
+    def life(recv, send):
+        t0 = time.perf_counter()
+        kept, out = {}, []
+        for i in theirs:
+            seq, start_list = plan[i]
+            local = []
+            kept[i] = screen(nlps[seq], start_list, local, None)
+            out.append((i, local, _kept(local, kept[i]), nlps[seq].build_s))
+        send(("screened", out))
+        selected = recv()
+        refined = [(i, _refine_all(nlps[plan[i][0]], kept[i], points, refine)) for i in selected or ()]
+        send(("refined", refined, time.perf_counter() - t0))
+
     screened, screen_runs, refine_runs = {}, {}, {}
 
     def screen_here(i):
         seq, start_list = plan[i]
         screen_runs[seq] = []
-        screened[seq] = screen_one(nlps[seq], start_list, screen_runs[seq], bar)
+        screened[seq] = screen(nlps[seq], start_list, screen_runs[seq], bar)
 
-    def refine_here(seq):
-        refine_runs[seq] = []
-        refine_one(nlps[seq], screened[seq], refine_runs[seq])
-
-    if not available(len(plan)):
-        for i in range(len(plan)):
-            screen_here(i)
-        for seq in select(plan, screened):
-            refine_here(seq)
-        return screen_runs, refine_runs, None
-    mine, theirs = split(plan)
-    p2c_r, p2c_w = os.pipe()
-    c2p_r, c2p_w = os.pipe()
-    pid = os.fork()
-    if pid == 0:                        # pragma: no cover - the child's exit ends its coverage
-        os.close(p2c_w)
-        os.close(c2p_r)
-        _child(plan, theirs, nlps, screen_one, refine_one, p2c_r, c2p_w)
-    info = {"child_sequences": [list(plan[i][0]) for i in theirs], "child_refined": [], "child_wall_s": 0.0,
-            "child_build_s": 0.0, "fallback": False}
-    try:                                # from the fork on: whatever happens, the child ends
-        os.close(p2c_r)
-        os.close(c2p_w)
+    info = _info("sequences")
+    info["child_sequences"] = [list(plan[i][0]) for i in theirs]
+    with _Child(life) as child:
         for i in mine:
             screen_here(i)
-        first = _message(_recv(c2p_r), "screened")
+        first = child.recv("screened")
         if first is None:
             info["fallback"] = True
             for i in theirs:
@@ -230,36 +329,87 @@ def multistart(plan, nlps, screen_one, select, refine_one, bar):
                 if bar is not None:
                     bar.update(len(local))
         chosen = set(select(plan, screened))
-        alive = first is not None
         theirs_chosen = [i for i in theirs if plan[i][0] in chosen]
-        if alive:
-            try:
-                _send(p2c_w, theirs_chosen)
-            except OSError:             # the child is gone
-                alive = False
-                info["fallback"] = True
-        for i, (seq, _) in enumerate(plan):
-            if seq in chosen and (i in mine or not alive):
-                refine_here(seq)
-        second = _message(_recv(c2p_r), "refined") if alive else None
-        if alive and second is None:
+        if not child.send(theirs_chosen):
             info["fallback"] = True
+        for i, (seq, _) in enumerate(plan):
+            if seq in chosen and (i in mine or not child.alive):
+                refine_runs[seq] = _refine_all(nlps[seq], screened[seq], points, refine)
+        second = child.recv("refined")
+        if second is None:
+            if theirs_chosen and first is not None:
+                info["fallback"] = True
             for i in theirs_chosen:
-                refine_here(plan[i][0])
-        elif second is not None:
+                if plan[i][0] not in refine_runs:
+                    refine_runs[plan[i][0]] = _refine_all(nlps[plan[i][0]], screened[plan[i][0]], points, refine)
+        else:
             for i, local in second[1]:
                 refine_runs[plan[i][0]] = local
             info["child_refined"] = [list(plan[i][0]) for i, _ in second[1]]
             info["child_wall_s"] = float(second[2])
-        os.waitpid(pid, 0)
-        pid = None
-    finally:
-        os.close(p2c_w)
-        os.close(c2p_r)
-        if pid is not None:             # an interrupt or an error here: the child's work is lost
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except (ProcessLookupError, ChildProcessError):
-                pass
+            child.finished = True
     return screen_runs, refine_runs, info
+
+
+def _by_starts(plan, nlps, bar, screen, points, refine):
+    """One sequence: the first :data:`HEAD` starts here, then the child screens the second
+    half of the rest and refines every second point."""
+    seq, start_list = plan[0]
+    nlp = nlps[seq]                     # built here, inherited by the child
+    n = len(start_list)
+    head = min(HEAD, n - 2)
+    half = head + (n - head + 1) // 2
+    theirs = range(half, n)
+    runs, known = [], []
+    kept = screen(nlp, start_list, runs, bar, part=range(head), known=known)
+    at_fork = len(known)
+
+    def life(recv, send):
+        t0 = time.perf_counter()
+        local = []
+        mine = screen(nlp, start_list, local, None, part=theirs, known=list(known))
+        send(("screened", local, _kept(local, mine)))
+        share = recv()
+        refined = []
+        for p in share or ():
+            refined.append([])
+            refine(nlp, p, refined[-1])
+        send(("refined", refined, time.perf_counter() - t0))
+
+    info = _info("starts")
+    info["child_sequences"], info["child_starts"] = [list(seq)], list(theirs)
+    with _Child(life) as child:
+        kept = kept + screen(nlp, start_list, runs, bar, part=range(head, half), known=known)
+        first = None
+        if len(known) == at_fork:       # the child's half saw what it would have seen here
+            first = child.recv("screened")
+        if first is None:               # ended, or its half needs this half's solutions
+            child.end()
+            info["fallback"], info["child_starts"] = True, []
+            kept = kept + screen(nlp, start_list, runs, bar, part=theirs, known=known)
+        else:
+            runs.extend(first[1])
+            kept = kept + [first[1][k] for k in first[2]]
+            if bar is not None:
+                bar.update(len(first[1]))
+        todo = points(kept)[1]
+        share = todo[1::2] if child.alive and len(todo) >= 2 else []
+        if not child.send(share):
+            share = []
+        parts = {}
+        for k in range(0, len(todo), 2 if share else 1):
+            parts[k] = []
+            refine(nlp, todo[k], parts[k])
+        second = child.recv("refined") if child.alive else None
+        if second is not None:
+            parts.update(zip(range(1, len(todo), 2), second[1]))
+            info["child_refined"] = list(range(1, len(todo), 2)) if share else []
+            info["child_wall_s"] = float(second[2])
+            child.finished = True
+        elif share:
+            info["fallback"] = True
+        for k in range(len(todo)):
+            if k not in parts:
+                parts[k] = []
+                refine(nlp, todo[k], parts[k])
+    return {seq: runs}, {seq: [r for k in range(len(todo)) for r in parts[k]]}, info
