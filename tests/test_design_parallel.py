@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not parallel.available(2), reason="forking needs
 
 DUAL = PROBLEMS / "three_position_dual_axis.toml"
 #: Keys of a design's dictionary that are timings (or say how the work was shared).
-TIMING = {"wall_s", "build_s", "parallel_screening"}
+TIMING = {"wall_s", "build_s", "parallel_screening", "parallel"}
 
 
 def _without_timing(d):
@@ -81,6 +81,9 @@ def test_one_sequence_shares_its_starts_bit_for_bit(monkeypatch, name, positions
     starts = shared["child_starts"]
     assert starts and starts == list(range(starts[0], starts[0] + len(starts))) and starts[0] >= parallel.HEAD
     assert bool(shared["child_refined"]) == child_refines
+    if objective == "drift":                 # a family of optima: the tie-break's chains shared too
+        assert two.solver.details["tie_break"]["parallel"]["fallback"] is False
+        assert "parallel" not in one.solver.details["tie_break"]
     assert text_two == text_one
 
 
@@ -103,6 +106,17 @@ def test_a_child_that_dies_leaves_its_starts_to_the_parent(monkeypatch):
     two, text_two = _design(monkeypatch, True, problem, positions=3, objective="heading")
     assert two.solver.details["parallel_screening"][0]["fallback"]
     assert text_two == text_one
+
+
+def test_both_runs_the_second_piece_here_when_the_child_dies(monkeypatch):
+    calls = []
+    mine, theirs, info = parallel.both(lambda: calls.append("here") or 1, lambda: calls.append("there") or 2)
+    assert (mine, theirs, info["fallback"]) == (1, 2, False) and calls == ["here"]   # "there" ran in the child
+    monkeypatch.setattr(parallel, "_live", lambda *args: os._exit(3))
+    mine, theirs, info = parallel.both(lambda: calls.append("here") or 1, lambda: calls.append("there") or 2)
+    assert (mine, theirs, info["fallback"]) == (1, 2, True) and calls == ["here", "here", "there"]
+    monkeypatch.setattr(parallel, "ENABLED", False)
+    assert parallel.both(lambda: 1, lambda: 2) == (1, 2, None)
 
 
 def test_the_work_is_split_by_starts_and_the_first_sequence_stays_here():

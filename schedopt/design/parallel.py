@@ -1,4 +1,4 @@
-"""The multi-start of a design in two processes (POSIX ``fork``).
+"""The multi-start of a design, and other independent pieces of it, in two processes (POSIX ``fork``).
 
 The multi-start screens the starts of every axis sequence with a programme of its own,
 then runs the best capped screening points of the sequences whose screening came near
@@ -12,6 +12,9 @@ this process keeps every decision:
   screened here; then the child, which inherits both, screens the second half of the
   other starts while this process screens the first; this process then shares the
   points to refine between the two.
+
+Other independent pieces of a design (the tie-break's heading programmes, each from its
+own start) run one in this process and the rest in a child (:func:`both`).
 
 A limited-memory screening run stops where it comes near a solution an earlier run
 converged to. The child's half of the starts is screened with the solutions known at the
@@ -413,3 +416,45 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
                 parts[k] = []
                 refine(nlp, todo[k], parts[k])
     return {seq: runs}, {seq: [r for k in range(len(todo)) for r in parts[k]]}, info
+
+
+def both(here, there):
+    """``here()`` in this process and ``there()`` in a forked child at once, where :func:`available`.
+
+    For two independent pieces of work whose results do not depend on the order they
+    run in: without a child (or where it ends without its result) ``there()`` runs here
+    after ``here()``, as a search in one process would run them.
+
+    Parameters
+    ----------
+    here, there : callable
+        The two pieces, without arguments; ``there()`` returns a picklable value.
+
+    Returns
+    -------
+    mine, theirs
+        ``here()`` and ``there()``.
+    info : dict or None
+        None without a child; else ``child_wall_s`` [s] and ``fallback`` (True where the
+        child ended without its result and ``there()`` ran here).
+    """
+    if not available(2):
+        return here(), there(), None
+
+    def life(recv, send):
+        t0 = time.perf_counter()
+        value = there()
+        send(("done", value, time.perf_counter() - t0))
+
+    info = {"child_wall_s": 0.0, "fallback": False}
+    with _Child(life) as child:
+        mine = here()
+        msg = child.recv("done")
+        if msg is None:
+            info["fallback"] = True
+            theirs = there()
+        else:
+            theirs, info["child_wall_s"] = msg[1], float(msg[2])
+            child.finished = True
+    return mine, theirs, info
+

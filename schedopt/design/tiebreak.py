@@ -33,6 +33,7 @@ import numpy as np
 from .. import covariance
 from .. import units
 from .._interrupt import check
+from . import parallel
 from .evaluation import exact_schedule, heading_reference_variance
 from .nlp import REFINE_RUN_ITER, FamilyNLP
 
@@ -201,20 +202,35 @@ def tie_break(problem, nlps, good, best, heading_ref_var, runs, distinct, usable
     model_ranked = sorted((hn.evaluate(hn.x_of(s.angles, s.dwells))[2]["heading_var"], i, s)
                           for i, s in enumerate(on))
     ranked = sorted((_core_heading(problem, s), i, s) for _, i, s in model_ranked[:TIE_BREAK_SHORTLIST])
-    back = []
-    for _, _, s in [c for c in ranked if c[2].axes == best.axes][:TIE_BREAK_STARTS]:
+    starts = [s for _, _, s in ranked if s.axes == best.axes][:TIE_BREAK_STARTS]
+    if proj is None and starts:
+        proj = FamilyNLP(problem, best.axes, proj_weights, proximal=PROJECTION_WEIGHT)
+
+    def chain(s):
+        """The heading programme from ``s``, then the projection back -> (runs, projected or None)."""
         sol = hn.solve(hn.x_of(s.angles, s.dwells), "tie_break", max_iter=REFINE_RUN_ITER)
         check()
-        runs.append(sol)
         if not usable(sol) or sol.status not in _USABLE:
-            continue
-        if proj is None:
-            proj = FamilyNLP(problem, best.axes, proj_weights, proximal=PROJECTION_WEIGHT)
+            return [sol], None
         x = proj.x_of(sol.angles, sol.dwells)
         back_sol = proj.solve(x, "tie_break_projection", anchor=x, **proj_kw)
         check()
-        runs.append(back_sol)
-        back.append(back_sol)
+        return [sol, back_sol], back_sol
+
+    # The chains are independent: all but the first run in a forked child where two CPUs
+    # are free (schedopt.design.parallel.both), with the runs of one process either way.
+    if len(starts) > 1:
+        first, rest, shared = parallel.both(lambda: chain(starts[0]), lambda: [chain(s) for s in starts[1:]])
+        chains = [first] + rest
+        if shared is not None:
+            rep["parallel"] = shared
+    else:
+        chains = [chain(s) for s in starts]
+    back = []
+    for more, back_sol in chains:
+        runs.extend(more)
+        if back_sol is not None:
+            back.append(back_sol)
     back = [s for s in back if usable(s) and s.success and value(s) <= top + 10 * tol]
     scored = [(h, s) for h, _, s in ranked] + [(_core_heading(problem, s), s) for s in back]
     h, chosen = min(scored, key=lambda c: c[0])
