@@ -151,6 +151,8 @@ class _Child:
     def __init__(self, life):
         p2c_r, p2c_w = os.pipe()
         c2p_r, c2p_w = os.pipe()
+        # A collection in the child writes to every object it visits, copying the pages
+        # it shares with this process: the child leaves the inherited objects alone.
         gc.freeze()
         pid = os.fork()
         if pid == 0:                    # pragma: no cover - the child's exit ends its coverage
