@@ -481,3 +481,18 @@ def test_tunable_programme_runs_as_the_plain_and_as_the_projection_programme():
     assert pairs[0][0].objective != pairs[1][0].objective
     with pytest.raises(ValueError, match="tunable"):
         plain.solve(x0, "c", scale=2.0)
+
+
+def test_the_core_evaluator_answers_a_point_again_from_its_first_evaluation():
+    """A point asked for twice is evaluated once; the answer is the core's at that point,
+    and a point one ulp away is a new evaluation."""
+    from schedopt.design.evaluation import CoreEvaluator, core_terms
+    prob = load_problem(PROBLEMS / "paper_two_position.toml")
+    ev = CoreEvaluator(prob, {"heading": 1.0}, 1.0)
+    angles, dwells = np.array([0.0, np.pi]), np.array([100.0, 100.0])
+    first = ev(("z", "z"), angles, dwells)
+    assert ev(("z", "z"), angles.copy(), dwells.copy()) is first and ev.evaluations == 1
+    sch, _ = exact_schedule(prob, ("z", "z"), angles, dwells)
+    assert first[2]["heading_sigma"] == core_terms(prob, sch, heading=True, observability=False)["heading_sigma"]
+    ev(("z", "z"), angles, np.nextafter(dwells, np.inf))
+    assert ev.evaluations == 2

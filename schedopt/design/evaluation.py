@@ -314,13 +314,22 @@ class CoreEvaluator:
         self.href = heading_ref_var
         self.need = needs(weights, problem)
         self.evaluations = 0
+        self._seen = {}
 
     def __call__(self, axes, angles, dwells):
-        """``(objective, schedule, terms, feasible)`` of the exact schedule of a point."""
-        sch, _ = exact_schedule(self.problem, axes, angles, dwells)
-        terms = core_terms(self.problem, sch, **self.need)
-        self.evaluations += 1
-        return core_objective(self.weights, terms, self.href), sch, terms, core_feasible(self.problem, terms)
+        """``(objective, schedule, terms, feasible)`` of the exact schedule of a point.
+
+        A point asked for again (to the bit) is answered from the first evaluation, which
+        :attr:`evaluations` counts once.
+        """
+        key = (tuple(axes), np.asarray(angles, dtype=float).tobytes(), np.asarray(dwells, dtype=float).tobytes())
+        if key not in self._seen:
+            sch, _ = exact_schedule(self.problem, axes, angles, dwells)
+            terms = core_terms(self.problem, sch, **self.need)
+            self.evaluations += 1
+            self._seen[key] = (core_objective(self.weights, terms, self.href), sch, terms,
+                               core_feasible(self.problem, terms))
+        return self._seen[key]
 
 
 def _directions(nlp, x):
