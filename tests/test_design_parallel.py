@@ -119,6 +119,17 @@ def test_both_runs_the_second_piece_here_when_the_child_dies(monkeypatch):
     assert parallel.both(lambda: 1, lambda: 2) == (1, 2, None)
 
 
+def test_a_fork_that_fails_leaves_the_work_to_this_process(monkeypatch):
+    _, text_one = _design(monkeypatch, False, objective="drift_estimation")
+
+    def no_fork():
+        raise BlockingIOError("Resource temporarily unavailable")
+    monkeypatch.setattr(parallel.os, "fork", no_fork)
+    two, text_two = _design(monkeypatch, True, objective="drift_estimation")
+    assert two.solver.details["parallel_screening"][0]["fallback"]
+    assert text_two == text_one
+
+
 def test_the_work_is_split_by_starts_and_the_first_sequence_stays_here():
     plan = [(("z", "z", "z"), [0] * 13), (("z", "z", "x"), [0] * 9), (("z", "x", "z"), [0] * 9),
             (("z", "x", "x"), [0] * 9)]

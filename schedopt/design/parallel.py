@@ -27,8 +27,9 @@ one process, bit for bit; only their wall times differ.
 Forking is used where it is safe and pays: Linux, at least two CPUs for this process, no
 other thread in it (a thread may hold a lock the child would inherit locked), not inside
 a worker process of its own (a study's workers are the parallelism there), and at least
-two sequences or two starts. A child that ends without its result is not an error: this
-process then does the child's part itself. An exception the child raised is raised here.
+two sequences or two starts. A child that cannot be forked or ends without its result is
+not an error: this process then does the child's part itself. An exception the child
+raised is raised here.
 
 Interrupts: the child ignores SIGINT (Ctrl-C reaches the whole process group) and ends
 on SIGTERM; this process handles both, and ends the child before the interrupt goes on.
@@ -154,7 +155,10 @@ class _Child:
         # A collection in the child writes to every object it visits, copying the pages
         # it shares with this process: the child leaves the inherited objects alone.
         gc.freeze()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:                 # no process to be had: this process does it all
+            pid = None
         if pid == 0:                    # pragma: no cover - the child's exit ends its coverage
             gc.disable()
             os.close(p2c_w)
@@ -164,9 +168,13 @@ class _Child:
         os.close(p2c_r)
         os.close(c2p_w)
         self.pid, self._w, self._r = pid, p2c_w, c2p_r
-        #: False once the child ended without a message asked for (or was ended).
-        self.alive = True
+        #: False once the child ended without a message asked for (or was ended, or
+        #: could not be forked).
+        self.alive = pid is not None
         self.finished = False
+        if pid is None:
+            os.close(p2c_w)
+            os.close(c2p_r)
 
     def send(self, obj):
         """Send ``obj`` to the child -> whether it could be sent."""
