@@ -8,7 +8,8 @@ full model, sub-steps composed by pairwise reduction, and a Python Riccati loop)
 which is kept here, and only here, for that comparison, timed in the same run. The
 24-state Gauss-Markov model of ``mems_north_finder`` (the core's general path, no
 budget) is timed beside the previous discretisation, the Taylor series of the whole
-``2n x 2n`` Van Loan matrix.
+``2n x 2n`` Van Loan matrix, and the final covariance of the 50 Hz ``psins_matched``
+case beside its whole history.
 
 Run: ``python benchmarks/bench_covariance.py`` (imports the installed package).
 """
@@ -209,6 +210,19 @@ def main():
     print(f"{'mems_north_finder (Gauss-Markov, general path)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
           f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s); whole Van Loan matrix "
           f"{old_med:.2f} ms: {old_med / med:.1f}x, sigma {np.max(np.abs(new_sigma / old_sigma - 1.0)):.1e} relative")
+    # Fast updates: psins_matched measures at 50 Hz, 12 000 intervals; the final
+    # covariance alone (the designer's core evaluations) composes its dwells by doubling.
+    ps = load_problem(PROBLEM.parent / "psins_matched.toml")
+    ps_plan = reference_schedule(ps)
+    full = covariance.predict(ps, ps_plan)
+    end = covariance.predict(ps, ps_plan, final_only=True)
+    # The two in turn, so that a change of the host's speed during the run hits both.
+    pairs = [(_cpu_ms(lambda: covariance.predict(ps, ps_plan), 1)[0],
+              _cpu_ms(lambda: covariance.predict(ps, ps_plan, final_only=True), 1)[0]) for _ in range(15)]
+    full_med, end_med = (statistics.median(x) for x in zip(*pairs))
+    print(f"{'psins_matched, 50 Hz updates, final only':50s} median {end_med:7.2f} ms   (no budget; 15 runs, in turn "
+          f"with the whole history) whole history {full_med:.2f} ms: {full_med / end_med:.2f}x, heading sigma "
+          f"{abs(end.attitude_sigma[-1, 2] / full.attitude_sigma[-1, 2] - 1.0):.1e} relative")
     plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
     for name, func, repeat in [
         ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),

@@ -117,12 +117,15 @@ class Intervals:
     update : ndarray (K,) of bool
         True where a measurement is taken at the end of the interval (false only for
         a final partial interval) [-].
+    grid : Grid, optional
+        The grid the matrices come from (:meth:`Grid.alike_runs`).
     """
 
     times: np.ndarray
     phi: np.ndarray
     qd: np.ndarray
     update: np.ndarray
+    grid: "Grid" = None
 
 
 def _squarings(h):
@@ -313,6 +316,38 @@ class Grid:
         self._e = e[i_len]
         self._qd = 0.5 * (qyd[i_len] + np.swapaxes(qyd[i_len], -1, -2))
 
+    def alike_runs(self, update, shortest=1):
+        """Runs of consecutive intervals that are the same interval, to the rounding of time.
+
+        Intervals of one dwell that each hold one sub-step of equal length (to
+        :data:`schedopt.kalman.SAME_RTOL`; ``t_k - t_(k-1)`` rounds differently at
+        different ``t``) and end alike (``update``) have the same transition and noise.
+
+        Parameters
+        ----------
+        update : array (K,) of bool
+            Whether each interval ends with a measurement [-].
+        shortest : int
+            Shortest run returned [intervals].
+
+        Returns
+        -------
+        list of (int, int)
+            ``(first, end)`` interval indices of each run, ``end`` exclusive.
+        """
+        k = len(self.times)
+        count = np.diff(np.append(self._offsets, len(self.sub_length)))
+        row = self._row[np.minimum(self._offsets, len(self.sub_length) - 1)]
+        lengths = np.diff(np.concatenate([[0.0], self.times]))
+        update = np.asarray(update, dtype=bool)
+        same = np.zeros(k, dtype=bool)
+        same[1:] = ((count[1:] == 1) & (count[:-1] == 1) & (row[1:] == row[:-1]) & (update[1:] == update[:-1])
+                    & (np.abs(lengths[1:] - lengths[:-1]) <= kalman.SAME_RTOL * lengths[1:]))
+        first = np.flatnonzero(~same)
+        end = np.append(first[1:], k)
+        keep = end - first >= shortest
+        return [(int(a), int(b)) for a, b in zip(first[keep], end[keep])]
+
     def transitions(self, mat_nb, interval=None):
         """Transition and noise matrices of the intervals for a body attitude.
 
@@ -461,11 +496,12 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     else:
         times = np.asarray(times, dtype=float)
         update = np.ones(len(times), dtype=bool) if update is None else np.asarray(update, dtype=bool)
-    phi, qd = Grid(c, schedule, times, rotation_step).transitions(mat_nb)
-    return Intervals(times, phi, qd, update)
+    grid = Grid(c, schedule, times, rotation_step)
+    phi, qd = grid.transitions(mat_nb)
+    return Intervals(times, phi, qd, update, grid)
 
 
-def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None):
+def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None, final_only=False):
     """Propagate the filter covariance along a schedule.
 
     Parameters
@@ -478,6 +514,10 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
         Largest sub-step inside rotations [s].
     p0 : ndarray (n, n), optional
         Initial covariance (default :func:`schedopt.errormodel.initial_covariance`) [state units^2].
+    final_only : bool
+        Only the start and the end: the history holds ``t = 0`` and the schedule's end,
+        computed by :func:`schedopt.kalman.riccati_final` (long dwells at a fast
+        measurement rate by doubling; the same final covariance to rounding).
 
     Returns
     -------
@@ -489,9 +529,16 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     r = em.measurement_noise(problem)
     dt = 1.0 / problem.alignment.measurement_rate
     steps = intervals(c, schedule, mat_nb, dt, rotation_step)
-    covs, _ = kalman.riccati(p, steps.phi, steps.qd, em.measurement_matrix(c), r, steps.update)
+    h = em.measurement_matrix(c)
+    if final_only:
+        times = np.array([0.0, steps.times[-1]])
+        runs = steps.grid.alike_runs(steps.update, kalman.DOUBLING_RUN)
+        covs = np.stack([p, kalman.riccati_final(p, steps.phi, steps.qd, h, r, steps.update, runs=runs)])
+    else:
+        times = np.concatenate([[0.0], steps.times])
+        covs, _ = kalman.riccati(p, steps.phi, steps.qd, h, r, steps.update)
     sig = kalman.attitude_sigma(covs, _euler_jacobian(mat_nb))
-    return CovarianceHistory(np.concatenate([[0.0], steps.times]), covs, c.states, sig)
+    return CovarianceHistory(times, covs, c.states, sig)
 
 
 def predicted_attitude_sigma(problem, schedule, states=None):
@@ -510,4 +557,4 @@ def predicted_attitude_sigma(problem, schedule, states=None):
         1-sigma of the pitch, roll and heading errors at the end of the schedule [rad]
         (:func:`predict`).
     """
-    return predict(problem, schedule, states).attitude_sigma[-1]
+    return predict(problem, schedule, states, final_only=True).attitude_sigma[-1]

@@ -315,6 +315,154 @@ def riccati(p0, phi, qd, h, r, measured=None, joseph=False):
     return covs.reshape(batch + covs.shape[1:]), gains.reshape(batch + gains.shape[1:])
 
 
+#: Shortest run of identical consecutive intervals that :func:`riccati_final` composes by
+#: doubling; shorter stretches step through :func:`riccati` (one composition costs about
+#: fifteen steps of the compiled recursion).
+DOUBLING_RUN = 256
+
+
+def _lft_compose(m1, m2):
+    """``T2 o T1`` of the maps ``T_i(P) = Q_i + A_i P (I + G_i P)^-1 A_i^T``, as ``(A, G, Q)``.
+
+    A Kalman interval is such a map: propagation is ``(Phi, 0, Qd)``, an update
+    ``(I, H^T R^-1 H, 0)`` (``P (I + G P)^-1 = (P^-1 + G)^-1``). The composition is
+    ``A = A2 (I + Q1 G2)^-1 A1``, ``G = G1 + A1^T G2 (I + Q1 G2)^-1 A1``,
+    ``Q = Q2 + A2 Q1 (I + G2 Q1)^-1 A2^T`` (the step of the doubling algorithm).
+    """
+    a1, g1, q1 = m1
+    a2, g2, q2 = m2
+    eye = np.eye(a1.shape[0])
+    w = np.linalg.solve(eye + q1 @ g2, a1)
+    v = np.linalg.solve(eye + g2 @ q1, a2.T)
+    g = g1 + a1.T @ g2 @ w
+    q = q2 + a2 @ q1 @ v
+    return a2 @ w, 0.5 * (g + g.T), 0.5 * (q + q.T)
+
+
+def _lft_apply(m, p):
+    """``Q + A P (I + G P)^-1 A^T`` for a symmetric ``P``."""
+    a, g, q = m
+    # P (I + G P)^-1 = ((I + P G)^-1 P)^T for symmetric P and G.
+    x = q + a @ np.linalg.solve(np.eye(len(p)) + p @ g, p).T @ a.T
+    return 0.5 * (x + x.T)
+
+
+def _lft_power(m, count):
+    """The map ``m`` applied ``count`` times, by repeated doubling."""
+    out = None
+    while True:
+        if count & 1:
+            out = m if out is None else _lft_compose(out, m)
+        count >>= 1
+        if not count:
+            return out
+        m = _lft_compose(m, m)
+
+
+#: Consecutive intervals whose matrices differ by at most this fraction of their largest
+#: entry are the same interval to :func:`riccati_final`. Equal lengths computed from
+#: different times, ``t_k - t_(k-1)``, differ by the rounding of ``t``: 1e-14 s at a few
+#: hundred seconds, 1e-12 of a 20 ms interval [-].
+SAME_RTOL = 1e-10
+
+
+def _alike(a, b):
+    """Whether ``a[k]`` and ``b[k]`` (K, ...) agree to :data:`SAME_RTOL` of ``b[k]``'s largest entry."""
+    a, b = a.reshape(len(a), -1), b.reshape(len(b), -1)
+    d = a - b
+    # Largest magnitudes from max and min (no temporary for the absolute values).
+    return np.maximum(d.max(axis=1), -d.min(axis=1)) <= SAME_RTOL * np.maximum(b.max(axis=1), -b.min(axis=1))
+
+
+def _run_bounds(same, offset=0):
+    """``(first, end)`` of the runs of ``same`` (interval k alike interval k - 1) at least
+    :data:`DOUBLING_RUN` long."""
+    first = np.flatnonzero(~same)
+    end = np.append(first[1:], len(same))
+    keep = end - first >= DOUBLING_RUN
+    return [(int(a) + offset, int(b) + offset) for a, b in zip(first[keep], end[keep])]
+
+
+def _long_runs(phi, qd, measured):
+    """Runs of alike consecutive intervals (:func:`_alike`) at least :data:`DOUBLING_RUN` long.
+
+    A sample of the entries (every seventh) finds the candidates, where the whole
+    matrices are then compared: a pair that differs in the sample differs, so the
+    comparison of every entry is spent only where a run can come of it.
+    """
+    n_k = len(phi)
+    if n_k < DOUBLING_RUN:
+        return []
+    fp, fq = phi.reshape(n_k, -1)[:, ::7], qd.reshape(n_k, -1)[:, ::7]
+    same = np.zeros(n_k, dtype=bool)
+    same[1:] = _alike(fp[1:], fp[:-1]) & _alike(fq[1:], fq[:-1]) & (measured[1:] == measured[:-1])
+    out = []
+    for a, b in _run_bounds(same):
+        whole = np.zeros(b - a, dtype=bool)
+        whole[1:] = _alike(phi[a + 1:b], phi[a:b - 1]) & _alike(qd[a + 1:b], qd[a:b - 1])
+        out += _run_bounds(whole, a)
+    return out
+
+
+def riccati_final(p0, phi, qd, h, r, measured=None, runs=None):
+    """The last covariance of :func:`riccati` (standard form), without the history.
+
+    Runs of at least :data:`DOUBLING_RUN` identical consecutive intervals (a dwell at a
+    fast measurement rate: the same ``phi``, ``qd`` and measurement, to
+    :data:`SAME_RTOL`) are taken as one map, the interval's map composed with itself by doubling
+    (:func:`_lft_compose`): a dwell of ``L`` intervals costs ``2 log2 L`` compositions
+    instead of ``L`` steps. The rest steps through :func:`riccati`. Agrees with the last
+    covariance of :func:`riccati` to rounding (1e-11 relative over 12 000 intervals;
+    ``tests/test_kalman.py``).
+
+    Parameters
+    ----------
+    p0 : array (n, n)
+        Initial covariance [SI^2].
+    phi : array (K, n, n)
+        Transition matrices of the intervals [-].
+    qd : array (K, n, n)
+        Discrete process-noise covariances [SI^2].
+    h : array (m, n)
+        Measurement matrix [measurement units per state unit].
+    r : array (m, m)
+        Measurement-noise covariance, positive definite [SI^2 of the measurement].
+    measured : array (K,) of bool, optional
+        Whether interval ``k`` ends with a measurement (default all) [-].
+    runs : list of (int, int), optional
+        ``(first, end)`` of the runs of identical intervals, where the caller knows them
+        (:meth:`schedopt.covariance.Grid.alike_runs`); default: found by comparing the
+        matrices of consecutive intervals.
+
+    Returns
+    -------
+    ndarray (n, n)
+        Covariance at the end of the last interval, after its update [SI^2].
+    """
+    p = np.array(p0, dtype=float)
+    phi = np.asarray(phi, dtype=float)
+    qd = np.asarray(qd, dtype=float)
+    n_k = phi.shape[0]
+    measured = np.ones(n_k, dtype=bool) if measured is None else np.asarray(measured, dtype=bool)
+    if phi.ndim != 3 or qd.shape != phi.shape or measured.shape != (n_k,) or p.shape != phi.shape[1:]:
+        raise ValueError(f"p0 (n, n), phi and qd (K, n, n) and measured (K,) must describe the same {n_k} "
+                         f"intervals of one run")
+    info = h.T @ np.linalg.solve(r, h)
+    zero, eye = np.zeros_like(p), np.eye(len(p))
+    done = 0
+    for a, b in _long_runs(phi, qd, measured) if runs is None else runs:
+        if b - a < DOUBLING_RUN:
+            continue
+        if done < a:
+            p = riccati(p, phi[done:a], qd[done:a], h, r, measured[done:a])[0][-1]
+        step = _lft_compose((phi[a], zero, qd[a]), (eye, info if measured[a] else zero, zero))
+        p = _lft_apply(_lft_power(step, int(b - a)), p)
+        done = b
+    if done < n_k:
+        p = riccati(p, phi[done:], qd[done:], h, r, measured[done:])[0][-1]
+    return p
+
+
 def transition_products(phi):
     """Transitions from the start, ``Phi(t_k, 0) = phi[k] ... phi[0]``.
 

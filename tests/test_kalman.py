@@ -2,6 +2,8 @@
 information form), Joseph against standard form, batched against looped, compiled
 against interpreted, NumPy against CasADi, and exactly known (zero-prior) states."""
 
+import functools
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -252,3 +254,87 @@ def test_riccati_rejects_an_innovation_covariance_that_is_not_positive_definite(
                              np.empty((1, 2, 2, 2)), np.zeros((1, 1, 2, 1)))
     covs, _ = kalman.riccati(p0, phi, qd, h, r + 1e-6)
     assert covs[-1, 0, 0] == 0.0 and covs[-1, 1, 1] == 1.0
+
+
+def _assert_same_covariance(got, want, tol):
+    """Entries agree to ``tol`` of ``sqrt(P_ii P_jj)`` (the scale of a correlation)."""
+    d = np.sqrt(np.diag(want))
+    scale = np.outer(d, d)
+    assert np.max(np.abs(got - want) / np.where(scale > 0, scale, 1.0)) <= tol
+
+
+def _random_system(rng, n=6, m=2):
+    # A slowly decaying rotation: stable over thousands of intervals without a measurement.
+    a = 0.999 * np.linalg.qr(np.eye(n) + 0.05 * rng.normal(size=(n, n)))[0]
+    g = rng.normal(size=(n, n))
+    q = 1e-3 * g @ g.T
+    h = rng.normal(size=(m, n))
+    r = np.diag(rng.uniform(0.1, 1.0, m))
+    p0 = np.eye(n)
+    return a, q, h, r, p0
+
+
+def test_interval_maps_compose_like_the_maps_applied_in_turn():
+    """(A, G, Q) of two Kalman maps composed equals applying one after the other."""
+    rng = np.random.default_rng(11)
+    n = 5
+    m1 = (rng.normal(size=(n, n)), *(x @ x.T for x in rng.normal(size=(2, n, n))))
+    m2 = (rng.normal(size=(n, n)), *(x @ x.T for x in rng.normal(size=(2, n, n))))
+    p = np.eye(n) + 0.1 * np.ones((n, n))
+    both = kalman._lft_apply(kalman._lft_compose(m1, m2), p)
+    assert_allclose(both, kalman._lft_apply(m2, kalman._lft_apply(m1, p)), rtol=1e-12, atol=1e-12 * np.abs(both).max())
+    assert_allclose(kalman._lft_apply(kalman._lft_power(m1, 5), p),
+                    functools.reduce(lambda x, _: kalman._lft_apply(m1, x), range(5), p), rtol=1e-10)
+
+
+@pytest.mark.parametrize("lengths", [(300,), (5, 700, 3, 260, 40), (1000, 1, 1000)])
+def test_final_covariance_by_doubling_is_the_recursions_last(lengths):
+    """Runs of identical intervals (some without a measurement) composed by doubling give
+    the last covariance of the step-by-step recursion."""
+    rng = np.random.default_rng(len(lengths))
+    a, q, h, r, p0 = _random_system(rng)
+    phis, qds, meas = [], [], []
+    for i, count in enumerate(lengths):
+        ai = a if i % 2 == 0 else a @ np.linalg.qr(np.eye(len(a)) + 0.01 * rng.normal(size=a.shape))[0]
+        phis += [ai] * count
+        qds += [q * (1 + i)] * count
+        meas += [i != 1] * count
+    phi, qd, meas = np.array(phis), np.array(qds), np.array(meas)
+    want = kalman.riccati(p0, phi, qd, h, r, meas)[0][-1]
+    got = kalman.riccati_final(p0, phi, qd, h, r, meas)
+    _assert_same_covariance(got, want, 1e-9)
+
+
+def test_fast_measurements_predict_the_same_final_covariance_either_way():
+    """psins_matched: 50 Hz updates over 240 s, its dwells of 5550 intervals by doubling."""
+    from conftest import PROBLEMS
+
+    from schedopt import covariance
+    from schedopt.problem import load_problem, reference_schedule
+    prob = load_problem(PROBLEMS / "psins_matched.toml")
+    sch = reference_schedule(prob)
+    full = covariance.predict(prob, sch)
+    end = covariance.predict(prob, sch, final_only=True)
+    assert end.times[-1] == full.times[-1] and len(end.times) == 2
+    _assert_same_covariance(end.final, full.final, 1e-9)
+    assert_allclose(end.attitude_sigma[-1], full.attitude_sigma[-1], rtol=1e-10)
+
+
+def test_final_covariance_names_what_does_not_fit():
+    with pytest.raises(ValueError, match="same 3 intervals"):
+        kalman.riccati_final(np.eye(2), np.ones((3, 2, 2)), np.ones((2, 2, 2)), np.ones((1, 2)), np.ones((1, 1)))
+
+
+@pytest.mark.parametrize("name", ["psins_matched", "mems"])
+def test_the_grid_knows_the_runs_that_comparing_the_matrices_finds(name):
+    """The runs of identical intervals from the schedule's structure (one dwell, one
+    sub-step, equal lengths) are those found by comparing every matrix."""
+    from conftest import PROBLEMS
+
+    from schedopt.problem import load_problem, reference_schedule
+    prob = load_problem(PROBLEMS / f"{name}.toml")
+    sch = reference_schedule(prob)
+    c = em.constants(prob)
+    steps = cov.intervals(c, sch, prob.attitude.mat_nb, 1.0 / prob.alignment.measurement_rate)
+    by_structure = steps.grid.alike_runs(steps.update, kalman.DOUBLING_RUN)
+    assert by_structure and by_structure == kalman._long_runs(steps.phi, steps.qd, steps.update)

@@ -131,7 +131,7 @@ def core_terms(problem, schedule, heading=True, observability=True, drift_estima
     m = eq.drift_integral_matrix(schedule, problem.attitude.mat_nb)
     out = {"r": eq.horizontal_drift_residual(m, t), "r_general": eq.generalised_drift_residual(problem, schedule)}
     if heading or drift_estimation:
-        hist = covariance.predict(problem, schedule)
+        hist = covariance.predict(problem, schedule, final_only=True)
         out["heading_sigma"] = float(hist.attitude_sigma[-1][2])
         if drift_estimation:
             out["drift_estimation"], out["drift_sigma_ratio"] = drift_estimation_of(problem, hist)
@@ -266,7 +266,7 @@ def heading_reference_variance(problem, model=None):
     steps = problem.alignment.fine_time * problem.alignment.measurement_rate
     if model is not None and abs(steps - round(steps)) < 1e-9 and round(steps) % model.table.stride == 0:
         return model.static_heading_variance(problem.attitude.mat_nb @ s.mat_bs(0.0), round(steps))
-    return float(covariance.predict(problem, s).attitude_sigma[-1][2] ** 2)
+    return float(covariance.predict(problem, s, final_only=True).attitude_sigma[-1][2] ** 2)
 
 
 def term_report(terms):
