@@ -117,15 +117,12 @@ class Intervals:
     update : ndarray (K,) of bool
         True where a measurement is taken at the end of the interval (false only for
         a final partial interval) [-].
-    grid : Grid, optional
-        The grid the matrices come from (:meth:`Grid.alike_runs`).
     """
 
     times: np.ndarray
     phi: np.ndarray
     qd: np.ndarray
     update: np.ndarray
-    grid: "Grid" = None
 
 
 def _squarings(h):
@@ -316,6 +313,16 @@ class Grid:
         self._e = e[i_len]
         self._qd = 0.5 * (qyd[i_len] + np.swapaxes(qyd[i_len], -1, -2))
 
+    def _select(self, interval):
+        """Intervals ``ks``, their sub-steps (time order) and where each one's start among them."""
+        if interval is None:
+            return np.arange(len(self.times)), slice(None), self._offsets
+        ks = np.atleast_1d(np.asarray(interval, dtype=int))
+        ends = np.append(self._offsets[1:], len(self.sub_length))
+        counts = ends[ks] - self._offsets[ks]
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        return ks, np.repeat(self._offsets[ks] - starts, counts) + np.arange(counts.sum()), starts
+
     def alike_runs(self, update, shortest=1):
         """Runs of consecutive intervals that are the same interval, to the rounding of time.
 
@@ -355,8 +362,8 @@ class Grid:
         ----------
         mat_nb : array (..., 3, 3)
             Attitude ``C_b^n``; batch dimensions (runs) give one transition each [-].
-        interval : int, optional
-            Only this interval (default: all).
+        interval : int or array of int, optional
+            Only this interval, or these (increasing) intervals (default: all).
 
         Returns
         -------
@@ -368,12 +375,7 @@ class Grid:
         if self._general:
             return self._general_transitions(mat_nb, interval)
         c, ny, n = self.c, self._ny, self.c.n_states
-        if interval is None:
-            ks, subs = np.arange(len(self.times)), slice(None)
-        else:
-            ks = np.array([interval])
-            stop = self._offsets[interval + 1] if interval + 1 < len(self.times) else None
-            subs = slice(self._offsets[interval], stop)
+        ks, subs, starts = self._select(interval)
         rows, local = np.unique(self._row[subs], return_inverse=True)
         g = self._row_sub[rows]
         mat_bs = mat_bs_from_gimbal(self.gimbal[g])
@@ -383,7 +385,6 @@ class Grid:
         else:
             w = (0.0, 0.0, 0.0)       # the turn rate acts only through scale factor and misalignment
         m_sub = self._m[subs]
-        starts = self._offsets[ks] - (self._offsets[ks[0]] if interval is not None else 0)
         mat_nb = np.asarray(mat_nb, dtype=float)
         batch = mat_nb.shape[:-2]
         runs = mat_nb.reshape((-1, 3, 3))
@@ -410,12 +411,9 @@ class Grid:
         noise, e.g. Gauss-Markov biases): a full Van Loan discretisation of every sub-step,
         composed in time order within each interval."""
         c, n = self.c, self.c.n_states
+        ks, subs, _ = self._select(interval)
         if interval is None:
-            ks, subs = np.arange(len(self.times)), np.arange(len(self.sub_length))
-        else:
-            ks = np.array([interval])
-            stop = self._offsets[interval + 1] if interval + 1 < len(self.times) else len(self.sub_length)
-            subs = np.arange(self._offsets[interval], stop)
+            subs = np.arange(len(self.sub_length))
         mat_nb = np.asarray(mat_nb, dtype=float)
         batch = mat_nb.shape[:-2]
         # The sub-steps of one dwell share F and Q (one row, self._row); those of equal
@@ -460,6 +458,18 @@ class Grid:
         return phi.reshape(batch + phi.shape[1:]), qd
 
 
+def _measurement_times(schedule, dt):
+    """Interval ends ``dt, 2 dt, ...`` and the schedule's end, and whether each is measured."""
+    total = schedule.total
+    if total <= 0:
+        raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
+    n_meas = int(np.floor(total / dt + 1e-9))
+    times = dt * np.arange(1, n_meas + 1)
+    if total - (times[-1] if n_meas else 0.0) > 1e-9:
+        times = np.append(times, total)
+    return times, np.abs(times / dt - np.round(times / dt)) < 1e-9
+
+
 def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, update=None):
     """Discretise a schedule into measurement intervals.
 
@@ -485,20 +495,12 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     Intervals
     """
     if times is None:
-        total = schedule.total
-        if total <= 0:
-            raise SpecError("dwells", "the schedule has zero duration; give at least one dwell > 0 s")
-        n_meas = int(np.floor(total / dt + 1e-9))
-        times = dt * np.arange(1, n_meas + 1)
-        if total - (times[-1] if n_meas else 0.0) > 1e-9:
-            times = np.append(times, total)
-        update = np.abs(times / dt - np.round(times / dt)) < 1e-9
+        times, update = _measurement_times(schedule, dt)
     else:
         times = np.asarray(times, dtype=float)
         update = np.ones(len(times), dtype=bool) if update is None else np.asarray(update, dtype=bool)
-    grid = Grid(c, schedule, times, rotation_step)
-    phi, qd = grid.transitions(mat_nb)
-    return Intervals(times, phi, qd, update, grid)
+    phi, qd = Grid(c, schedule, times, rotation_step).transitions(mat_nb)
+    return Intervals(times, phi, qd, update)
 
 
 def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None, final_only=False):
@@ -528,13 +530,21 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     p = em.initial_covariance(problem, c) if p0 is None else np.array(p0, dtype=float)
     r = em.measurement_noise(problem)
     dt = 1.0 / problem.alignment.measurement_rate
-    steps = intervals(c, schedule, mat_nb, dt, rotation_step)
     h = em.measurement_matrix(c)
     if final_only:
-        times = np.array([0.0, steps.times[-1]])
-        runs = steps.grid.alike_runs(steps.update, kalman.DOUBLING_RUN)
-        covs = np.stack([p, kalman.riccati_final(p, steps.phi, steps.qd, h, r, steps.update, runs=runs)])
+        # Only the first interval of each run of identical ones is discretised; it stands
+        # for the whole run (kalman.riccati_final).
+        ends, update = _measurement_times(schedule, dt)
+        grid = Grid(c, schedule, ends, rotation_step)
+        keep, repeat = np.ones(len(ends), dtype=bool), np.ones(len(ends), dtype=int)
+        for a, b in grid.alike_runs(update, kalman.DOUBLING_RUN):
+            keep[a + 1:b], repeat[a] = False, b - a
+        idx = np.flatnonzero(keep)
+        phi, qd = grid.transitions(mat_nb, interval=None if keep.all() else idx)
+        times = np.array([0.0, ends[-1]])
+        covs = np.stack([p, kalman.riccati_final(p, phi, qd, h, r, update[idx], repeat=repeat[idx])])
     else:
+        steps = intervals(c, schedule, mat_nb, dt, rotation_step)
         times = np.concatenate([[0.0], steps.times])
         covs, _ = kalman.riccati(p, steps.phi, steps.qd, h, r, steps.update)
     sig = kalman.attitude_sigma(covs, _euler_jacobian(mat_nb))

@@ -404,16 +404,17 @@ def _long_runs(phi, qd, measured):
     return out
 
 
-def riccati_final(p0, phi, qd, h, r, measured=None, runs=None):
+def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
     """The last covariance of :func:`riccati` (standard form), without the history.
 
-    Runs of at least :data:`DOUBLING_RUN` identical consecutive intervals (a dwell at a
-    fast measurement rate: the same ``phi``, ``qd`` and measurement, to
-    :data:`SAME_RTOL`) are taken as one map, the interval's map composed with itself by doubling
-    (:func:`_lft_compose`): a dwell of ``L`` intervals costs ``2 log2 L`` compositions
-    instead of ``L`` steps. The rest steps through :func:`riccati`. Agrees with the last
-    covariance of :func:`riccati` to rounding (1e-11 relative over 12 000 intervals;
-    ``tests/test_kalman.py``).
+    Interval ``k`` stands for ``repeat[k]`` identical consecutive intervals; one that
+    repeats is the interval's map composed with itself by doubling
+    (:func:`_lft_compose`), ``2 log2 L`` compositions instead of ``L`` steps. Without
+    ``repeat``, runs of at least :data:`DOUBLING_RUN` consecutive intervals that agree to
+    :data:`SAME_RTOL` (a dwell at a fast measurement rate) are found by comparing the
+    matrices. The rest steps through :func:`riccati`. Agrees with the last covariance of
+    :func:`riccati` over the intervals written out to rounding (1e-11 relative over
+    12 000 intervals; ``tests/test_kalman.py``).
 
     Parameters
     ----------
@@ -429,10 +430,9 @@ def riccati_final(p0, phi, qd, h, r, measured=None, runs=None):
         Measurement-noise covariance, positive definite [SI^2 of the measurement].
     measured : array (K,) of bool, optional
         Whether interval ``k`` ends with a measurement (default all) [-].
-    runs : list of (int, int), optional
-        ``(first, end)`` of the runs of identical intervals, where the caller knows them
-        (:meth:`schedopt.covariance.Grid.alike_runs`); default: found by comparing the
-        matrices of consecutive intervals.
+    repeat : array (K,) of int, optional
+        How many times interval ``k`` is applied in turn (default: 1, with the runs found
+        by comparison) [-].
 
     Returns
     -------
@@ -447,18 +447,26 @@ def riccati_final(p0, phi, qd, h, r, measured=None, runs=None):
     if phi.ndim != 3 or qd.shape != phi.shape or measured.shape != (n_k,) or p.shape != phi.shape[1:]:
         raise ValueError(f"p0 (n, n), phi and qd (K, n, n) and measured (K,) must describe the same {n_k} "
                          f"intervals of one run")
+    if repeat is None:
+        keep, repeat = np.ones(n_k, dtype=bool), np.ones(n_k, dtype=int)
+        for a, b in _long_runs(phi, qd, measured):
+            keep[a + 1:b], repeat[a] = False, b - a
+        if not keep.all():
+            phi, qd, measured, repeat = phi[keep], qd[keep], measured[keep], repeat[keep]
+    else:
+        repeat = np.asarray(repeat, dtype=int)
+        if repeat.shape != (n_k,) or np.any(repeat < 1):
+            raise ValueError(f"repeat must give a count of at least 1 for each of the {n_k} intervals")
     info = h.T @ np.linalg.solve(r, h)
     zero, eye = np.zeros_like(p), np.eye(len(p))
     done = 0
-    for a, b in _long_runs(phi, qd, measured) if runs is None else runs:
-        if b - a < DOUBLING_RUN:
-            continue
+    for a in np.flatnonzero(repeat > 1):
         if done < a:
             p = riccati(p, phi[done:a], qd[done:a], h, r, measured[done:a])[0][-1]
         step = _lft_compose((phi[a], zero, qd[a]), (eye, info if measured[a] else zero, zero))
-        p = _lft_apply(_lft_power(step, int(b - a)), p)
-        done = b
-    if done < n_k:
+        p = _lft_apply(_lft_power(step, int(repeat[a])), p)
+        done = a + 1
+    if done < len(repeat):
         p = riccati(p, phi[done:], qd[done:], h, r, measured[done:])[0][-1]
     return p
 

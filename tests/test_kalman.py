@@ -320,6 +320,20 @@ def test_fast_measurements_predict_the_same_final_covariance_either_way():
     assert_allclose(end.attitude_sigma[-1], full.attitude_sigma[-1], rtol=1e-10)
 
 
+def test_a_repeated_interval_is_the_interval_written_out():
+    rng = np.random.default_rng(5)
+    a, q, h, r, p0 = _random_system(rng)
+    phi = np.array([a, a @ a, a])
+    qd = np.array([q, 2 * q, q])
+    meas = np.array([True, False, True])
+    counts = np.array([1, 300, 2])
+    want = kalman.riccati(p0, np.repeat(phi, counts, axis=0), np.repeat(qd, counts, axis=0), h, r,
+                          np.repeat(meas, counts))[0][-1]
+    _assert_same_covariance(kalman.riccati_final(p0, phi, qd, h, r, meas, repeat=counts), want, 1e-9)
+    with pytest.raises(ValueError, match="at least 1"):
+        kalman.riccati_final(p0, phi, qd, h, r, meas, repeat=[1, 0, 1])
+
+
 def test_final_covariance_names_what_does_not_fit():
     with pytest.raises(ValueError, match="same 3 intervals"):
         kalman.riccati_final(np.eye(2), np.ones((3, 2, 2)), np.ones((2, 2, 2)), np.ones((1, 2)), np.ones((1, 1)))
@@ -336,5 +350,11 @@ def test_the_grid_knows_the_runs_that_comparing_the_matrices_finds(name):
     sch = reference_schedule(prob)
     c = em.constants(prob)
     steps = cov.intervals(c, sch, prob.attitude.mat_nb, 1.0 / prob.alignment.measurement_rate)
-    by_structure = steps.grid.alike_runs(steps.update, kalman.DOUBLING_RUN)
+    grid = cov.Grid(c, sch, steps.times)
+    by_structure = grid.alike_runs(steps.update, kalman.DOUBLING_RUN)
     assert by_structure and by_structure == kalman._long_runs(steps.phi, steps.qd, steps.update)
+    # A subset of the intervals: the matrices of the whole grid at those intervals.
+    some = np.array([0, 3, 4, by_structure[0][0] + 7, len(steps.times) - 1])
+    phi, qd = grid.transitions(prob.attitude.mat_nb, interval=some)
+    np.testing.assert_array_equal(phi, steps.phi[some])
+    np.testing.assert_array_equal(qd, steps.qd[some])
