@@ -363,7 +363,7 @@ class Grid:
         mat_nb : array (..., 3, 3)
             Attitude ``C_b^n``; batch dimensions (runs) give one transition each [-].
         interval : int or array of int, optional
-            Only this interval, or these (increasing) intervals (default: all).
+            Only this interval, or these (increasing) intervals (default: all) [-].
 
         Returns
         -------
