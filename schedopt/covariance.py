@@ -350,10 +350,7 @@ class Grid:
         same = np.zeros(k, dtype=bool)
         same[1:] = ((count[1:] == 1) & (count[:-1] == 1) & (row[1:] == row[:-1]) & (update[1:] == update[:-1])
                     & (np.abs(lengths[1:] - lengths[:-1]) <= kalman.SAME_RTOL * lengths[1:]))
-        first = np.flatnonzero(~same)
-        end = np.append(first[1:], k)
-        keep = end - first >= shortest
-        return [(int(a), int(b)) for a, b in zip(first[keep], end[keep])]
+        return kalman.run_bounds(same, shortest)
 
     def transitions(self, mat_nb, interval=None):
         """Transition and noise matrices of the intervals for a body attitude.
@@ -536,13 +533,10 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
         # for the whole run (kalman.riccati_final).
         ends, update = _measurement_times(schedule, dt)
         grid = Grid(c, schedule, ends, rotation_step)
-        keep, repeat = np.ones(len(ends), dtype=bool), np.ones(len(ends), dtype=int)
-        for a, b in grid.alike_runs(update, kalman.DOUBLING_RUN):
-            keep[a + 1:b], repeat[a] = False, b - a
-        idx = np.flatnonzero(keep)
-        phi, qd = grid.transitions(mat_nb, interval=None if keep.all() else idx)
+        idx, repeat = kalman.compress(grid.alike_runs(update, kalman.DOUBLING_RUN), len(ends))
+        phi, qd = grid.transitions(mat_nb, interval=None if len(idx) == len(ends) else idx)
         times = np.array([0.0, ends[-1]])
-        covs = np.stack([p, kalman.riccati_final(p, phi, qd, h, r, update[idx], repeat=repeat[idx])])
+        covs = np.stack([p, kalman.riccati_final(p, phi, qd, h, r, update[idx], repeat=repeat)])
     else:
         steps = intervals(c, schedule, mat_nb, dt, rotation_step)
         times = np.concatenate([[0.0], steps.times])

@@ -374,13 +374,52 @@ def _alike(a, b):
     return np.maximum(d.max(axis=1), -d.min(axis=1)) <= SAME_RTOL * np.maximum(b.max(axis=1), -b.min(axis=1))
 
 
-def _run_bounds(same, offset=0):
-    """``(first, end)`` of the runs of ``same`` (interval k alike interval k - 1) at least
-    :data:`DOUBLING_RUN` long."""
-    first = np.flatnonzero(~same)
+def run_bounds(same, shortest=DOUBLING_RUN, offset=0):
+    """Runs of consecutive intervals that are the same, from whether each is its predecessor.
+
+    Parameters
+    ----------
+    same : array (K,) of bool
+        Whether interval ``k`` is the same as interval ``k - 1`` (``same[0]`` is ignored) [-].
+    shortest : int
+        Shortest run returned [intervals].
+    offset : int
+        Added to the indices (``same`` describes intervals from ``offset`` on) [intervals].
+
+    Returns
+    -------
+    list of (int, int)
+        ``(first, end)`` interval indices of each run, ``end`` exclusive.
+    """
+    first = np.flatnonzero(np.concatenate([[True], ~np.asarray(same, dtype=bool)[1:]]))
     end = np.append(first[1:], len(same))
-    keep = end - first >= DOUBLING_RUN
+    keep = end - first >= shortest
     return [(int(a) + offset, int(b) + offset) for a, b in zip(first[keep], end[keep])]
+
+
+def compress(runs, n_k):
+    """The intervals that stand for a sequence of ``n_k`` with ``runs`` of identical ones.
+
+    Parameters
+    ----------
+    runs : list of (int, int)
+        ``(first, end)`` of each run (:func:`run_bounds`).
+    n_k : int
+        Number of intervals [intervals].
+
+    Returns
+    -------
+    index : ndarray of int
+        The intervals kept: all but the second and later of each run [-].
+    repeat : ndarray of int
+        How many intervals each kept one stands for (the argument ``repeat`` of
+        :func:`riccati_final`) [intervals].
+    """
+    keep, repeat = np.ones(n_k, dtype=bool), np.ones(n_k, dtype=int)
+    for a, b in runs:
+        keep[a + 1:b], repeat[a] = False, b - a
+    index = np.flatnonzero(keep)
+    return index, repeat[index]
 
 
 def _long_runs(phi, qd, measured):
@@ -397,10 +436,10 @@ def _long_runs(phi, qd, measured):
     same = np.zeros(n_k, dtype=bool)
     same[1:] = _alike(fp[1:], fp[:-1]) & _alike(fq[1:], fq[:-1]) & (measured[1:] == measured[:-1])
     out = []
-    for a, b in _run_bounds(same):
+    for a, b in run_bounds(same):
         whole = np.zeros(b - a, dtype=bool)
         whole[1:] = _alike(phi[a + 1:b], phi[a:b - 1]) & _alike(qd[a + 1:b], qd[a:b - 1])
-        out += _run_bounds(whole, a)
+        out += run_bounds(whole, offset=a)
     return out
 
 
@@ -448,11 +487,9 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
         raise ValueError(f"p0 (n, n), phi and qd (K, n, n) and measured (K,) must describe the same {n_k} "
                          f"intervals of one run")
     if repeat is None:
-        keep, repeat = np.ones(n_k, dtype=bool), np.ones(n_k, dtype=int)
-        for a, b in _long_runs(phi, qd, measured):
-            keep[a + 1:b], repeat[a] = False, b - a
-        if not keep.all():
-            phi, qd, measured, repeat = phi[keep], qd[keep], measured[keep], repeat[keep]
+        index, repeat = compress(_long_runs(phi, qd, measured), n_k)
+        if len(index) < n_k:
+            phi, qd, measured = phi[index], qd[index], measured[index]
     else:
         repeat = np.asarray(repeat, dtype=int)
         if repeat.shape != (n_k,) or np.any(repeat < 1):

@@ -250,19 +250,17 @@ def _refine_points(screened):
 
     Returns
     -------
-    done : list of LocalSolution
-        Screened runs that converged already (all of them where the screening ran to the end).
-    points : list of LocalSolution
-        The :data:`SCREEN_KEEP` best distinct capped screening runs, best first (none
-        where the screening ran to the end).
+    list of LocalSolution
+        The :data:`SCREEN_KEEP` best distinct capped screening runs that did not converge,
+        best first (none where the screening ran to the end).
     """
     if not screened or not any(s.origin.endswith(":screen") for s in screened):
-        return screened, []
+        return []
     done = [s for s in screened if s.status in status_mod.SUCCESS and _usable(s)]
     pool = [s for s in screened if s not in done and np.isfinite(s.objective) and s.violation <= SCREEN_VIOLATION]
     if not pool:
         pool = [s for s in screened if s not in done]
-    return done, _distinct(pool, SCREEN_KEEP)
+    return _distinct(pool, SCREEN_KEEP)
 
 
 def _refine_point(nlp, s, runs):

@@ -256,8 +256,8 @@ def multistart(plan, nlps, bar, *, screen, select, points, refine):
         ``select(plan, screened) -> axes``: the sequences to refine, from ``{axes:
         screened}`` of all.
     points : callable
-        ``points(screened) -> (done, points)``: the screened runs of one sequence that
-        are final, and the points the second stage runs to convergence.
+        ``points(screened) -> points``: the screened runs of one sequence from which the
+        second stage runs to convergence.
     refine : callable
         ``refine(programme, point, runs)``: the second stage from one point, appending
         its run to ``runs``.
@@ -288,11 +288,17 @@ def multistart(plan, nlps, bar, *, screen, select, points, refine):
     return screen_runs, refine_runs, None
 
 
+def _refined(nlp, todo, refine):
+    """The second stage from each point of ``todo``: a list of its runs per point."""
+    out = []
+    for p in todo:
+        out.append([])
+        refine(nlp, p, out[-1])
+    return out
+
+
 def _refine_all(nlp, screened, points, refine):
-    runs = []
-    for p in points(screened)[1]:
-        refine(nlp, p, runs)
-    return runs
+    return [r for runs in _refined(nlp, points(screened), refine) for r in runs]
 
 
 def _kept(local, kept):
@@ -383,11 +389,7 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
         mine = screen(nlp, start_list, local, None, part=theirs, known=list(known))
         send(("screened", local, _kept(local, mine)))
         share = recv()
-        refined = []
-        for p in share or ():
-            refined.append([])
-            refine(nlp, p, refined[-1])
-        send(("refined", refined, time.perf_counter() - t0))
+        send(("refined", _refined(nlp, share or (), refine), time.perf_counter() - t0))
 
     info = _info("starts")
     info["child_sequences"], info["child_starts"] = [list(seq)], list(theirs)
@@ -405,14 +407,12 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
             kept = kept + [first[1][k] for k in first[2]]
             if bar is not None:
                 bar.update(len(first[1]))
-        todo = points(kept)[1]
+        todo = points(kept)
         share = todo[1::2] if child.alive and len(todo) >= 2 else []
         if not child.send(share):
             share = []
-        parts = {}
-        for k in range(0, len(todo), 2 if share else 1):
-            parts[k] = []
-            refine(nlp, todo[k], parts[k])
+        step = 2 if share else 1
+        parts = dict(zip(range(0, len(todo), step), _refined(nlp, todo[::step], refine)))
         second = child.recv("refined") if child.alive else None
         if second is not None:
             parts.update(zip(range(1, len(todo), 2), second[1]))
@@ -421,10 +421,8 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
             child.finished = True
         elif share:
             info["fallback"] = True
-        for k in range(len(todo)):
-            if k not in parts:
-                parts[k] = []
-                refine(nlp, todo[k], parts[k])
+        missing = [k for k in range(len(todo)) if k not in parts]
+        parts.update(zip(missing, _refined(nlp, [todo[k] for k in missing], refine)))
     return {seq: runs}, {seq: [r for k in range(len(todo)) for r in parts[k]]}, info
 
 
