@@ -310,6 +310,61 @@ def _rotation_function(axis, max_rate, max_accel, n_accel, n_cruise, cruise_piec
     return ca.Function(f"rotation_{axis}", [g, d], outs)
 
 
+def rotation_functions(axis, mechanism, nodes, riccati_nodes, cruise_substeps=CRUISE_SUBSTEPS, eps=SMOOTH_ABS_EPS):
+    """The rotation Functions of :class:`SymbolicSchedule` for one gimbal axis (cached).
+
+    Parameters
+    ----------
+    axis : str
+        Gimbal axis ``"z"``, ``"x"`` or ``"y"``.
+    mechanism : Mechanism
+        Rotation limits (not ideal).
+    nodes, riccati_nodes : tuple of int
+        Gauss-Legendre nodes ``(accel/decel phase, cruise piece)`` of the quadrature
+        and of the Riccati sub-steps (:func:`node_counts`) [-].
+    cruise_substeps : int
+        Pieces of every cruise phase [-].
+    eps : float
+        Smoothing of ``|d|`` [rad] (:func:`rotation_profile`).
+
+    Returns
+    -------
+    tuple of casadi.Function
+        ``(start gimbal (3), change) -> duration, then per piece ...`` with ``nodes``
+        and with ``riccati_nodes`` (:func:`_rotation_function`).
+    """
+    return tuple(_rotation_function(axis, mechanism.max_rate, mechanism.max_accel, *k, int(cruise_substeps), eps)
+                 for k in (tuple(nodes), tuple(riccati_nodes)))
+
+
+def warm_rotations(axes, mechanism, max_change, cruise_substeps=CRUISE_SUBSTEPS, eps=SMOOTH_ABS_EPS):
+    """Build the rotation Functions an axis sequence needs, into their cache.
+
+    A programme built later in this process or in a process forked from it (the
+    designer's second core, :mod:`schedopt.design.parallel`) finds them there: one
+    built only in a forked child would be built again for every design.
+
+    Parameters
+    ----------
+    axes : sequence of str
+        The gimbal of every position; rotations are into positions 2, 3, ...
+    mechanism : Mechanism
+        Rotation limits (nothing to build for an ideal mechanism).
+    max_change : float
+        Largest angle change a rotation may make [rad].
+    cruise_substeps : int
+        Pieces of every cruise phase [-].
+    eps : float
+        Smoothing of ``|d|`` [rad].
+    """
+    if mechanism.ideal:
+        return
+    nodes = node_counts(mechanism, max_change, int(cruise_substeps))
+    riccati_nodes = node_counts(mechanism, max_change, int(cruise_substeps), RICCATI_NODE_TOL)
+    for axis in dict.fromkeys(tuple(axes)[1:]):
+        rotation_functions(axis, mechanism, nodes, riccati_nodes, cruise_substeps, eps)
+
+
 def node_sum(fn, weights, *mapped, extra=()):
     """``sum_q w_q fn(mapped_q..., extra...)`` over quadrature nodes with one mapped call.
 
@@ -402,8 +457,8 @@ class SymbolicSchedule:
                 if mechanism.ideal:
                     rot["duration"] = ca.SX(0)
                 else:
-                    fn = _rotation_function(axis, mechanism.max_rate, mechanism.max_accel, *self.nodes,
-                                            self.cruise_substeps, eps)
+                    fn, fn_riccati = rotation_functions(axis, mechanism, self.nodes, self.riccati_nodes,
+                                                        self.cruise_substeps, eps)
                     out = fn(ca.vertcat(*g), change)
                     rot["duration"] = out[0]
                     for j in range(len(out) // 5):
@@ -411,9 +466,7 @@ class SymbolicSchedule:
                         rot["pieces"].append({"duration": dur, "weights": ws, "mat_bs": cs, "rate_bs_s": rs,
                                               "times": ts})
                     # Coarser nodes for the Riccati sub-steps' coupling moments.
-                    fn = _rotation_function(axis, mechanism.max_rate, mechanism.max_accel, *self.riccati_nodes,
-                                            self.cruise_substeps, eps)
-                    out = fn(ca.vertcat(*g), change)
+                    out = fn_riccati(ca.vertcat(*g), change)
                     rot["riccati_pieces"] = [dict(zip(("duration", "weights", "mat_bs", "rate_bs_s", "times"),
                                                       out[1 + 5 * j: 6 + 5 * j])) for j in range(len(out) // 5)]
                 self.rotations.append(rot)

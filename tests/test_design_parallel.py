@@ -178,3 +178,45 @@ def _children(pid):
             if int(fields[1]) == pid:
                 out.append(int(d))
     return out
+
+
+PAPER = PROBLEMS / "paper_two_position.toml"
+
+
+def test_the_prefetched_core_evaluations_are_those_the_ranking_asks_for(monkeypatch):
+    # Every structured start evaluated before the ranking (as a waiting process would):
+    # the ranking finds each in the memo, so the design, its count of core evaluations
+    # included, is that of a search that prefetched nothing.
+    _, plain = _design(monkeypatch, False, problem=PAPER, objective="heading")
+    real, done = parallel.multistart, []
+
+    def multistart(*args, idle=None, **kw):
+        out = real(*args, idle=idle, **kw)
+        done.append(idle.run(lambda: False))
+        return out
+
+    monkeypatch.setattr(parallel, "multistart", multistart)
+    res, prefetched = _design(monkeypatch, False, problem=PAPER, objective="heading")
+    # Equal spacing either way round (back and forth is one of them at two positions).
+    assert done[0] == 2
+    assert res.solver.details["refinement"]["core_evaluations"] >= done[0]
+    assert prefetched == plain
+
+
+@pytest.mark.parametrize("problem,objective", [(PAPER, "heading"), (DUAL, "drift_estimation")])
+@pytest.mark.parametrize("where", ["child", "here"])
+def test_core_evaluations_made_while_waiting_change_nothing(monkeypatch, problem, objective, where):
+    # The waiting process evaluates every prefetch point whether or not the other one is
+    # ready (the child's sent back and merged): the design of one process, bit for bit.
+    _, text_one = _design(monkeypatch, False, problem=problem, objective=objective)
+    if where == "child":             # and none here, which would leave the child's nothing new
+        monkeypatch.setattr(parallel, "_child_idle", lambda idle, ready: idle.run(lambda: False, reverse=True))
+        monkeypatch.setattr(parallel, "_wait", lambda child, idle, info: None)
+    else:
+        monkeypatch.setattr(parallel, "_wait", lambda child, idle, info: info.__setitem__(
+            "idle_core_evaluations", info["idle_core_evaluations"] + idle.run(lambda: False)))
+    two, text_two = _design(monkeypatch, True, problem=problem, objective=objective)
+    shared = two.solver.details["parallel_screening"][0]
+    key = "child_core_evaluations" if where == "child" else "idle_core_evaluations"
+    assert shared[key] >= 1 and not shared["fallback"]
+    assert text_two == text_one

@@ -403,3 +403,20 @@ def test_the_designers_update_is_the_kernels_information_form():
     for _ in range(3):
         three = kalman.update(three, h, r)
     assert_allclose(np.array(fn(p, 3.0)), three, rtol=1e-10, atol=1e-12 * np.abs(three).max())
+
+
+def test_warm_rotations_builds_what_a_symbolic_schedule_uses():
+    # A sequence warmed here builds nothing new when its schedule is built (the
+    # designer's child process then finds every rotation Function cached).
+    mech = Mechanism(axes=("z", "y"), max_rate=13 * units.DPS, max_accel=7 * units.DPS2)
+    axes = ("z", "y", "z")
+    sy.warm_rotations(axes, mech, 3 * np.pi)
+    before = sy._rotation_function.cache_info()
+    a = ca.SX.sym("a", 3)
+    sy.SymbolicSchedule([a[0], a[1], a[2]], [1.0, 2.0, 3.0], axes, mech, max_change=3 * np.pi)
+    after = sy._rotation_function.cache_info()
+    assert after.misses == before.misses
+    assert after.hits == before.hits + 2 * (len(axes) - 1)
+    # An ideal mechanism has no rotations to build.
+    sy.warm_rotations(axes, mech.replace(ideal=True), 3 * np.pi)
+    assert sy._rotation_function.cache_info().misses == after.misses

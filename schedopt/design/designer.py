@@ -26,7 +26,7 @@ from ..schedule import Schedule
 from ..spec import SCENARIO_OBJECTIVES, Objective, SpecError
 from . import convex, evaluation, orientations, parallel, starts as starts_mod, status as status_mod
 from . import scenarios as scenarios_mod
-from .nlp import REFINE_RUN_ITER, RICCATI_TERMS, SCREEN_ITER, FamilyNLP
+from .nlp import REFINE_RUN_ITER, RICCATI_TERMS, SCREEN_ITER, FamilyNLP, start_point
 from .result import DesignResult
 from .stats import SolverStats
 from .tiebreak import equal_optima, tie_break
@@ -324,23 +324,31 @@ def note_parallel(state, nlps):
         state["details"].setdefault("parallel_screening", []).append(nlps.parallel)
 
 
-def _multistart(plan, make_nlp, runs, bar):
+def _multistart(problem, plan, make_nlp, runs, bar, idle=None):
     """The multi-start over every axis sequence.
 
     All sequences are screened first (two processes share the work where
-    :func:`schedopt.design.parallel.available`); an axis sequence whose best screened
+    :func:`schedopt.design.parallel.available`; the rotation Functions of every
+    sequence are built here first, :func:`schedopt.symbolic.warm_rotations`, so that a
+    sequence the child builds finds them cached); an axis sequence whose best screened
     point is worse than the best of all by more than :data:`SEQUENCE_MARGIN` (of
     ``max(1, |f|)``) is not refined further, the others are (:func:`_refine_points`).
-    The runs are appended to ``runs`` in plan order, the same either way.
+    The runs are appended to ``runs`` in plan order, the same either way. ``idle``
+    (:class:`schedopt.design.evaluation.Prefetch`, optional) holds core evaluations
+    that a process waiting for the other makes meanwhile.
 
     Returns
     -------
     nlps : Programmes
         ``{axes: FamilyNLP}``.
     """
+    fam = problem.family
+    for seq, _ in plan:
+        sy.warm_rotations(seq, problem.mechanism, fam.angle_max - fam.angle_min)
     nlps = Programmes(make_nlp, plan)
     screen_runs, refine_runs, nlps.parallel = parallel.multistart(
-        plan, nlps, bar, screen=_screen, select=_refine_selection, points=_refine_points, refine=_refine_point)
+        plan, nlps, bar, screen=_screen, select=_refine_selection, points=_refine_points, refine=_refine_point,
+        idle=idle)
     for stage in (screen_runs, refine_runs):
         for seq, _ in plan:
             runs.extend(stage.get(seq, ()))
@@ -520,8 +528,13 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
             _calibrate_limit(prob, nlp, *start_list[0][:2])
         return nlp
 
+    # The ranking on the analysis core (_rank_and_refine) evaluates every structured
+    # start; a process of the multi-start that waits for the other evaluates them then.
+    ranking = riccati and bool(set(weights) & set(RICCATI_TERMS))
+    evaluate = evaluation.CoreEvaluator(prob, weights, href)
+    idle = evaluation.Prefetch(evaluate, _structured_points(prob, plan)) if ranking else None
     with Progress(state["starts"], "design", enabled=progress, unit="start") as bar:
-        nlps = _multistart(plan, make_nlp, runs, bar)
+        nlps = _multistart(prob, plan, make_nlp, runs, bar, idle)
     note_parallel(state, nlps)
     good = [s for s in runs if _solved(s, capped_ok=riccati)]
     if not good:
@@ -546,8 +559,7 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
             if rep is not None:
                 details["tie_break"].update(rep, applied=True)
         state["build_s"] += details["tie_break"].get("build_s", 0.0)
-    evaluate = evaluation.CoreEvaluator(prob, weights, href)
-    if riccati and set(weights) & set(RICCATI_TERMS):
+    if ranking:
         best, schedule, terms, details["refinement"] = _rank_and_refine(prob, nlps, good, best, evaluate, runs)
     else:
         schedule, _ = evaluation.exact_schedule(prob, best.axes, best.angles, best.dwells)
@@ -562,6 +574,28 @@ def design(problem, positions=None, objective=None, ideal_rotations=False, start
         details["dwell_check"] = convex.dwell_check(prob, schedule, "drift" if "drift" in weights else "observability")
     st, msg = status_mod.certify(prob, weights, terms, best, good, runs)
     return _result(prob, state, st, msg, schedule, terms, best, weights, href)
+
+
+def _structured_points(prob, plan):
+    """The points of the structured starts that :func:`_rank_and_refine` evaluates.
+
+    The first start of each structured origin (:data:`STRUCTURED_ORIGINS`) of every
+    sequence, at the decision vector its run begins from (:func:`schedopt.design.nlp.start_point`).
+
+    Returns
+    -------
+    list of (axes, angles, dwells)
+        In plan order [rad, s].
+    """
+    out, seen = [], set()
+    t = prob.alignment.fine_time
+    for seq, start_list in plan:
+        for angles, dwells, origin in start_list:
+            if origin in STRUCTURED_ORIGINS and (tuple(seq), origin) not in seen:
+                seen.add((tuple(seq), origin))
+                x0 = start_point(prob, angles, dwells)
+                out.append((tuple(seq), x0[:len(seq)], x0[len(seq):] * t))
+    return out
 
 
 def _rank_and_refine(prob, nlps, good, best, evaluate, runs):

@@ -316,13 +316,36 @@ class CoreEvaluator:
         self.evaluations = 0
         self._seen = {}
 
+    @staticmethod
+    def key(axes, angles, dwells):
+        """The memo's key of a point: its axes and the bits of its angles and dwells.
+
+        Parameters
+        ----------
+        axes : sequence of str
+            Gimbal of every position.
+        angles : array_like (N,)
+            Index angles [rad].
+        dwells : array_like (N,)
+            Dwells [s].
+
+        Returns
+        -------
+        tuple
+            ``(axes, bytes of the angles, bytes of the dwells)``.
+        """
+        return tuple(axes), np.asarray(angles, dtype=float).tobytes(), np.asarray(dwells, dtype=float).tobytes()
+
+    def __contains__(self, key):
+        return key in self._seen
+
     def __call__(self, axes, angles, dwells):
         """``(objective, schedule, terms, feasible)`` of the exact schedule of a point.
 
         A point asked for again (to the bit) is answered from the first evaluation, which
         :attr:`evaluations` counts once.
         """
-        key = (tuple(axes), np.asarray(angles, dtype=float).tobytes(), np.asarray(dwells, dtype=float).tobytes())
+        key = self.key(axes, angles, dwells)
         if key not in self._seen:
             sch, _ = exact_schedule(self.problem, axes, angles, dwells)
             terms = core_terms(self.problem, sch, **self.need)
@@ -330,6 +353,122 @@ class CoreEvaluator:
             self._seen[key] = (core_objective(self.weights, terms, self.href), sch, terms,
                                core_feasible(self.problem, terms))
         return self._seen[key]
+
+    def entries(self):
+        """The memo, in the order of evaluation.
+
+        Returns
+        -------
+        list of (key, value)
+            :meth:`key` of every point evaluated and its ``(objective, schedule, terms,
+            feasible)``.
+        """
+        return list(self._seen.items())
+
+    def merge(self, entries):
+        """Take the evaluations another process made of the same problem (:meth:`entries`).
+
+        A point evaluated here already keeps its value (the two are the same to the bit:
+        the evaluation is deterministic); a new one counts in :attr:`evaluations` as if
+        evaluated here.
+
+        Parameters
+        ----------
+        entries : list of (key, value)
+            Items of another evaluator's memo.
+
+        Returns
+        -------
+        int
+            Number of points new here.
+        """
+        new = 0
+        for key, value in entries:
+            if key not in self._seen:
+                self._seen[key] = value
+                self.evaluations += 1
+                new += 1
+        return new
+
+
+class Prefetch:
+    """Core evaluations known to be asked for later, made where a process would wait.
+
+    The designer's ranking (:func:`schedopt.design.designer._rank_and_refine`) evaluates
+    every structured start on the analysis core. Those points are known before the
+    multi-start; a process of the multi-start that waits for the other one
+    (:mod:`schedopt.design.parallel`) evaluates them meanwhile, one at a time, and the
+    ranking finds them in the evaluator's memo. The values are those the ranking would
+    compute.
+
+    Parameters
+    ----------
+    evaluate : CoreEvaluator
+        The evaluator the ranking uses.
+    points : list of (axes, angles, dwells)
+        The points, in the order this process takes them [rad, s].
+    """
+
+    def __init__(self, evaluate, points):
+        self.evaluate = evaluate
+        self.points = list(points)
+        self._mark = 0
+
+    def run(self, stop, reverse=False):
+        """Evaluate the points not evaluated yet until ``stop()`` is true.
+
+        Parameters
+        ----------
+        stop : callable
+            Asked before every point; True ends the run (the other process is ready).
+        reverse : bool
+            Take the points from the last (the child: this process takes them from the
+            first, so that the two seldom evaluate the same one).
+
+        Returns
+        -------
+        int
+            Points evaluated.
+        """
+        done = 0
+        for axes, angles, dwells in (reversed(self.points) if reverse else self.points):
+            if self.evaluate.key(axes, angles, dwells) in self.evaluate:
+                continue
+            if stop():
+                break
+            self.evaluate(axes, angles, dwells)
+            done += 1
+        return done
+
+    def begin(self):
+        """Mark the memo: :meth:`made` returns what is evaluated after this call (the child's
+        own evaluations, to send back)."""
+        self._mark = len(self.evaluate.entries())
+
+    def made(self):
+        """The memo's entries since :meth:`begin`.
+
+        Returns
+        -------
+        list of (key, value)
+            :meth:`CoreEvaluator.entries` evaluated since.
+        """
+        return self.evaluate.entries()[self._mark:]
+
+    def merge(self, entries):
+        """:meth:`CoreEvaluator.merge` of the other process's entries.
+
+        Parameters
+        ----------
+        entries : list of (key, value) or None
+            The other process's :meth:`made`.
+
+        Returns
+        -------
+        int
+            Points new here.
+        """
+        return self.evaluate.merge(entries or [])
 
 
 def _directions(nlp, x):

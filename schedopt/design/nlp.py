@@ -139,6 +139,73 @@ class LocalSolution:
                 "violation": float(self.violation), "origin": self.origin}
 
 
+def family_bounds(problem, n):
+    """Bounds of the decision vector of an ``n``-position programme of the problem's family.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its family gives the angle range, the shortest dwell and a fixed first angle.
+    n : int
+        Number of positions.
+
+    Returns
+    -------
+    lbx, ubx : ndarray (2N,)
+        Lower and upper bounds: angles [rad], then dwells over the fine-alignment time [-]
+        (a fixed first angle has equal bounds).
+    """
+    fam = problem.family
+    t = problem.alignment.fine_time
+    lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
+    hi = np.concatenate([np.full(n, fam.angle_max), np.ones(n)])
+    if fam.first_angle is not None:
+        lo[0] = hi[0] = fam.first_angle
+    return lo, hi
+
+
+def decision_vector(angles, dwells, total):
+    """``[angles, dwells / total]``: the decision vector of angles [rad] and dwells [s].
+
+    Parameters
+    ----------
+    angles : array_like (N,)
+        Index angles [rad].
+    dwells : array_like (N,)
+        Dwells [s].
+    total : float
+        Fine-alignment time [s].
+
+    Returns
+    -------
+    ndarray (2N,)
+        Angles [rad], then dwell fractions [-].
+    """
+    return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / total])
+
+
+def start_point(problem, angles, dwells):
+    """The decision vector a run from a start begins at: :func:`decision_vector` clipped
+    into :func:`family_bounds` (what :meth:`FamilyNLP.solve` starts from).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem of the programme.
+    angles : array_like (N,)
+        Index angles of the start [rad].
+    dwells : array_like (N,)
+        Dwells of the start [s].
+
+    Returns
+    -------
+    ndarray (2N,)
+        Angles [rad], then dwell fractions [-].
+    """
+    lo, hi = family_bounds(problem, len(angles))
+    return np.clip(decision_vector(angles, dwells, problem.alignment.fine_time), lo, hi)
+
+
 class _IterationCap(ca.Callback):
     """IPOPT iteration callback that halts a run after ``limit`` iterations, or once the
     iterate is within ``radius`` (per coordinate) of one of the ``known`` points."""
@@ -523,11 +590,7 @@ class FamilyNLP:
         self.solver = ca.nlpsol("schedule", "ipopt", {"x": xv, "f": f_solver, "g": gg, "p": par}, opts)
         self.build_s = time.perf_counter() - t_build
 
-        lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
-        hi = np.concatenate([np.full(n, fam.angle_max), np.ones(n)])
-        if fam.first_angle is not None:
-            lo[0] = hi[0] = fam.first_angle
-        self.lbx, self.ubx = lo, hi
+        self.lbx, self.ubx = family_bounds(problem, n)
 
     # -- evaluation ------------------------------------------------------------------
     def _params(self, x, anchor, lin, scale=None, proximal=None):
@@ -632,7 +695,7 @@ class FamilyNLP:
         ndarray (2N,)
             ``[angles, dwells / T]`` with ``T`` the fine-alignment time.
         """
-        return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
+        return decision_vector(angles, dwells, self.total)
 
     # -- solving ---------------------------------------------------------------------
     def join_radius(self, angle=JOIN_ANGLE, dwell=JOIN_DWELL):

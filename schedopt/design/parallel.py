@@ -39,6 +39,7 @@ import gc
 import multiprocessing
 import os
 import pickle
+import select
 import signal
 import sys
 import threading
@@ -121,13 +122,24 @@ def _recv(fd):
         return None
 
 
+def _ready(fd):
+    """Whether ``fd`` has something to read (a message, or the writer's end) now."""
+    try:
+        return bool(select.select([fd], [], [], 0.0)[0])
+    except (OSError, ValueError):
+        return True
+
+
 def _live(life, fd_in, fd_out):
-    """The child's whole life: ``life(recv, send)``, its exception sent back, then exit."""
+    """The child's whole life: ``life(recv, send, ready)``, its exception sent back, then exit.
+
+    ``ready()`` tells whether a message from the parent is waiting.
+    """
     code = 1
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        life(lambda: _recv(fd_in), lambda obj: _send(fd_out, obj))
+        life(lambda: _recv(fd_in), lambda obj: _send(fd_out, obj), lambda: _ready(fd_in))
         code = 0
     except BaseException as e:          # noqa: BLE001 - every failure goes back to the parent
         try:
@@ -143,7 +155,7 @@ def _live(life, fd_in, fd_out):
 
 
 class _Child:
-    """A forked child living ``life(recv, send)`` (:func:`_live`), as a context manager.
+    """A forked child living ``life(recv, send, ready)`` (:func:`_live`), as a context manager.
 
     Leaving the context ends the child: it is waited for where it finished its life,
     killed otherwise (an interrupt or an error here, or a result no longer wanted).
@@ -184,6 +196,10 @@ class _Child:
             except OSError:             # the child is gone
                 self.alive = False
         return self.alive
+
+    def waiting(self):
+        """Whether the child's next message (or its end) is here already, or there is no child."""
+        return not self.alive or _ready(self._r)
 
     def recv(self, kind):
         """The child's next message of ``kind`` (a tuple), None where it ended without one.
@@ -230,10 +246,32 @@ HEAD = 2
 
 def _info(split_by):
     return {"split": split_by, "child_sequences": [], "child_starts": [], "child_refined": [],
-            "child_wall_s": 0.0, "child_build_s": 0.0, "fallback": False}
+            "child_wall_s": 0.0, "child_build_s": 0.0, "fallback": False, "idle_core_evaluations": 0,
+            "child_core_evaluations": 0}
 
 
-def multistart(plan, nlps, bar, *, screen, select, points, refine):
+def _wait(child, idle, info):
+    """While the child has not answered: ``idle``'s evaluations here (counted in ``info``)."""
+    if idle is not None:
+        info["idle_core_evaluations"] += idle.run(child.waiting)
+
+
+def _child_idle(idle, ready):
+    """In the child, while the parent has not answered: ``idle``'s evaluations, from the last."""
+    if idle is not None:
+        idle.run(ready, reverse=True)
+
+
+def _made(idle):
+    return idle.made() if idle is not None else []
+
+
+def _merged(idle, entries, info):
+    if idle is not None:
+        info["child_core_evaluations"] += idle.merge(entries)
+
+
+def multistart(plan, nlps, bar, *, screen, select, points, refine, idle=None):
     """Screen and refine every plan entry, sharing the work with a forked child where :func:`available`.
 
     The stages are those of a search in one process: every sequence screened, in plan
@@ -261,6 +299,10 @@ def multistart(plan, nlps, bar, *, screen, select, points, refine):
     refine : callable
         ``refine(programme, point, runs)``: the second stage from one point, appending
         its run to ``runs``.
+    idle : Prefetch, optional
+        Core evaluations asked for later (:class:`schedopt.design.evaluation.Prefetch`):
+        a process that waits for the other makes them meanwhile (the child sends its own
+        back). They change no run, only where the time goes.
 
     Returns
     -------
@@ -271,14 +313,16 @@ def multistart(plan, nlps, bar, *, screen, select, points, refine):
         ``child_sequences`` (the axes the child screened), ``child_starts`` (the start
         indices it screened, one sequence), ``child_refined`` (the axes it refined, or
         the indices of the points), ``child_wall_s`` [s], ``child_build_s`` [s] (its
-        programmes' construction) and ``fallback`` (True where this process did part of
+        programmes' construction), ``fallback`` (True where this process did part of
         the child's share: the child ended without its result, or its screening could not
-        stand because this process's half converged).
+        stand because this process's half converged), ``idle_core_evaluations`` and
+        ``child_core_evaluations`` (the ``idle`` evaluations made here while waiting and
+        those the child made while waiting).
     """
     if len(plan) >= 2 and available(len(plan)):
-        return _by_sequences(plan, nlps, bar, screen, select, points, refine)
+        return _by_sequences(plan, nlps, bar, screen, select, points, refine, idle)
     if len(plan) == 1 and available(len(plan[0][1])):
-        return _by_starts(plan, nlps, bar, screen, points, refine)
+        return _by_starts(plan, nlps, bar, screen, points, refine, idle)
     screened, screen_runs, refine_runs = {}, {}, {}
     for seq, start_list in plan:
         screen_runs[seq] = []
@@ -306,12 +350,14 @@ def _kept(local, kept):
     return [k for k, s in enumerate(local) if id(s) in ids]
 
 
-def _by_sequences(plan, nlps, bar, screen, select, points, refine):
+def _by_sequences(plan, nlps, bar, screen, select, points, refine, idle):
     """The child screens part of the sequences, and refines those of them selected."""
     mine, theirs = split(plan)
 
-    def life(recv, send):
+    def life(recv, send, ready):
         t0 = time.perf_counter()
+        if idle is not None:
+            idle.begin()
         kept, out = {}, []
         for i in theirs:
             seq, start_list = plan[i]
@@ -319,9 +365,10 @@ def _by_sequences(plan, nlps, bar, screen, select, points, refine):
             kept[i] = screen(nlps[seq], start_list, local, None)
             out.append((i, local, _kept(local, kept[i]), nlps[seq].build_s))
         send(("screened", out))
+        _child_idle(idle, ready)
         selected = recv()
         refined = [(i, _refine_all(nlps[plan[i][0]], kept[i], points, refine)) for i in selected or ()]
-        send(("refined", refined, time.perf_counter() - t0))
+        send(("refined", refined, time.perf_counter() - t0, _made(idle)))
 
     screened, screen_runs, refine_runs = {}, {}, {}
 
@@ -335,6 +382,7 @@ def _by_sequences(plan, nlps, bar, screen, select, points, refine):
     with _Child(life) as child:
         for i in mine:
             screen_here(i)
+        _wait(child, idle, info)
         first = child.recv("screened")
         if first is None:
             info["fallback"] = True
@@ -354,6 +402,7 @@ def _by_sequences(plan, nlps, bar, screen, select, points, refine):
         for i, (seq, _) in enumerate(plan):
             if seq in chosen and (i in mine or not child.alive):
                 refine_runs[seq] = _refine_all(nlps[seq], screened[seq], points, refine)
+        _wait(child, idle, info)
         second = child.recv("refined")
         if second is None:
             if theirs_chosen and first is not None:
@@ -366,11 +415,12 @@ def _by_sequences(plan, nlps, bar, screen, select, points, refine):
                 refine_runs[plan[i][0]] = local
             info["child_refined"] = [list(plan[i][0]) for i, _ in second[1]]
             info["child_wall_s"] = float(second[2])
+            _merged(idle, second[3], info)
             child.finished = True
     return screen_runs, refine_runs, info
 
 
-def _by_starts(plan, nlps, bar, screen, points, refine):
+def _by_starts(plan, nlps, bar, screen, points, refine, idle):
     """One sequence: the first :data:`HEAD` starts here, then the child screens the second
     half of the rest and refines every second point."""
     seq, start_list = plan[0]
@@ -383,13 +433,16 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
     kept = screen(nlp, start_list, runs, bar, part=range(head), known=known)
     at_fork = len(known)
 
-    def life(recv, send):
+    def life(recv, send, ready):
         t0 = time.perf_counter()
+        if idle is not None:
+            idle.begin()
         local = []
         mine = screen(nlp, start_list, local, None, part=theirs, known=list(known))
         send(("screened", local, _kept(local, mine)))
+        _child_idle(idle, ready)
         share = recv()
-        send(("refined", _refined(nlp, share or (), refine), time.perf_counter() - t0))
+        send(("refined", _refined(nlp, share or (), refine), time.perf_counter() - t0, _made(idle)))
 
     info = _info("starts")
     info["child_sequences"], info["child_starts"] = [list(seq)], list(theirs)
@@ -397,6 +450,7 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
         kept = kept + screen(nlp, start_list, runs, bar, part=range(head, half), known=known)
         first = None
         if len(known) == at_fork:       # the child's half saw what it would have seen here
+            _wait(child, idle, info)
             first = child.recv("screened")
         if first is None:               # ended, or its half needs this half's solutions
             child.end()
@@ -413,11 +467,13 @@ def _by_starts(plan, nlps, bar, screen, points, refine):
             share = []
         step = 2 if share else 1
         parts = dict(zip(range(0, len(todo), step), _refined(nlp, todo[::step], refine)))
+        _wait(child, idle, info)
         second = child.recv("refined") if child.alive else None
         if second is not None:
             parts.update(zip(range(1, len(todo), 2), second[1]))
             info["child_refined"] = list(range(1, len(todo), 2)) if share else []
             info["child_wall_s"] = float(second[2])
+            _merged(idle, second[3], info)
             child.finished = True
         elif share:
             info["fallback"] = True
@@ -449,7 +505,7 @@ def both(here, there):
     if not available(2):
         return here(), there(), None
 
-    def life(recv, send):
+    def life(recv, send, ready):
         t0 = time.perf_counter()
         value = there()
         send(("done", value, time.perf_counter() - t0))

@@ -207,7 +207,7 @@ def _search(prob, setup, seqs, idx, mode, extra, state, bar, rng, first):
     plan = _start_plan(prob, seqs, extra, rng, first)
     state["starts"] += sum(len(p) for _, p in plan)
     before = len(state["runs"])
-    nlps = _multistart(plan, make_nlp, state["runs"], bar)
+    nlps = _multistart(prob, plan, make_nlp, state["runs"], bar)
     note_parallel(state, nlps)
     good = [s for s in state["runs"][before:] if _solved(s, capped_ok=True)]
     return nlps, good
@@ -699,7 +699,7 @@ def design_min_time(prob, seqs, state, progress=None):
                 break
             state["starts"] += sum(len(sl) for _, sl in plan)
             before = len(state["runs"])
-            nlps = _multistart(plan, make_nlp, state["runs"], bar)
+            nlps = _multistart(prob, plan, make_nlp, state["runs"], bar)
             note_parallel(state, nlps)
             good = [s for s in state["runs"][before:] if np.isfinite(s.objective) and s.violation <= 1e-6]
             new = []
