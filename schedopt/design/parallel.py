@@ -16,6 +16,11 @@ this process keeps every decision:
 Other independent pieces of a design (the tie-break's heading programmes, each from its
 own start) run one in this process and the rest in a child (:func:`both`).
 
+A process that waits for the other (this one for the child's screening, the child for
+this process's answer) makes meanwhile the core evaluations the ranking will ask for
+(``idle``, :class:`schedopt.design.evaluation.Prefetch`), one at a time, looking before
+each whether the other is ready; the child's come back with its refined runs.
+
 A limited-memory screening run stops where it comes near a solution an earlier run
 converged to. The child's half of the starts is screened with the solutions known at the
 fork, not with those this process's half finds after it, so it stands only where this
