@@ -69,7 +69,7 @@ def heading_sigma(problem, schedule):
     float
         Heading 1-sigma at the end of the schedule [rad] (:func:`schedopt.covariance.predict`).
     """
-    return float(covariance.predict(problem, schedule, final_only=True).attitude_sigma[-1, 2])
+    return float(covariance.predicted_attitude_sigma(problem, schedule)[2])
 
 
 def _group_key(problem, c):

@@ -364,7 +364,7 @@ def _calibrate_limit(prob, nlp, angles, dwells):
     value, so the model's limit carries that factor.
     """
     sch, _ = evaluation.exact_schedule(prob, nlp.axes, angles, dwells)
-    core = float(covariance.predict(prob, sch, final_only=True).attitude_sigma[-1][2])
+    core = float(covariance.predicted_attitude_sigma(prob, sch)[2])
     model = float(np.sqrt(nlp.evaluate(nlp.x_of(sch.angles, sch.dwells))[2]["heading_var"]))
     nlp.heading_limit = prob.objective.heading_sigma_max * model / core
     return model / core
@@ -376,7 +376,7 @@ def _meet_heading_limit(prob, nlps, best, runs, rounds=3):
     report = []
     for _ in range(rounds):
         sch, _ = evaluation.exact_schedule(prob, best.axes, best.angles, best.dwells)
-        core = float(covariance.predict(prob, sch, final_only=True).attitude_sigma[-1][2])
+        core = float(covariance.predicted_attitude_sigma(prob, sch)[2])
         nlp = nlps[best.axes]
         report.append({"model_limit_arcsec": nlp.heading_limit / units.ARCSEC,
                        "core_heading_arcsec": core / units.ARCSEC})

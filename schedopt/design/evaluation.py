@@ -266,7 +266,7 @@ def heading_reference_variance(problem, model=None):
     steps = problem.alignment.fine_time * problem.alignment.measurement_rate
     if model is not None and abs(steps - round(steps)) < 1e-9 and round(steps) % model.table.stride == 0:
         return model.static_heading_variance(problem.attitude.mat_nb @ s.mat_bs(0.0), round(steps))
-    return float(covariance.predict(problem, s, final_only=True).attitude_sigma[-1][2] ** 2)
+    return float(covariance.predicted_attitude_sigma(problem, s)[2] ** 2)
 
 
 def term_report(terms):

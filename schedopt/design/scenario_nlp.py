@@ -36,7 +36,8 @@ import numpy as np
 
 from .. import symbolic as sy
 from .nlp import (JOIN_ANGLE, JOIN_DWELL, LBFGS_ACCEPTABLE_TOL, LBFGS_HISTORY, LBFGS_MAX_ITER,
-                  LBFGS_OBJ_CHANGE_TOL, LBFGS_TOL, LocalSolution, _IterationCap, riccati_graph)
+                  LBFGS_OBJ_CHANGE_TOL, LBFGS_TOL, LocalSolution, _IterationCap, decision_vector, family_bounds,
+                  riccati_graph)
 
 #: Modes of the programme.
 MODES = ("worst", "mean", "time")
@@ -153,10 +154,7 @@ class ScenarioNLP:
                 "ipopt.acceptable_obj_change_tol": LBFGS_OBJ_CHANGE_TOL,
                 "ipopt.max_iter": int(min(sv.max_iter, LBFGS_MAX_ITER))}
         self.solver = ca.nlpsol("scenarios", "ipopt", {"x": xv, "f": f, "g": gg, "p": par}, opts)
-        lo = np.concatenate([np.full(n, fam.angle_min), np.full(n, fam.min_dwell / t)])
-        hi = np.concatenate([np.full(n, fam.angle_max), np.ones(n)])
-        if fam.first_angle is not None:
-            lo[0] = hi[0] = fam.first_angle
+        lo, hi = family_bounds(problem, n)
         self.lbx2, self.ubx2 = lo, hi
         if mode == "worst":
             lo, hi = np.append(lo, -np.inf), np.append(hi, np.inf)
@@ -196,7 +194,7 @@ class ScenarioNLP:
         ndarray (2N,)
             ``[angles, dwells / T]`` with ``T`` the fine-alignment time.
         """
-        return np.concatenate([np.asarray(angles, dtype=float), np.asarray(dwells, dtype=float) / self.total])
+        return decision_vector(angles, dwells, self.total)
 
     def raw(self, x2):
         """Uncorrected member values ``log(h_s / h_ref)`` (M,) at schedule coordinates ``x2``.

@@ -58,7 +58,7 @@ EQUAL_OPTIMA_TOL = 1e-9
 
 def _core_heading(problem, sol):
     sch, _ = exact_schedule(problem, sol.axes, sol.angles, sol.dwells)
-    return float(covariance.predict(problem, sch, final_only=True).attitude_sigma[-1][2])
+    return float(covariance.predicted_attitude_sigma(problem, sch)[2])
 
 
 def equal_optima(problem, good, best, distinct, criterion, tol):
