@@ -500,7 +500,36 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
     return Intervals(times, phi, qd, update)
 
 
-def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None, final_only=False):
+def measurement_intervals(problem, schedule, states=None, rotation_step=ROTATION_STEP):
+    """The schedule discretised at the problem's measurement rate, as the filter sees it.
+
+    The one discretisation that the full prediction (:func:`predict`) and the Fisher
+    information (:func:`schedopt.observability.fisher_information`) are made of; a
+    caller that needs both (:func:`schedopt.metrics.evaluate`) makes it once and gives it
+    to each.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its error model, attitude and ``alignment.measurement_rate`` [Hz].
+    schedule : Schedule
+        The schedule.
+    states : str, optional
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
+    rotation_step : float
+        Largest sub-step inside rotations [s].
+
+    Returns
+    -------
+    Intervals
+        Intervals ending at ``dt, 2 dt, ...`` (``dt = 1 / measurement_rate``) and at the
+        schedule's end.
+    """
+    c = em.constants(problem, states)
+    return intervals(c, schedule, problem.attitude.mat_nb, 1.0 / problem.alignment.measurement_rate, rotation_step)
+
+
+def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None, final_only=False, steps=None):
     """Propagate the filter covariance along a schedule.
 
     Parameters
@@ -517,6 +546,9 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
         Only the start and the end: the history holds ``t = 0`` and the schedule's end,
         computed by :func:`schedopt.kalman.riccati_final` (long dwells at a fast
         measurement rate by doubling; the same final covariance to rounding).
+    steps : Intervals, optional
+        :func:`measurement_intervals` of the same problem, schedule, states and
+        ``rotation_step``, made already (default: made here). Not with ``final_only``.
 
     Returns
     -------
@@ -528,6 +560,8 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     r = em.measurement_noise(problem)
     dt = 1.0 / problem.alignment.measurement_rate
     h = em.measurement_matrix(c)
+    if final_only and steps is not None:
+        raise ValueError("steps are the full discretisation; final_only makes its own")
     if final_only:
         # Only the first interval of each run of identical ones is discretised; it stands
         # for the whole run (kalman.riccati_final).
@@ -538,7 +572,8 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
         times = np.array([0.0, ends[-1]])
         covs = np.stack([p, kalman.riccati_final(p, phi, qd, h, r, update[idx], repeat=repeat)])
     else:
-        steps = intervals(c, schedule, mat_nb, dt, rotation_step)
+        if steps is None:
+            steps = measurement_intervals(problem, schedule, states, rotation_step)
         times = np.concatenate([[0.0], steps.times])
         covs, _ = kalman.riccati(p, steps.phi, steps.qd, h, r, steps.update)
     sig = kalman.attitude_sigma(covs, _euler_jacobian(mat_nb))

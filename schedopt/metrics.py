@@ -105,8 +105,10 @@ def evaluate(problem, schedule, states=None):
             numbers cannot be trusted (``{"code", "message"}``).
     """
     kind = states or problem.alignment.states
-    hist = cov.predict(problem, schedule, kind)
-    obs = analyze(problem, schedule, kind, history=hist)
+    # One discretisation serves the prediction and the Fisher information.
+    steps = cov.measurement_intervals(problem, schedule, kind)
+    hist = cov.predict(problem, schedule, kind, steps=steps)
+    obs = analyze(problem, schedule, kind, history=hist, steps=steps)
     m = drift_integral_matrix(schedule, problem.attitude.mat_nb)
     sig = hist.attitude_sigma[-1] / units.ARCSEC
     weakest = int(np.argmin(obs.degrees))

@@ -403,7 +403,7 @@ def _null_directions(vectors, names):
     return out
 
 
-def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATION_STEP):
+def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATION_STEP, steps=None):
     """Fisher information of the velocity measurements plus the prior (scaled).
 
     Parameters
@@ -413,6 +413,9 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     states : str, optional
     rotation_step : float
         Largest sub-step inside rotations [s].
+    steps : Intervals, optional
+        :func:`schedopt.covariance.measurement_intervals` of the same problem, schedule,
+        states and ``rotation_step``, made already (default: made here).
 
     Returns
     -------
@@ -423,9 +426,9 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     keep = em.estimated(p0)
     m = int(keep.sum())
     scale = np.sqrt(np.diag(p0))[keep]
-    dt = 1.0 / problem.alignment.measurement_rate
     w = 1.0 / problem.alignment.velocity_noise ** 2
-    steps = cov.intervals(c, schedule, problem.attitude.mat_nb, dt, rotation_step)
+    if steps is None:
+        steps = cov.measurement_intervals(problem, schedule, states, rotation_step)
     carry = kalman.transition_products(steps.phi)
     rows = (em.measurement_matrix(c) @ carry[steps.update])[..., keep].reshape(-1, m)
     root = rows * (scale * np.sqrt(w))
@@ -451,7 +454,7 @@ def _svd_degrees(s, v):
 
 
 def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True, covariance=True,
-            history=None):
+            history=None, steps=None):
     """Observability analysis of a schedule.
 
     Parameters
@@ -469,6 +472,9 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
         else runs :func:`schedopt.covariance.predict`).
     history : CovarianceHistory, optional
         A prediction already made for the same problem, schedule and states.
+    steps : Intervals, optional
+        :func:`schedopt.covariance.measurement_intervals` of the same problem, schedule
+        and states, made already, for the Fisher information (default: made there).
 
     Returns
     -------
@@ -491,7 +497,7 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
                               tolerance=tol, scale=scale, rotations=rotations,
                               not_estimated=tuple(n for n, k in zip(c.states, keep) if not k))
     if fisher:
-        res.fisher = fisher_information(problem, schedule, states)
+        res.fisher = fisher_information(problem, schedule, states, steps=steps)
     if covariance:
         if history is None:
             history = cov.predict(problem, schedule, states)

@@ -103,3 +103,33 @@ def test_metrics_keep_their_analyses():
     # Pickled (to worker processes) as the figures alone.
     back = pickle.loads(pickle.dumps(m))
     assert back == m and back.covariance is None
+
+
+def test_one_discretisation_serves_prediction_and_fisher_information(monkeypatch):
+    """evaluate discretises the schedule once; the figures are bit for bit those of a
+    prediction and an observability analysis that each discretise on their own."""
+    import numpy as np
+
+    from schedopt import observability
+    from schedopt.problem import load_problem, reference_schedule
+    from conftest import PROBLEMS
+    p = load_problem(PROBLEMS / "paper_two_position.toml")
+    s = reference_schedule(p)
+    alone_hist = cov.predict(p, s)
+    alone_obs = observability.analyze(p, s, history=alone_hist)
+    made = []
+    real = cov.intervals
+
+    def counted(*a, **k):
+        made.append(k.get("times") is None and (len(a) < 6 or a[5] is None))
+        return real(*a, **k)
+    monkeypatch.setattr(cov, "intervals", counted)
+    m = evaluate(p, s)
+    # The observability matrices cut the schedule at its segments (explicit times); the
+    # measurement-rate discretisation is made once.
+    assert made.count(True) == 1
+    assert np.array_equal(m.covariance.covariance, alone_hist.covariance)
+    assert np.array_equal(m.observability.fisher.matrix, alone_obs.fisher.matrix)
+    assert m["fisher_logdet"] == float(alone_obs.fisher.logdet)
+    with pytest.raises(ValueError, match="final_only"):
+        cov.predict(p, s, final_only=True, steps=cov.measurement_intervals(p, s))
