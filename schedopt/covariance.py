@@ -125,13 +125,30 @@ class Intervals:
     update: np.ndarray
 
 
-def _squarings(h):
-    """Squarings that keep the Taylor step of :func:`errormodel.discretize` at most 1/16 s.
+#: Order of the Taylor series of :func:`errormodel.discretize` at the Taylor steps of
+#: :func:`_squarings` (at most 1/16 s). The model's large entries (``g`` from tilt into
+#: velocity, the turn rate into the scale-factor and misalignment couplings) form a
+#: nilpotent chain, and what feeds back (Earth rate, Schuler rate, Gauss-Markov
+#: correlation times of seconds and more) is slow: on the models of every shipped problem
+#: the 5th-order series already equals ``expm`` to rounding at 1/16 s, the 4th is 1e-11
+#: off (checked against :func:`errormodel.discretize_exact` in the tests). The 6th costs
+#: 18 matrix products per sub-step where the 10th costs 30.
+TAYLOR_ORDER = 6
 
-    The model's large entries (``g`` from tilt into velocity) form a nilpotent
-    chain, its oscillatory part is at the Schuler rate; at 1/16 s per Taylor step
-    the 10th-order series is exact to rounding (checked against
-    :func:`errormodel.discretize_exact` in the tests).
+
+def taylor_squarings(h):
+    """Squarings that keep the Taylor step of :func:`errormodel.discretize` at most 1/16 s
+    (where the series of order :data:`TAYLOR_ORDER` is exact to rounding).
+
+    Parameters
+    ----------
+    h : array_like
+        Step lengths [s].
+
+    Returns
+    -------
+    ndarray of int
+        Squarings of each step [-].
     """
     return np.maximum(0, np.ceil(np.log2(np.maximum(h, 1e-300) * 16.0))).astype(int)
 
@@ -296,7 +313,8 @@ class Grid:
         # exp([[A, I], [0, 0]] t) = [[E(t), Gamma(t)], [0, I]]; its noise is Q_y,d(t). All
         # lengths in one batch, with the squarings of the longest: a shorter one's Taylor
         # step is then shorter than it need be, which costs less than a batch of its own.
-        p_aug, q_d = em.discretize(f_aug, q_aug, uniq[:, None, None], squarings=int(_squarings(uniq).max()))
+        p_aug, q_d = em.discretize(f_aug, q_aug, uniq[:, None, None], order=TAYLOR_ORDER,
+                                   squarings=int(taylor_squarings(uniq).max()))
         e[:], gam[:], qyd[:] = p_aug[:, :ny, :ny], p_aug[:, :ny, ny:], q_d[:, :ny, :ny]
         n_p = len(self._piece_length)
         i_h, i_rest, i_len = inv[:n_p], inv[n_p:2 * n_p], inv[2 * n_p:]
@@ -423,12 +441,12 @@ class Grid:
         f = em.system_matrix(c, c_ns, (w[:, 0], w[:, 1], w[:, 2]))
         q = em.noise_matrix(c, c_ns[0])
         h = self.sub_length[uni][:, None, None]
-        sq = _squarings(self.sub_length[uni])
+        sq = taylor_squarings(self.sub_length[uni])
         p_u = np.empty(f.shape)
         q_u = np.empty(f.shape[1:])
         for k in np.unique(sq):
             sel = sq == k
-            p_u[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], squarings=int(k))
+            p_u[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], order=TAYLOR_ORDER, squarings=int(k))
             q_u[sel] = qd[0] if qd.ndim == 4 else qd
         same = same.ravel()
         # Sub-steps run in time order, so interval k owns the contiguous ones from start[k];

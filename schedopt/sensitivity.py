@@ -58,8 +58,8 @@ SENSITIVITY_KEYS = ("imu.gyro.bias_dph", "imu.gyro.arw_dpsh", "imu.gyro.bias_ins
 FD_STEP = 1e-4
 #: Relative agreement of a derivative with the core's differences [-].
 FD_RTOL = 1e-4
-#: Taylor order of the discretisation (that of :func:`schedopt.errormodel.discretize`).
-TAYLOR_ORDER = 10
+#: Taylor order of the discretisation: the core's (:data:`schedopt.covariance.TAYLOR_ORDER`).
+TAYLOR_ORDER = covariance.TAYLOR_ORDER
 
 
 def _field(problem, key):
@@ -204,8 +204,8 @@ def _times(schedule, dt):
 
 
 def _squarings(lengths):
-    """Squarings that keep every Taylor step at most 1/16 s (as the core does per length)."""
-    return int(max(0, np.ceil(np.log2(max(float(np.max(lengths)), 1e-300) * 16.0))))
+    """Squarings of the longest of ``lengths`` [s] (:func:`schedopt.covariance.taylor_squarings`)."""
+    return int(covariance.taylor_squarings(np.max(lengths)))
 
 
 def _van_loan(n, squarings):

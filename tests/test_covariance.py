@@ -5,7 +5,7 @@ exactly known (zero-prior) states."""
 
 import numpy as np
 import pytest
-from conftest import make_problem
+from conftest import PROBLEMS, make_problem
 from numpy.testing import assert_allclose
 
 from schedopt import covariance as cov
@@ -339,3 +339,34 @@ def test_general_transitions_of_a_batch_are_those_of_each_attitude():
         phi_r, qd_r = g.transitions(m)
         assert np.array_equal(phi[r], phi_r)
     assert np.array_equal(qd, g.transitions(both[0])[1])
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in PROBLEMS.glob("*.toml")))
+def test_the_core_taylor_order_is_exact_at_its_longest_step(name):
+    """At the longest Taylor step of the core (1/16 s), the series of order
+    cov.TAYLOR_ORDER equals expm of the Van Loan matrix to rounding for the models of
+    every shipped problem: every state model it supports, tilted and turning about all
+    three axes at up to twice its mechanism's rate."""
+    from schedopt.problem import load_problem
+    from schedopt.schedule import mat_bs_from_gimbal
+    p = load_problem(PROBLEMS / f"{name}.toml")
+    h = 1.0 / 16.0
+    assert cov.taylor_squarings(h) == 0 and cov.taylor_squarings(h * 1.01) == 1
+    rng = np.random.default_rng(7)
+    checked = 0
+    for states in ("basic", "scale_factor", "misalignment"):
+        try:
+            c = em.constants(p, states)
+            em.system_matrix(c, np.eye(3), (0.0, 0.0, 0.0))
+        except ValueError:
+            continue  # a state model this problem's sensors do not support
+        for _ in range(4):
+            c_ns = p.attitude.mat_nb @ mat_bs_from_gimbal(rng.uniform(-np.pi, np.pi, 3))
+            w = rng.uniform(-2.0, 2.0, 3) * p.mechanism.max_rate
+            f, q = em.system_matrix(c, c_ns, tuple(w)), em.noise_matrix(c, c_ns)
+            phi_x, qd_x = em.discretize_exact(f, q, h)
+            phi, qd = em.discretize(f, q, h, order=cov.TAYLOR_ORDER, squarings=0)
+            assert_allclose(phi, phi_x, rtol=0, atol=2e-15 * np.max(np.abs(phi_x)))
+            assert_allclose(qd, qd_x, rtol=0, atol=2e-15 * np.max(np.abs(qd_x)))
+            checked += 1
+    assert checked >= 4
