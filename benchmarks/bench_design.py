@@ -1,6 +1,9 @@
 """Time of the schedule designer (python benchmarks/bench_design.py [--repeats R] [--full]).
 
-Prints, for each case, the median wall and CPU time (this process and the child a
+The default cases are those the budgets were set on: the paper's 2-position problem
+(every objective), a dual-axis 2-position design, and the single-axis three-position
+problem at 3 and 8 positions. ``--full`` adds every shipped problem file at 2 and 3
+positions with every objective, and counts the cases within budget. Prints, for each case, the median wall and CPU time (this process and the child a
 design with several axis sequences forks, :mod:`schedopt.design.parallel`) of repeated
 designs in one process beside its budget (2 positions <= 0.2 s, 3 positions <= 1 s, N = 8 <=
 3 s, any objective), the first (cold) call of the process, and the status, heading
@@ -31,6 +34,12 @@ from schedopt.problem import load_problem
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 #: Budgets [s] by number of positions.
 BUDGET = {2: 0.2, 3: 1.0, 8: 3.0}
+
+
+#: Whether the wall time of every case printed so far was within its budget.
+_VERDICTS = []
+#: The objectives a design can have (every one is timed by ``--full``).
+OBJECTIVES = ("drift", "observability", "heading", "drift_estimation")
 
 
 def _cpu():
@@ -68,6 +77,7 @@ def _case(label, problem, n, objective, repeats, budget):
     wall, cpu, res = _timed(run, repeats)
     h = res.metrics["predicted_sigma_arcsec"]["heading"] if res.schedule is not None else float("nan")
     verdict = "ok" if wall <= budget else ("cpu ok" if cpu <= budget else "OVER")
+    _VERDICTS.append(verdict == "ok")
     print(f"{label:46s} wall {wall:6.3f}  cpu {cpu:6.3f}  budget {budget:4.1f}  {verdict:6s}  cold {cold_wall:6.3f}"
           f"  metrics {_metrics_share(problem, res):5.3f}  {res.status:15s} heading {h:10.4f}\"  "
           f"runs {res.solver['ipopt_runs']:3d} iters {res.solver['iterations']:4d}", flush=True)
@@ -97,14 +107,14 @@ def _model_versus_core(problem, repeats=20):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--full", action="store_true", help="also the dual-axis and tactical-grade problems")
+    ap.add_argument("--full", action="store_true", help="also every shipped problem at 2 and 3 positions, every objective")
     args = ap.parse_args(argv)
     paper = load_problem(PROBLEMS / "paper_two_position.toml")
     three = load_problem(PROBLEMS / "three_position_single_axis.toml")
     print(f"schedule designer, median of {args.repeats} runs after one cold run (schedopt {schedopt.__version__})")
     print("before this designer (recorded on this machine): 2 positions 0.13 s drift, 1.28 s heading; "
           "3 positions 2.67 s drift, 2.33 s heading; N = 8 about 10 s")
-    for obj in ("drift", "observability", "heading", "drift_estimation"):
+    for obj in OBJECTIVES:
         _case(f"2 positions, {obj} (paper_two_position)", paper, 2, obj, args.repeats, BUDGET[2])
     # The drift of the rotation axis is estimable only with a second axis: two axis
     # sequences, each with its own multi-start.
@@ -114,12 +124,18 @@ def main(argv=None):
         _case(f"3 positions, {obj} (three_position_single_axis)", three, 3, obj, args.repeats, BUDGET[3])
     for obj in ("drift", "observability", "heading"):
         _case(f"N=8, {obj} (three_position_single_axis)", three, 8, obj, 1, BUDGET[8])
+    print(f"  {sum(_VERDICTS)} of {len(_VERDICTS)} cases within budget (wall time)")
     if args.full:
-        for name in ("three_position_dual_axis", "tactical_fog", "mems"):
-            p = load_problem(PROBLEMS / f"{name}.toml")
-            for obj in ("drift", "heading"):
-                for n in (2, 3):
-                    _case(f"{n} positions, {obj} ({name})", p, n, obj, 1, BUDGET[n])
+        print()
+        print("every shipped problem (problems/*.toml), 2 and 3 positions, every objective:")
+        _VERDICTS.clear()
+        for path in sorted(PROBLEMS.glob("*.toml")):
+            p = load_problem(path)
+            for n in (2, 3):
+                for obj in OBJECTIVES:
+                    _case(f"{n} positions, {obj} ({path.stem})", p, n, obj, args.repeats if n == 2 else 1,
+                          BUDGET[n])
+        print(f"  {sum(_VERDICTS)} of {len(_VERDICTS)} cases within budget (wall time)")
     print()
     _model_versus_core(paper)
     _model_versus_core(three)
