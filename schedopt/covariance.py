@@ -444,9 +444,18 @@ class Grid:
         sq = taylor_squarings(self.sub_length[uni])
         p_u = np.empty(f.shape)
         q_u = np.empty(f.shape[1:])
+        # Gauss-Markov sensor states keep the model block triangular with a diagonal
+        # sensor block: the series then runs on the blocks (the same terms, to rounding).
+        ny = em.IDX_PHI.stop
+        if em.triangular(f, q, ny):
+            def series(f_k, q_k, h_k, squarings):
+                return em.discretize_triangular(f_k, q_k, h_k, ny, order=TAYLOR_ORDER, squarings=squarings)
+        else:
+            def series(f_k, q_k, h_k, squarings):
+                return em.discretize(f_k, q_k, h_k, order=TAYLOR_ORDER, squarings=squarings)
         for k in np.unique(sq):
             sel = sq == k
-            p_u[:, sel], qd = em.discretize(f[:, sel], q[sel], h[sel], order=TAYLOR_ORDER, squarings=int(k))
+            p_u[:, sel], qd = series(f[:, sel], q[sel], h[sel], int(k))
             q_u[sel] = qd[0] if qd.ndim == 4 else qd
         same = same.ravel()
         # Sub-steps run in time order, so interval k owns the contiguous ones from start[k];

@@ -444,6 +444,126 @@ def discretize(f, q, dt, xp=NP, order=10, squarings=4):
     return phi, qd
 
 
+def triangular(f, q, ny):
+    """Whether ``f`` and ``q`` have the block form :func:`discretize_triangular` relies on.
+
+    Parameters
+    ----------
+    f : ndarray (..., n, n)
+        Continuous system matrices [state units per s per state unit].
+    q : ndarray (..., n, n)
+        Continuous noise intensities [state units^2/s].
+    ny : int
+        Number of navigation states (the leading block) [-].
+
+    Returns
+    -------
+    bool
+        True when no sensor state is driven by a navigation state (``F[ny:, :ny] = 0``),
+        the sensor dynamics and their noise are diagonal, and the noise does not
+        correlate the two blocks.
+    """
+    fs, qs = f[..., ny:, ny:], q[..., ny:, ny:]
+    m = fs.shape[-1]
+    off = ~np.eye(m, dtype=bool)
+    return not (np.any(f[..., ny:, :ny]) or np.any(fs[..., off]) or np.any(q[..., :ny, ny:])
+                or np.any(q[..., ny:, :ny]) or np.any(qs[..., off]))
+
+
+def discretize_triangular(f, q, dt, ny, order=10, squarings=4):
+    """:func:`discretize` of a model whose sensor block is decoupled and diagonal (NumPy).
+
+    With ``F = [[A, B], [0, diag(d)]]`` and ``Q = [[Q_y, 0], [0, diag(q_s)]]``
+    (:func:`triangular`; e.g. Gauss-Markov sensor states, each driven by its own
+    noise), every term of the series is block upper triangular with a diagonal sensor
+    block, and so are ``Phi``, the squarings' products and the sensor block of ``Qd``:
+    the series runs on the ``(ny, ny)``, ``(ny, m)`` and ``(m, ny)`` blocks and on
+    vectors, where :func:`discretize` multiplies whole ``n x n`` matrices. The terms,
+    their order and the squarings are those of :func:`discretize`, so the result equals
+    it to rounding (the products skip only exact zeros).
+
+    Parameters
+    ----------
+    f : ndarray (..., n, n)
+        Continuous system matrix [state units per s per state unit].
+    q : ndarray (..., n, n)
+        Continuous noise intensity ``G Q G^T`` [state units^2/s].
+    dt : float or ndarray
+        Step [s], broadcast as in :func:`discretize` (shape ``(..., 1, 1)`` for one step
+        per matrix).
+    ny : int
+        Number of navigation states (the leading block) [-].
+    order, squarings : int
+        As in :func:`discretize`.
+
+    Returns
+    -------
+    phi : ndarray (..., n, n)
+        Transition matrix ``exp(F dt)`` [state units per state unit].
+    qd : ndarray (..., n, n)
+        Discrete noise covariance [state units^2].
+    """
+    f, q = np.asarray(f, dtype=float), np.asarray(q, dtype=float)
+    n = f.shape[-1]
+    h = np.asarray(dt, dtype=float) / 2.0**squarings
+    fh, qh = f * h, q * h
+    a, b = fh[..., :ny, :ny], fh[..., :ny, ny:]
+    d = np.diagonal(fh[..., ny:, ny:], axis1=-2, axis2=-1)
+    qy = qh[..., :ny, :ny]
+    qs = np.diagonal(qh[..., ny:, ny:], axis1=-2, axis2=-1)
+    a_t, b_t = np.swapaxes(a, -1, -2), np.swapaxes(b, -1, -2)
+    eye = np.eye(ny)
+    # U_k = (-F h)^k / k! = [[u11, u12], [0, diag(u22)]]; S_k = [[s11, s12], [s21, diag(s22)]].
+    u11, u12, u22 = eye, np.zeros(b.shape), np.ones(d.shape)
+    p11, p12, p22 = eye, np.zeros(b.shape), np.ones(d.shape)
+    s11 = s12 = s21 = s22 = None
+    for k in range(1, order + 1):
+        # S_next = U Q h + S (F h)^T
+        n11, n12, n22 = u11 @ qy, u12 * qs[..., None, :], u22 * qs
+        if s11 is None:
+            n21 = np.zeros(b_t.shape)
+        else:
+            n11 = n11 + (s11 @ a_t + s12 @ b_t)
+            n12 = n12 + s12 * d[..., None, :]
+            n21 = s21 @ a_t + s22[..., :, None] * b_t
+            n22 = n22 + s22 * d
+        # U (F h) (-1 / k)
+        u11, u12 = (u11 @ a) * (-1.0 / k), (u11 @ b + u12 * d[..., None, :]) * (-1.0 / k)
+        u22 = u22 * d * (-1.0 / k)
+        n11, n12, n21, n22 = n11 * (1.0 / k), n12 * (1.0 / k), n21 * (1.0 / k), n22 * (1.0 / k)
+        sign = 1.0 if k % 2 == 0 else -1.0
+        p11, p12, p22 = p11 + sign * u11, p12 + sign * u12, p22 + sign * u22
+        if s11 is None:
+            x11, x12, x21, x22 = n11, n12, n21, n22
+        else:
+            x11, x12, x21, x22 = x11 + n11, x12 + n12, x21 + n21, x22 + n22
+        s11, s12, s21, s22 = n11, n12, n21, n22
+    # Qd = Phi X
+    q11 = p11 @ x11 + p12 @ x21
+    q12 = p11 @ x12 + p12 * x22[..., None, :]
+    q21 = p22[..., :, None] * x21
+    q22 = p22 * x22
+    for _ in range(squarings):
+        # Qd <- Phi Qd Phi^T + Qd, then Phi <- Phi Phi
+        t11 = p11 @ q11 + p12 @ q21
+        t12 = p11 @ q12 + p12 * q22[..., None, :]
+        t21 = p22[..., :, None] * q21
+        t22 = p22 * q22
+        p11_t, p12_t = np.swapaxes(p11, -1, -2), np.swapaxes(p12, -1, -2)
+        q11, q12, q21, q22 = (t11 @ p11_t + t12 @ p12_t + q11, t12 * p22[..., None, :] + q12,
+                              t21 @ p11_t + t22[..., :, None] * p12_t + q21, t22 * p22 + q22)
+        p11, p12, p22 = p11 @ p11, p11 @ p12 + p12 * p22[..., None, :], p22 * p22
+    shape = np.broadcast_shapes(p11.shape[:-2], p12.shape[:-2], q11.shape[:-2], q12.shape[:-2])
+    phi = np.zeros(shape + (n, n))
+    phi[..., :ny, :ny], phi[..., :ny, ny:] = p11, p12
+    idx = np.arange(ny, n)
+    phi[..., idx, idx] = p22
+    qd = np.zeros(shape + (n, n))
+    qd[..., :ny, :ny], qd[..., :ny, ny:], qd[..., ny:, :ny] = q11, q12, q21
+    qd[..., idx, idx] = q22
+    return phi, qd
+
+
 def discretize_exact(f, q, dt):
     """Van Loan discretisation with ``scipy.linalg.expm`` (NumPy only).
 

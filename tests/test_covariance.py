@@ -370,3 +370,25 @@ def test_the_core_taylor_order_is_exact_at_its_longest_step(name):
             assert_allclose(qd, qd_x, rtol=0, atol=2e-15 * np.max(np.abs(qd_x)))
             checked += 1
     assert checked >= 4
+
+
+def test_gauss_markov_general_path_takes_the_triangular_series(monkeypatch):
+    """The general path of a Gauss-Markov model runs the block series
+    (errormodel.discretize_triangular); its prediction equals that of the whole series
+    to rounding."""
+    from schedopt.problem import load_problem, reference_schedule
+    p = load_problem(PROBLEMS / "mems_north_finder.toml")
+    s = reference_schedule(p)
+    taken = []
+    real = em.discretize_triangular
+
+    def counted(*a, **k):
+        taken.append(True)
+        return real(*a, **k)
+    monkeypatch.setattr(em, "discretize_triangular", counted)
+    blocks = cov.predict(p, s, final_only=True)
+    assert taken
+    monkeypatch.setattr(em, "triangular", lambda *a: False)
+    whole = cov.predict(p, s, final_only=True)
+    assert_allclose(blocks.final, whole.final, rtol=0, atol=1e-13 * np.max(np.abs(whole.final)))
+    assert_allclose(blocks.attitude_sigma[-1], whole.attitude_sigma[-1], rtol=1e-12)

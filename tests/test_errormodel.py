@@ -267,3 +267,34 @@ def test_numpy_block_is_numpys_block_with_batches_broadcast():
     np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match="block row 1"):
         NP.block([[a, b], [z, np.zeros((3, 3))]])
+
+
+def test_triangular_series_is_the_whole_series_on_blocks():
+    """discretize_triangular runs the series of discretize on the blocks of a model with
+    decoupled diagonal sensor dynamics: equal to it (and to expm) to rounding, batched
+    over runs and sub-steps, with and without squarings; a coupled model is not taken."""
+    p = make_problem(states="scale_factor", pitch=2.0, roll=-1.0, heading=20.0, arw=0.003, vrw=30.0)
+    c = em.constants(p)
+    rng = np.random.default_rng(5)
+    c_ns = p.attitude.mat_nb @ mat_bs(rng.uniform(-3.0, 3.0, (3, 5)))       # (5, 3, 3)
+    rate = rng.uniform(-0.5, 0.5, (3, 5))
+    f = np.stack([em.system_matrix(c, c_ns, rate), em.system_matrix(c, c_ns[::-1], rate)])   # (2 runs, 5, n, n)
+    m = f.shape[-1] - 6
+    f[..., 6:, 6:] = -np.diag(rng.uniform(1e-3, 1e-1, m))               # first-order Markov sensors
+    q = em.noise_matrix(c, c_ns)
+    q[:, 6:, 6:] = np.diag(rng.uniform(1e-14, 1e-12, m))
+    assert em.triangular(f, q, 6)
+    for h, sq in ((0.05, 0), (1.0, 4), (7.5, 7)):
+        step = np.full((5, 1, 1), h)
+        phi, qd = em.discretize(f, q, step, order=8, squarings=sq)
+        phi_t, qd_t = em.discretize_triangular(f, q, step, 6, order=8, squarings=sq)
+        assert phi_t.shape == qd_t.shape == (2, 5) + f.shape[-2:]
+        assert _rel(phi_t, phi) < 1e-15 and _rel(qd_t, qd) < 1e-15
+        phi_x, qd_x = em.discretize_exact(f[1, 3], q[3], h)
+        assert _rel(phi_t[1, 3], phi_x) < 1e-13 and _rel(qd_t[1, 3], qd_x) < 1e-12
+    # A sensor state driven by a navigation state, coupled sensor dynamics, correlated
+    # noise: each breaks the form.
+    for i, j, mat in ((8, 1, f), (8, 9, f), (2, 8, q)):
+        broken = mat.copy()
+        broken[..., i, j] = 1e-6
+        assert not em.triangular(*((broken, q) if mat is f else (f, broken)), 6)
