@@ -6,10 +6,11 @@ The designer evaluates the prediction in its inner loop. Budgets: 3 ms for the
 speed-up over the previous implementation (per-piece Van Loan discretisation of the
 full model, sub-steps composed by pairwise reduction, and a Python Riccati loop),
 which is kept here, and only here, for that comparison, timed in the same run. The
-24-state Gauss-Markov model of ``mems_north_finder`` (the core's general path, no
-budget) is timed beside the previous discretisation, the Taylor series of the whole
-``2n x 2n`` Van Loan matrix, and the final covariance of the 50 Hz ``psins_matched``
-case beside its whole history.
+24-state Gauss-Markov models of ``mems_north_finder`` and ``tactical_fog_indexing`` (the
+core's general path, no budget; its series runs on the blocks of the triangular model)
+are timed beside the series of the whole ``n x n`` matrix and the previous
+discretisation, the Taylor series of the whole ``2n x 2n`` Van Loan matrix, and the
+final covariance of the 50 Hz ``psins_matched`` case beside its whole history.
 
 Run: ``python benchmarks/bench_covariance.py`` (imports the installed package).
 """
@@ -127,14 +128,18 @@ def _full_van_loan(f, q, dt, xp=None, order=10, squarings=4):
 
 
 @contextlib.contextmanager
-def _previous_discretisation():
-    """Run the core with :func:`_full_van_loan` in place of the block-wise series."""
-    kept = em.discretize
-    em.discretize = _full_van_loan
+def _previous_discretisation(whole=True):
+    """Run the core with the series of the whole ``n x n`` matrix (``whole=False``), or
+    with :func:`_full_van_loan` of the whole ``2n x 2n`` matrix (``whole=True``), in place
+    of the series on the blocks of a triangular model."""
+    kept, kept_tri = em.discretize, em.triangular
+    em.triangular = lambda *a: False
+    if whole:
+        em.discretize = _full_van_loan
     try:
         yield
     finally:
-        em.discretize = kept
+        em.discretize, em.triangular = kept, kept_tri
 
 
 def _old_predict(problem, schedule, states):
@@ -199,17 +204,23 @@ def main():
               f"{old_med / med:7.1f}x  P {diff:.1e}, sigma {sig_diff:.1e} relative  [{verdict} budget]")
     # A model with sensor dynamics (Gauss-Markov biases, 24 states) takes the general
     # discretisation path of the core: every distinct sub-step by its own Van Loan series,
-    # block by block; the previous series of the whole 2n x 2n matrix is timed beside it.
-    gm = load_problem(PROBLEM.parent / "mems_north_finder.toml")
-    gm_plan = reference_schedule(gm)
-    med, best = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 10)
-    new_sigma = covariance.predict(gm, gm_plan).attitude_sigma
-    with _previous_discretisation():
-        old_med, _ = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 5)
-        old_sigma = covariance.predict(gm, gm_plan).attitude_sigma
-    print(f"{'mems_north_finder (Gauss-Markov, general path)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
-          f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s); whole Van Loan matrix "
-          f"{old_med:.2f} ms: {old_med / med:.1f}x, sigma {np.max(np.abs(new_sigma / old_sigma - 1.0)):.1e} relative")
+    # on the blocks of the triangular model; the series of the whole n x n matrix and the
+    # previous one of the whole 2n x 2n matrix are timed beside it.
+    for name in ("mems_north_finder", "tactical_fog_indexing"):
+        gm = load_problem(PROBLEM.parent / f"{name}.toml")
+        gm_plan = reference_schedule(gm)
+        med, best = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 10)
+        new_sigma = covariance.predict(gm, gm_plan).attitude_sigma
+        old = []
+        for whole in (False, True):
+            with _previous_discretisation(whole):
+                old_med, _ = _cpu_ms(lambda: covariance.predict(gm, gm_plan), 5)
+                old_sigma = covariance.predict(gm, gm_plan).attitude_sigma
+            old.append(f"{old_med:.2f} ms: {old_med / med:.1f}x, sigma "
+                       f"{np.max(np.abs(new_sigma / old_sigma - 1.0)):.1e} relative")
+        print(f"{f'{name} (Gauss-Markov, general path)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
+              f"(no budget; 10 runs; {gm_plan.n_positions} positions, {gm_plan.total:g} s); whole n x n series "
+              f"{old[0]}; whole 2n x 2n Van Loan matrix {old[1]}")
     # Fast updates: psins_matched measures at 50 Hz, 12 000 intervals; the final
     # covariance alone (the designer's core evaluations) composes its dwells by doubling.
     ps = load_problem(PROBLEM.parent / "psins_matched.toml")
