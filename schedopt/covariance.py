@@ -126,7 +126,7 @@ class Intervals:
 
 
 #: Order of the Taylor series of :func:`errormodel.discretize` at the Taylor steps of
-#: :func:`_squarings` (at most 1/16 s). The model's large entries (``g`` from tilt into
+#: :func:`taylor_squarings` (at most 1/16 s). The model's large entries (``g`` from tilt into
 #: velocity, the turn rate into the scale-factor and misalignment couplings) form a
 #: nilpotent chain, and what feeds back (Earth rate, Schuler rate, Gauss-Markov
 #: correlation times of seconds and more) is slow: on the models of every shipped problem
@@ -423,8 +423,10 @@ class Grid:
 
     def _general_transitions(self, mat_nb, interval=None):
         """Transitions of a model without the block structure (sensor states with dynamics and
-        noise, e.g. Gauss-Markov biases): a full Van Loan discretisation of every sub-step,
-        composed in time order within each interval."""
+        noise, e.g. Gauss-Markov biases): a Van Loan discretisation of every distinct
+        sub-step (on the blocks where the model is triangular,
+        :func:`schedopt.errormodel.discretize_triangular`), composed in time order within
+        each interval."""
         c, n = self.c, self.c.n_states
         ks, subs, _ = self._select(interval)
         if interval is None:
