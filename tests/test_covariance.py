@@ -390,5 +390,8 @@ def test_gauss_markov_general_path_takes_the_triangular_series(monkeypatch):
     assert taken
     monkeypatch.setattr(em, "triangular", lambda *a: False)
     whole = cov.predict(p, s, final_only=True)
-    assert_allclose(blocks.final, whole.final, rtol=0, atol=1e-13 * np.max(np.abs(whole.final)))
+    # Entry by entry against its own scale (the states span many units and decades).
+    scale = np.sqrt(np.outer(np.diag(whole.final), np.diag(whole.final)))
+    keep = scale > 0
+    assert_allclose(blocks.final[keep] / scale[keep], whole.final[keep] / scale[keep], rtol=0, atol=1e-12)
     assert_allclose(blocks.attitude_sigma[-1], whole.attitude_sigma[-1], rtol=1e-12)
