@@ -291,7 +291,7 @@ class Grid:
         self._tables(c)
 
     def _tables(self, c):
-        """``E(r_p) E(h_p)^i Gamma(h_p)`` per sub-step and ``E(L)``, ``Q_y,d(L)`` per interval."""
+        """The factors of ``E(r_p) E(h_p)^i Gamma(h_p)`` per sub-step; ``E(L)``, ``Q_y,d(L)`` per interval."""
         self.c = c
         structure = _structure(c)
         self._general = structure is None
@@ -327,9 +327,11 @@ class Grid:
             more = min(done, powers.shape[1] - done)
             powers[:, done:done + more] = step[:, None] @ powers[:, :more]
             step, done = step @ step, done + more
-        self._m = e[i_rest][self._piece] @ powers[i_hp[self._piece], self._power]
-        self._e = e[i_len]
-        self._qd = 0.5 * (qyd[i_len] + np.swapaxes(qyd[i_len], -1, -2))
+        # The matrices of a sub-step (E(r_p) E(h_p)^i Gamma(h_p)) and of an interval (E(L),
+        # Q_y,d(L)) are taken from these tables when it is asked for (transitions): the
+        # final-only prediction asks for a few intervals of many.
+        self._e_tab, self._powers, self._rest, self._hp, self._len = e, powers, i_rest, i_hp, i_len
+        self._qd_tab = 0.5 * (qyd + np.swapaxes(qyd, -1, -2))
 
     def _select(self, interval):
         """Intervals ``ks``, their sub-steps (time order) and where each one's start among them."""
@@ -399,7 +401,8 @@ class Grid:
             w = (w[:, 0], w[:, 1], w[:, 2])
         else:
             w = (0.0, 0.0, 0.0)       # the turn rate acts only through scale factor and misalignment
-        m_sub = self._m[subs]
+        piece = self._piece[subs]
+        m_sub = self._e_tab[self._rest[piece]] @ self._powers[self._hp[piece], self._power[subs]]
         mat_nb = np.asarray(mat_nb, dtype=float)
         batch = mat_nb.shape[:-2]
         runs = mat_nb.reshape((-1, 3, 3))
@@ -413,11 +416,11 @@ class Grid:
             yb[r0:r0 + group] = np.add.reduceat(m_sub @ f[:, local, :ny, ny:], starts, axis=1)
         yb = yb.reshape(batch + yb.shape[1:])
         phi = np.zeros(yb.shape[:-2] + (n, n))
-        phi[..., :ny, :ny] = self._e[ks]
+        phi[..., :ny, :ny] = self._e_tab[self._len[ks]]
         phi[..., :ny, ny:] = yb
         phi[..., ny:, ny:] = np.eye(n - ny)
         qd = np.zeros((len(ks), n, n))
-        qd[:, :ny, :ny] = self._qd[ks]
+        qd[:, :ny, :ny] = self._qd_tab[self._len[ks]]
         return phi, qd
 
 
