@@ -220,3 +220,42 @@ def test_core_evaluations_made_while_waiting_change_nothing(monkeypatch, problem
     key = "child_core_evaluations" if where == "child" else "idle_core_evaluations"
     assert shared[key] >= 1 and not shared["fallback"]
     assert text_two == text_one
+
+
+def test_ahead_takes_the_childs_piece_only_where_it_is_wanted(monkeypatch):
+    calls = []
+
+    def here():
+        calls.append("here")
+        return 1
+
+    def there():
+        calls.append("there")
+        return 2
+    mine, theirs, info = parallel.ahead(here, there, lambda m: m == 1)
+    assert (mine, theirs, info["wanted"], info["fallback"]) == (1, 2, True, False)
+    assert calls == ["here"]                         # "there" ran in the child
+    mine, theirs, info = parallel.ahead(here, there, lambda m: False)
+    assert (mine, theirs, info["wanted"]) == (1, None, False) and calls == ["here", "here"]
+    monkeypatch.setattr(parallel, "_live", lambda *args: os._exit(3))
+    mine, theirs, info = parallel.ahead(here, there, lambda m: True)
+    assert (mine, theirs, info["fallback"]) == (1, 2, True) and calls[-2:] == ["here", "there"]
+    monkeypatch.setattr(parallel, "ENABLED", False)
+    calls.clear()
+    assert parallel.ahead(here, there, lambda m: False) == (1, None, None) and calls == ["here"]
+    assert parallel.ahead(here, there, lambda m: True) == (1, 2, None) and calls == ["here", "here", "there"]
+
+
+@pytest.mark.parametrize("name, objective, second", [
+    ("mems_north_finder", "heading", True),          # both candidates refined
+    ("mems", "drift_estimation", False),             # the second is not wanted: the child is ended
+])
+def test_the_second_refinement_run_ahead_gives_the_design_of_one_process(monkeypatch, name, objective, second):
+    problem = PROBLEMS / f"{name}.toml"
+    one, text_one = _design(monkeypatch, False, problem, objective=objective)
+    two, text_two = _design(monkeypatch, True, problem, objective=objective)
+    ran = two.solver.details["refinement"]
+    assert ran["parallel"]["wanted"] is second and not ran["parallel"]["fallback"]
+    assert one.solver.details["refinement"]["parallel"] is None
+    assert len(ran["refined"]) == (2 if second else 1)
+    assert text_two == text_one

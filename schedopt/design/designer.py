@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from .. import covariance
+from .. import errormodel as em
 from .. import metrics as metrics_mod
 from .. import symbolic as sy
 from .. import units
@@ -629,20 +630,60 @@ def _rank_and_refine(prob, nlps, good, best, evaluate, runs):
         schedule, _ = evaluation.exact_schedule(prob, best.axes, best.angles, best.dwells)
         return best, schedule, evaluation.core_terms(prob, schedule, **evaluate.need), {"candidates": 0}
     ranked.sort(key=lambda c: c[0][0])
-    out = None
-    reports = []
-    for value, s in ranked[:REFINE_CANDIDATES]:
-        if out is not None:
-            gain = reports[0]["objective_before"] - reports[0]["objective_after"]
-            if value[0] > out[1][0] + REFINE_GAIN_FACTOR * gain + 1e-8:
-                break
+    todo = ranked[:REFINE_CANDIDATES]
+
+    def refine(k):
+        value, s = todo[k]
         nlp = nlps[s.axes]
-        x, val, rep, more, accepted = evaluation.refine(nlp, nlp.x_of(s.angles, s.dwells), evaluate, start=value)
-        runs.extend(more)
+        _, val, rep, more, accepted = evaluation.refine(nlp, nlp.x_of(s.angles, s.dwells), evaluate, start=value)
         rep["origin"] = s.origin
-        reports.append(rep)
+        return val, rep, more, accepted
+
+    def wanted(first):
+        # A further candidate is refined only where it may beat the refined best.
+        val, rep = first[:2]
+        gain = rep["objective_before"] - rep["objective_after"]
+        return todo[1][0][0] <= val[0] + REFINE_GAIN_FACTOR * gain + 1e-8
+
+    def ahead():
+        # The second refinement, run ahead: its result and the core evaluations it made.
+        before = len(evaluate.entries())
+        return refine(1), evaluate.entries()[before:]
+
+    report = {"candidates": len(ranked)}
+    if len(todo) > 1 and _refine_ahead(prob):
+        first, second, report["parallel"] = parallel.ahead(lambda: refine(0), ahead, wanted)
+        done = [first]
+        if second is not None:
+            # The child's evaluations count as if made here after the first refinement's:
+            # a point both made counts once.
+            evaluate.merge(second[1])
+            second[0][1]["core_evaluations"] = evaluate.evaluations
+            done.append(second[0])
+    else:
+        done = [refine(0)]
+        if len(todo) > 1 and wanted(done[0]):
+            done.append(refine(1))
+    out = None
+    for (val, rep, more, accepted), (_, s) in zip(done, todo):
+        runs.extend(more)
         if out is None or val[0] < out[1][0]:
             out = (accepted or s, val)
     sol, val = out
-    return sol, val[1], val[2], {"candidates": len(ranked), "refined": reports,
-                                 "core_evaluations": evaluate.evaluations}
+    report.update(refined=[d[1] for d in done], core_evaluations=evaluate.evaluations)
+    return sol, val[1], val[2], report
+
+
+def _refine_ahead(prob):
+    """Whether a design refines its second candidate ahead, in a forked child, while the
+    first is refined (:func:`schedopt.design.parallel.ahead`).
+
+    Where the analysis core carries Gauss-Markov bias states, which the designer's model
+    folds into constants, the model departs most from the core and a refinement makes
+    the most core evaluations (each about 9 ms). On the shipped problems with such
+    states, 5 of the 12 heading and drift-estimation designs refine a second candidate;
+    in ``mems_north_finder`` at 2 positions that is 9 core evaluations and 3 corrected
+    IPOPT runs (about 0.12 s). The child's start costs about 10 ms where it is not
+    wanted. The design is the same either way.
+    """
+    return em.constants(prob).markov

@@ -14,7 +14,9 @@ this process keeps every decision:
   points to refine between the two.
 
 Other independent pieces of a design (the tie-break's heading programmes, each from its
-own start) run one in this process and the rest in a child (:func:`both`).
+own start) run one in this process and the rest in a child (:func:`both`); a piece that a
+decision after this process's piece may drop (the refinement of a second candidate on the
+analysis core) runs ahead in a child, which is ended where it is not wanted (:func:`ahead`).
 
 A process that waits for the other (this one for the child's screening, the child for
 this process's answer) makes meanwhile the core evaluations the ranking will ask for
@@ -527,3 +529,52 @@ def both(here, there):
             child.finished = True
     return mine, theirs, info
 
+
+
+def ahead(here, there, wanted):
+    """``here()`` in this process while a forked child computes ``there()``, which ``wanted`` may drop.
+
+    For a piece of work that a later decision may not need, begun before the decision
+    can be made: ``wanted(here())`` decides whether ``there()`` is taken. A child that
+    is not wanted is ended at once; without a child (or where it ends without its
+    result) a wanted ``there()`` runs here after ``here()``, as one process would run
+    them. ``there()`` must not depend on what ``here()`` does to this process's state.
+
+    Parameters
+    ----------
+    here, there : callable
+        The two pieces, without arguments; ``there()`` returns a picklable value.
+    wanted : callable
+        ``wanted(mine) -> bool``, asked after ``here()``.
+
+    Returns
+    -------
+    mine, theirs
+        ``here()``, and ``there()`` or None where it was not wanted.
+    info : dict or None
+        None without a child; else ``child_wall_s`` [s], ``fallback`` (True where the
+        child ended without its result and ``there()`` ran here) and ``wanted``.
+    """
+    if not available(2):
+        mine = here()
+        return mine, there() if wanted(mine) else None, None
+
+    def life(recv, send, ready):
+        t0 = time.perf_counter()
+        value = there()
+        send(("done", value, time.perf_counter() - t0))
+
+    info = {"child_wall_s": 0.0, "fallback": False, "wanted": False}
+    with _Child(life) as child:
+        mine = here()
+        if not wanted(mine):
+            return mine, None, info     # leaving the context kills the child
+        info["wanted"] = True
+        msg = child.recv("done")
+        if msg is None:
+            info["fallback"] = True
+            theirs = there()
+        else:
+            theirs, info["child_wall_s"] = msg[1], float(msg[2])
+            child.finished = True
+    return mine, theirs, info
