@@ -27,6 +27,7 @@ from . import _interrupt
 #: The kernels: name -> (module, function returning the numba dispatcher, warm-up function name).
 KERNELS = {
     "riccati": ("schedopt.kalman", "_compiled_loop", "warm"),
+    "products": ("schedopt.kalman", "_compiled_products", "warm_products"),
     "simulator": ("schedopt.sim._compiled", "dispatcher", "warm"),
 }
 

@@ -6,10 +6,11 @@ One set of pure array functions for the covariance prediction
 leading batch dimensions (runs, time steps) that broadcast as in ``numpy.matmul``;
 :func:`propagate`, :func:`update` and :func:`attitude_variance` also take the CasADi
 namespace of :mod:`schedopt._xp` (``xp=casadi_namespace()``), so that a symbolic
-recursion evaluates the same expressions. :func:`riccati` runs its loop compiled by
-numba: compiled once per environment and cached on disk (the first call after an
-installation takes some seconds, in a child process under a command's interrupt
-handlers: ``schedopt._jit``), then about 2 us per 12-state interval.
+recursion evaluates the same expressions. :func:`riccati` and
+:func:`transition_products` run their loops compiled by numba: compiled once per
+environment and cached on disk (the first call after an installation takes some
+seconds, in a child process under a command's interrupt handlers: ``schedopt._jit``),
+then about 2 us (the Riccati step) and 0.7 us (the product) per 12-state interval.
 
 Forms
     propagation ``P- = Phi P Phi^T + Qd``;
@@ -508,8 +509,41 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
     return p
 
 
+def _products_loop(phi, out):
+    """``out[k] = phi[k] @ out[k - 1]`` from ``out[-1] = I``, in place (compiled by numba)."""
+    carry = np.eye(phi.shape[1])
+    for k in range(phi.shape[0]):
+        np.dot(phi[k], carry, out[k])
+        carry = out[k]
+
+
+_PRODUCTS = None
+
+
+def _compiled_products():
+    """The numba-compiled :func:`_products_loop` (cached on disk), or the plain one without numba."""
+    global _PRODUCTS
+    if _PRODUCTS is None:
+        try:
+            import numba
+        except ImportError:                       # the same loop, interpreted
+            _PRODUCTS = _products_loop
+        else:
+            _PRODUCTS = numba.njit(cache=True, nogil=True)(_products_loop)
+    return _PRODUCTS
+
+
+def warm_products():
+    """Compile :func:`_products_loop` (or load it from the cache) with the argument types
+    that :func:`transition_products` passes."""
+    _compiled_products()(np.ones((1, 1, 1)), np.empty((1, 1, 1)))
+
+
 def transition_products(phi):
     """Transitions from the start, ``Phi(t_k, 0) = phi[k] ... phi[0]``.
+
+    One matrix product per interval, in a compiled loop (a 50 Hz alignment has some
+    15 000 intervals; the interpreter's cost per product is several times the product's).
 
     Parameters
     ----------
@@ -521,12 +555,11 @@ def transition_products(phi):
     ndarray (K, n, n)
         Product of the first ``k + 1`` transitions at index ``k`` [-].
     """
-    phi = np.asarray(phi, dtype=float)
+    phi = np.require(np.asarray(phi, dtype=float), np.float64, ("C", "A"))
     out = np.empty_like(phi)
-    carry = np.eye(phi.shape[-1])
-    for k in range(len(phi)):
-        carry = phi[k] @ carry
-        out[k] = carry
+    if len(phi):
+        _jit.prepare("products")
+        _compiled_products()(phi, out)
     return out
 
 

@@ -237,6 +237,30 @@ def test_attitude_sigma_and_transition_products():
     assert_allclose(prods[3], phi[3] @ phi[2] @ phi[1] @ phi[0], rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.parametrize("name", ["psins_matched", "mems_north_finder"])
+def test_transition_products_of_a_schedule_equal_the_product_loop(name):
+    # The compiled loop (and its interpreted form) against one product per interval, on
+    # the intervals of a 50 Hz and of a Gauss-Markov (24-state) reference plan.
+    from conftest import PROBLEMS
+
+    from schedopt.problem import load_problem, reference_schedule
+    prob = load_problem(PROBLEMS / f"{name}.toml")
+    phi = cov.measurement_intervals(prob, reference_schedule(prob)).phi
+    carry, expect = np.eye(phi.shape[-1]), np.empty_like(phi)
+    for k, f in enumerate(phi):
+        carry = f @ carry
+        expect[k] = carry
+    scale = np.abs(expect).max(axis=(1, 2), keepdims=True)
+    assert np.all(np.abs(kalman.transition_products(phi) - expect) <= 1e-13 * scale)
+    plain = np.empty_like(phi)
+    kalman._products_loop(phi, plain)
+    assert np.all(np.abs(plain - expect) <= 1e-13 * scale)
+    # A strided view is taken as its values; no interval, no product.
+    every_other = kalman.transition_products(phi[::2])
+    assert_allclose(every_other[1], phi[2] @ phi[0], rtol=1e-13, atol=1e-13 * np.abs(phi[2] @ phi[0]).max())
+    assert kalman.transition_products(np.zeros((0, 3, 3))).shape == (0, 3, 3)
+
+
 def test_riccati_rejects_mismatched_lengths():
     with pytest.raises(ValueError, match="same 3 intervals"):
         kalman.riccati(np.eye(2), np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.eye(2), np.eye(2), [True, False])
