@@ -104,3 +104,31 @@ def test_a_signal_during_the_first_compilation_stops_at_once(tmp_path):
     assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err, err[-2000:]
     assert took < 4.0, took             # the compilation alone takes about 10 s
     assert not (tmp_path / "sim.json").exists()
+
+
+def test_a_library_error_raised_by_an_interrupt_is_the_interrupt(monkeypatch, capsys):
+    # CasADi turns an Interrupted raised inside a Callback's construction into a
+    # RuntimeError; the command still ends as interrupted (143 for SIGTERM), and a
+    # RuntimeError without a signal stays an error.
+    from schedopt import cli
+
+    def swallowed(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)             # the handler raises here
+        except KeyboardInterrupt as e:
+            raise RuntimeError(f"Error calling CallbackInternal::init: {type(e).__name__}") from None
+        return 0
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["check", str(PAPER)])
+    monkeypatch.setattr(cli, "build_parser", lambda: type("P", (), {"parse_args": lambda self, a: args})())
+    monkeypatch.setattr(args, "func", swallowed)
+    assert cli.main(["check", str(PAPER)]) == 143
+    assert "interrupted by SIGTERM" in capsys.readouterr().err
+
+    def failing(args):
+        raise RuntimeError("a real error")
+    monkeypatch.setattr(args, "func", failing)
+    with pytest.raises(RuntimeError, match="a real error"):
+        cli.main(["check", str(PAPER)])

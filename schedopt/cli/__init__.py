@@ -14,7 +14,7 @@ import pkgutil
 import sys
 
 from .. import __version__
-from .._interrupt import Interrupted, handling
+from .._interrupt import Interrupted, handling, received
 from ..problem import ProblemError
 from ..spec import SpecError
 from ._common import join_negative_values, print_json
@@ -56,7 +56,15 @@ def main(argv=None):
     args = parser.parse_args(join_negative_values(argv))
     try:
         with handling():
-            return int(args.func(args) or 0)
+            try:
+                return int(args.func(args) or 0)
+            except Exception as e:
+                # A library that caught the interrupt raised its own error instead (CasADi
+                # wraps it in a RuntimeError where the signal arrived inside a callback of
+                # a programme being built): once a signal arrived, the interrupt it is.
+                if received() is not None:
+                    raise Interrupted(received()) from e
+                raise
     except (ProblemError, SpecError) as e:
         print(f"schedopt {args.command}: error: {e}", file=sys.stderr)
         if getattr(args, "json", False):
