@@ -259,3 +259,13 @@ def test_the_second_refinement_run_ahead_gives_the_design_of_one_process(monkeyp
     assert one.solver.details["refinement"]["parallel"] is None
     assert len(ran["refined"]) == (2 if second else 1)
     assert text_two == text_one
+
+
+def test_a_finished_or_unwanted_child_is_reaped_later_and_none_is_left():
+    # Neither waits for the child's exit on the design's path; every child is reaped at
+    # the next fork or at exit (here: on demand), so none is left as a zombie.
+    assert parallel.both(lambda: 1, lambda: 2)[:2] == (1, 2)
+    assert parallel.ahead(lambda: 1, lambda: 2, lambda mine: False)[:2] == (1, None)   # killed
+    parallel._reap(block=True)
+    assert parallel._ENDING == []
+    assert _children(os.getpid()) == []

@@ -40,8 +40,11 @@ raised is raised here.
 
 Interrupts: the child ignores SIGINT (Ctrl-C reaches the whole process group) and ends
 on SIGTERM; this process handles both, and ends the child before the interrupt goes on.
+A child that finished its work (or is not wanted) is reaped at the next fork or at exit,
+not waited for where it tears down its copy of this process's memory.
 """
 
+import atexit
 import gc
 import multiprocessing
 import os
@@ -169,6 +172,7 @@ class _Child:
     """
 
     def __init__(self, life):
+        _reap()
         p2c_r, p2c_w = os.pipe()
         c2p_r, c2p_w = os.pipe()
         # A collection in the child writes to every object it visits, copying the pages
@@ -222,8 +226,13 @@ class _Child:
             return None
         return msg
 
-    def end(self, finished=False):
-        """End the child: wait for it where ``finished`` (its life is over), else kill it."""
+    def end(self, finished=False, now=True):
+        """End the child: let it finish where ``finished`` (its life is over), else kill it.
+
+        With ``now``, wait until it is gone; otherwise a child still tearing down its
+        copy of this process's memory (about 6 ms for a design process) is reaped later
+        (:func:`_reap`), off the design's path.
+        """
         if self.pid is None:
             return
         os.close(self._w)
@@ -231,7 +240,10 @@ class _Child:
         try:
             if not finished:
                 os.kill(self.pid, signal.SIGKILL)
-            os.waitpid(self.pid, 0)
+            if now:
+                os.waitpid(self.pid, 0)
+            elif os.waitpid(self.pid, os.WNOHANG)[0] == 0:
+                _ENDING.append(self.pid)
         except (ProcessLookupError, ChildProcessError):
             pass
         self.pid, self.alive = None, False
@@ -240,8 +252,28 @@ class _Child:
         return self
 
     def __exit__(self, *exc):
-        self.end(finished=exc[0] is None and self.finished)
+        # A child left after an error or an interrupt is waited for: nothing of the
+        # command may outlive it. One that finished, or is not wanted, is reaped later.
+        self.end(finished=exc[0] is None and self.finished, now=exc[0] is not None)
         return False
+
+
+#: Children ended but not yet reaped (:meth:`_Child.end` with ``now=False``).
+_ENDING = []
+
+
+def _reap(block=False):
+    """Reap the children of :data:`_ENDING` that are gone (all of them, waiting, with ``block``)."""
+    for pid in list(_ENDING):
+        try:
+            if os.waitpid(pid, 0 if block else os.WNOHANG)[0] == 0:
+                continue
+        except ChildProcessError:
+            pass
+        _ENDING.remove(pid)
+
+
+atexit.register(_reap, True)
 
 
 #: Starts of a one-sequence design screened before the fork. The first starts are the
