@@ -234,6 +234,28 @@ def main():
     print(f"{'psins_matched, 50 Hz updates, final only':50s} median {end_med:7.2f} ms   (no budget; 15 runs, in turn "
           f"with the whole history) whole history {full_med:.2f} ms: {full_med / end_med:.2f}x, heading sigma "
           f"{abs(end.attitude_sigma[-1, 2] / full.attitude_sigma[-1, 2] - 1.0):.1e} relative")
+    # Its Fisher information takes the transitions from the start at every interval: the
+    # compiled loop beside the same loop interpreted (the previous path), in turn.
+    phi = covariance.measurement_intervals(ps, ps_plan).phi
+    out = np.empty_like(phi)
+    kalman.transition_products(phi)
+    pairs = [(_cpu_ms(lambda: kalman.transition_products(phi), 1)[0],
+              _cpu_ms(lambda: kalman._products_loop(phi, out), 1)[0]) for _ in range(7)]
+    comp_med, interp_med = (statistics.median(x) for x in zip(*pairs))
+    agree = np.max(np.abs(kalman.transition_products(phi) - out)) / np.max(np.abs(out))
+    print(f"{'psins_matched, transition products (50 Hz)':50s} median {comp_med:7.2f} ms   (no budget; 7 runs, in "
+          f"turn with the interpreted loop; {len(phi)} intervals) interpreted {interp_med:.2f} ms: "
+          f"{interp_med / comp_med:.1f}x, products {agree:.1e} relative")
+    med, best = _cpu_ms(lambda: metrics.evaluate(ps, ps_plan), 5)
+    walls = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        metrics.evaluate(ps, ps_plan)
+        walls.append(time.perf_counter() - t0)
+    # The Fisher information (its transition products, its Gramian) runs partly in BLAS's
+    # threads: CPU time exceeds wall time.
+    print(f"{'psins_matched, metrics.evaluate (50 Hz)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
+          f"(no budget; 5 runs; wall median {1e3 * statistics.median(walls):.2f} ms)")
     plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
     for name, func, repeat in [
         ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),

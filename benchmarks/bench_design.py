@@ -12,8 +12,9 @@ sigma and the share of the time spent in the final metrics
 still exists in the package it is timed in the same run: the designer's Riccati
 model (:class:`schedopt.symbolic.RiccatiModel`, whose dwells are tabulated filter
 steps) against the filter of the analysis core (:func:`schedopt.covariance.predict`)
-it replaces in the refinement. Run it on a quiet machine; under load compare the
-CPU column.
+it replaces in the refinement, and a Gauss-Markov design whose second refinement runs
+ahead in a forked child against the same design in one process. Run it on a quiet
+machine; under load compare the CPU column.
 """
 
 import argparse
@@ -104,6 +105,32 @@ def _model_versus_core(problem, repeats=20):
           f"(CPU medians)")
 
 
+def _refinement_ahead(problem, repeats=3):
+    """A Gauss-Markov design with its second refinement run ahead in a child, and in one process.
+
+    The one-process path (:func:`schedopt.design.designer._refine_ahead` false) is the
+    previous one; the two run in turn, so that a change of the host's speed hits both.
+    """
+    from schedopt.design import designer
+
+    real = designer._refine_ahead
+    times = {True: [], False: []}
+    sigma = {}
+    try:
+        for _ in range(repeats):
+            for ahead in (True, False):
+                designer._refine_ahead = real if ahead else (lambda prob: False)
+                wall, _, res = _timed(lambda: design(problem, positions=2, objective="heading", progress=False), 1)
+                times[ahead].append(wall)
+                sigma[ahead] = res.metrics["predicted_sigma_arcsec"]["heading"]
+    finally:
+        designer._refine_ahead = real
+    new, old = statistics.median(times[True]), statistics.median(times[False])
+    same = "the same heading sigma" if sigma[True] == sigma[False] else "heading sigma DIFFERS"
+    print(f"  2-position heading design of {problem.name}, second refinement ahead in a child: {new:.3f} s, "
+          f"in one process {old:.3f} s: {old / new:.2f}x ({same}; wall medians of {repeats}, in turn)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -137,6 +164,7 @@ def main(argv=None):
                           BUDGET[n])
         print(f"  {sum(_VERDICTS)} of {len(_VERDICTS)} cases within budget (wall time)")
     print()
+    _refinement_ahead(load_problem(PROBLEMS / "mems_north_finder.toml"))
     _model_versus_core(paper)
     _model_versus_core(three)
     print(f"  (1 arcsec = {units.ARCSEC:.3e} rad)")
