@@ -269,3 +269,43 @@ def test_a_finished_or_unwanted_child_is_reaped_later_and_none_is_left():
     parallel._reap(block=True)
     assert parallel._ENDING == []
     assert _children(os.getpid()) == []
+
+
+def test_an_interrupt_while_the_second_refinement_runs_ahead_ends_the_child(tmp_path):
+    # The child refining the second candidate takes long; a SIGTERM to the design while
+    # it does ends the design as interrupted, and the child with it (killed and waited for).
+    import subprocess
+    import sys
+    flag = tmp_path / "child.pid"
+    code = f"""
+import os, signal, sys, time
+from schedopt import _interrupt
+from schedopt.design import design, designer, evaluation
+from schedopt.problem import load_problem
+real, parent, flag = evaluation.refine, os.getpid(), {str(flag)!r}
+def refine(*args, **kw):
+    if os.getpid() != parent:
+        with open(flag, "w") as f:
+            f.write(str(os.getpid()))
+        time.sleep(120)
+    else:
+        deadline = time.monotonic() + 60
+        while not os.path.exists(flag) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.kill(parent, signal.SIGTERM)
+        time.sleep(5)
+    return real(*args, **kw)
+designer.evaluation.refine = refine
+try:
+    with _interrupt.handling():
+        design(load_problem({str(PROBLEMS / "mems_north_finder.toml")!r}), positions=2, objective="heading",
+               progress=False)
+except _interrupt.Interrupted as e:
+    sys.exit(e.exit_status)
+sys.exit(0)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 143, proc.stderr[-2000:]
+    child = int(flag.read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(child, 0)                         # killed and reaped with the design
