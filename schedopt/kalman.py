@@ -542,8 +542,8 @@ def warm_products():
 def transition_products(phi):
     """Transitions from the start, ``Phi(t_k, 0) = phi[k] ... phi[0]``.
 
-    One matrix product per interval, in a compiled loop (a 50 Hz alignment has some
-    15 000 intervals; the interpreter's cost per product is several times the product's).
+    One matrix product per interval, in a compiled loop (a 4-minute alignment at 50 Hz
+    has 12 000 intervals; the interpreter's cost per product is several times the product's).
 
     Parameters
     ----------

@@ -562,7 +562,6 @@ def both(here, there):
     return mine, theirs, info
 
 
-
 def ahead(here, there, wanted):
     """``here()`` in this process while a forked child computes ``there()``, which ``wanted`` may drop.
 
