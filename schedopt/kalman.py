@@ -230,20 +230,25 @@ def _riccati_loop(p0, phi, qd, h, r, measured, joseph, covs, gains):
             covs[b, k + 1] = p
 
 
-_COMPILED = None
+#: The loops of this module compiled by numba, by function (:func:`_compiled`).
+_COMPILED = {}
 
 
-def _compiled_loop():
-    """The numba-compiled :func:`_riccati_loop` (cached on disk), or the plain one without numba."""
-    global _COMPILED
-    if _COMPILED is None:
+def _compiled(loop):
+    """``loop`` compiled by numba (cached on disk), or ``loop`` itself without numba."""
+    if loop not in _COMPILED:
         try:
             import numba
         except ImportError:                       # the same loop, interpreted
-            _COMPILED = _riccati_loop
+            _COMPILED[loop] = loop
         else:
-            _COMPILED = numba.njit(cache=True, nogil=True)(_riccati_loop)
-    return _COMPILED
+            _COMPILED[loop] = numba.njit(cache=True, nogil=True)(loop)
+    return _COMPILED[loop]
+
+
+def _compiled_loop():
+    """The numba-compiled :func:`_riccati_loop` (:func:`_compiled`)."""
+    return _compiled(_riccati_loop)
 
 
 def warm():
@@ -508,7 +513,6 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
         p = riccati(p, phi[done:], qd[done:], h, r, measured[done:])[0][-1]
     return p
 
-
 def _products_loop(phi, out):
     """``out[k] = phi[k] @ out[k - 1]`` from ``out[-1] = I``, in place (compiled by numba)."""
     carry = np.eye(phi.shape[1])
@@ -517,20 +521,9 @@ def _products_loop(phi, out):
         carry = out[k]
 
 
-_PRODUCTS = None
-
-
 def _compiled_products():
-    """The numba-compiled :func:`_products_loop` (cached on disk), or the plain one without numba."""
-    global _PRODUCTS
-    if _PRODUCTS is None:
-        try:
-            import numba
-        except ImportError:                       # the same loop, interpreted
-            _PRODUCTS = _products_loop
-        else:
-            _PRODUCTS = numba.njit(cache=True, nogil=True)(_products_loop)
-    return _PRODUCTS
+    """The numba-compiled :func:`_products_loop` (:func:`_compiled`)."""
+    return _compiled(_products_loop)
 
 
 def warm_products():

@@ -541,24 +541,9 @@ def both(here, there):
         None without a child; else ``child_wall_s`` [s] and ``fallback`` (True where the
         child ended without its result and ``there()`` ran here).
     """
-    if not available(2):
-        return here(), there(), None
-
-    def life(recv, send, ready):
-        t0 = time.perf_counter()
-        value = there()
-        send(("done", value, time.perf_counter() - t0))
-
-    info = {"child_wall_s": 0.0, "fallback": False}
-    with _Child(life) as child:
-        mine = here()
-        msg = child.recv("done")
-        if msg is None:
-            info["fallback"] = True
-            theirs = there()
-        else:
-            theirs, info["child_wall_s"] = msg[1], float(msg[2])
-            child.finished = True
+    mine, theirs, info = ahead(here, there, lambda _: True)
+    if info is not None:
+        del info["wanted"]              # always
     return mine, theirs, info
 
 
