@@ -164,6 +164,14 @@ def _old_predict(problem, schedule, states):
 
 
 # -- timing ------------------------------------------------------------------------------
+def _old_metrics(problem, schedule):
+    """The previous final metrics' work: every measurement interval, the whole history and
+    the Fisher information over every measurement (the figures' other parts cost little)."""
+    steps = covariance.measurement_intervals(problem, schedule)
+    hist = covariance.predict(problem, schedule, steps=steps)
+    return hist, observability.analyze(problem, schedule, history=hist, steps=steps)
+
+
 def _cpu_ms(func, repeat):
     """Median and best CPU time [ms] of ``repeat`` calls after one warm-up call."""
     func()
@@ -246,16 +254,25 @@ def main():
     print(f"{'psins_matched, transition products (50 Hz)':50s} median {comp_med:7.2f} ms   (no budget; 7 runs, in "
           f"turn with the interpreted loop; {len(phi)} intervals) interpreted {interp_med:.2f} ms: "
           f"{interp_med / comp_med:.1f}x, products {agree:.1e} relative")
-    med, best = _cpu_ms(lambda: metrics.evaluate(ps, ps_plan), 5)
+    # The final metrics take the final covariance and the Fisher information from the runs
+    # of identical intervals (covariance.final_intervals); beside them, in turn, the
+    # previous path: every measurement interval, the whole history, the Fisher
+    # information over every measurement.
+    m = metrics.evaluate(ps, ps_plan)
+    old_hist, old_obs = _old_metrics(ps, ps_plan)
+    pairs = [(_cpu_ms(lambda: metrics.evaluate(ps, ps_plan), 1)[0], _cpu_ms(lambda: _old_metrics(ps, ps_plan), 1)[0])
+             for _ in range(7)]
+    med, old_med = (statistics.median(x) for x in zip(*pairs))
     walls = []
     for _ in range(5):
         t0 = time.perf_counter()
         metrics.evaluate(ps, ps_plan)
         walls.append(time.perf_counter() - t0)
-    # The Fisher information (its transition products, its Gramian) runs partly in BLAS's
-    # threads: CPU time exceeds wall time.
-    print(f"{'psins_matched, metrics.evaluate (50 Hz)':50s} median {med:7.2f} ms   best {best:7.2f} ms   "
-          f"(no budget; 5 runs; wall median {1e3 * statistics.median(walls):.2f} ms)")
+    head = abs(m["predicted_sigma_arcsec"]["heading"] * units.ARCSEC / old_hist.attitude_sigma[-1, 2] - 1.0)
+    logdet = abs(m["fisher_logdet"] / old_obs.fisher.logdet - 1.0)
+    print(f"{'psins_matched, metrics.evaluate (50 Hz)':50s} median {med:7.2f} ms   (no budget; 7 runs, in turn with "
+          f"the previous path; wall median {1e3 * statistics.median(walls):.2f} ms) previous path {old_med:.2f} ms: "
+          f"{old_med / med:.1f}x, heading sigma {head:.1e}, Fisher log-det {logdet:.1e} relative")
     plan = sim_kalman.measurement_plan(int(round(schedule.total * 100)), 100.0, problem.alignment.measurement_rate)
     for name, func, repeat in [
         ("simulator NominalFilter (100 Hz sub-steps)", lambda: sim_kalman.NominalFilter(problem, schedule, plan), 10),

@@ -117,12 +117,17 @@ class Intervals:
     update : ndarray (K,) of bool
         True where a measurement is taken at the end of the interval (false only for
         a final partial interval) [-].
+    repeat : ndarray (K,) of int, optional
+        How many identical consecutive intervals each one stands for (None: one each);
+        ``times`` then holds the end of each entry's last interval (:func:`final_intervals`)
+        [intervals].
     """
 
     times: np.ndarray
     phi: np.ndarray
     qd: np.ndarray
     update: np.ndarray
+    repeat: np.ndarray = None
 
 
 #: Order of the Taylor series of :func:`errormodel.discretize` at the Taylor steps of
@@ -535,10 +540,9 @@ def intervals(c, schedule, mat_nb, dt, rotation_step=ROTATION_STEP, times=None, 
 def measurement_intervals(problem, schedule, states=None, rotation_step=ROTATION_STEP):
     """The schedule discretised at the problem's measurement rate, as the filter sees it.
 
-    The one discretisation that the full prediction (:func:`predict`) and the Fisher
-    information (:func:`schedopt.observability.fisher_information`) are made of; a
-    caller that needs both (:func:`schedopt.metrics.evaluate`) makes it once and gives it
-    to each.
+    The discretisation of the full prediction (:func:`predict`); the final covariance
+    and the Fisher information (:func:`schedopt.observability.fisher_information`) are
+    made of :func:`final_intervals`, which gives each run of identical intervals once.
 
     Parameters
     ----------
@@ -561,6 +565,41 @@ def measurement_intervals(problem, schedule, states=None, rotation_step=ROTATION
     return intervals(c, schedule, problem.attitude.mat_nb, 1.0 / problem.alignment.measurement_rate, rotation_step)
 
 
+def final_intervals(problem, schedule, states=None, rotation_step=ROTATION_STEP):
+    """The measurement intervals of :func:`measurement_intervals` with each run of identical
+    ones given once, with its length.
+
+    Runs of at least :data:`schedopt.kalman.DOUBLING_RUN` consecutive intervals that are
+    the same to the rounding of time (:meth:`Grid.alike_runs`: the intervals of a dwell at
+    a fast measurement rate) are discretised once; the rest (rotations, short dwells) one
+    by one. What the final covariance (:func:`predict` with ``final_only``) and the Fisher
+    information (:func:`schedopt.observability.fisher_information`) are made of, at a
+    cost that grows with the number of runs, not of measurements.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its error model, attitude and ``alignment.measurement_rate`` [Hz].
+    schedule : Schedule
+        The schedule.
+    states : str, optional
+        ``"basic"``, ``"scale_factor"`` or ``"misalignment"`` (default: the problem's).
+    rotation_step : float
+        Largest sub-step inside rotations [s].
+
+    Returns
+    -------
+    Intervals
+        With ``repeat``: entry ``i`` is ``repeat[i]`` intervals, ending at ``times[i]``.
+    """
+    c = em.constants(problem, states)
+    ends, update = _measurement_times(schedule, 1.0 / problem.alignment.measurement_rate)
+    grid = Grid(c, schedule, ends, rotation_step)
+    idx, repeat = kalman.compress(grid.alike_runs(update, kalman.DOUBLING_RUN), len(ends))
+    phi, qd = grid.transitions(problem.attitude.mat_nb, interval=None if len(idx) == len(ends) else idx)
+    return Intervals(ends[idx + repeat - 1], phi, qd, update[idx], repeat)
+
+
 def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None, final_only=False, steps=None):
     """Propagate the filter covariance along a schedule.
 
@@ -576,11 +615,13 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
         Initial covariance (default :func:`schedopt.errormodel.initial_covariance`) [state units^2].
     final_only : bool
         Only the start and the end: the history holds ``t = 0`` and the schedule's end,
-        computed by :func:`schedopt.kalman.riccati_final` (long dwells at a fast
-        measurement rate by doubling; the same final covariance to rounding).
+        computed by :func:`schedopt.kalman.riccati_final` on :func:`final_intervals`
+        (long dwells at a fast measurement rate by doubling; the same final covariance
+        to rounding).
     steps : Intervals, optional
-        :func:`measurement_intervals` of the same problem, schedule, states and
-        ``rotation_step``, made already (default: made here). Not with ``final_only``.
+        :func:`measurement_intervals` (the full history) or :func:`final_intervals`
+        (only the start and the end, as ``final_only``) of the same problem, schedule,
+        states and ``rotation_step``, made already (default: made here).
 
     Returns
     -------
@@ -590,22 +631,15 @@ def predict(problem, schedule, states=None, rotation_step=ROTATION_STEP, p0=None
     mat_nb = problem.attitude.mat_nb
     p = em.initial_covariance(problem, c) if p0 is None else np.array(p0, dtype=float)
     r = em.measurement_noise(problem)
-    dt = 1.0 / problem.alignment.measurement_rate
     h = em.measurement_matrix(c)
-    if final_only and steps is not None:
-        raise ValueError("steps are the full discretisation; final_only makes its own")
-    if final_only:
-        # Only the first interval of each run of identical ones is discretised; it stands
-        # for the whole run (kalman.riccati_final).
-        ends, update = _measurement_times(schedule, dt)
-        grid = Grid(c, schedule, ends, rotation_step)
-        idx, repeat = kalman.compress(grid.alike_runs(update, kalman.DOUBLING_RUN), len(ends))
-        phi, qd = grid.transitions(mat_nb, interval=None if len(idx) == len(ends) else idx)
-        times = np.array([0.0, ends[-1]])
-        covs = np.stack([p, kalman.riccati_final(p, phi, qd, h, r, update[idx], repeat=repeat)])
+    if steps is None:
+        steps = (final_intervals if final_only else measurement_intervals)(problem, schedule, states, rotation_step)
+    elif final_only and steps.repeat is None:
+        raise ValueError("steps are the full discretisation; final_only takes final_intervals")
+    if steps.repeat is not None:
+        times = np.array([0.0, steps.times[-1]])
+        covs = np.stack([p, kalman.riccati_final(p, steps.phi, steps.qd, h, r, steps.update, repeat=steps.repeat)])
     else:
-        if steps is None:
-            steps = measurement_intervals(problem, schedule, states, rotation_step)
         times = np.concatenate([[0.0], steps.times])
         covs, _ = kalman.riccati(p, steps.phi, steps.qd, h, r, steps.update)
     sig = kalman.attitude_sigma(covs, _euler_jacobian(mat_nb))

@@ -502,6 +502,11 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
             raise ValueError(f"repeat must give a count of at least 1 for each of the {n_k} intervals")
     info = h.T @ np.linalg.solve(r, h)
     zero, eye = np.zeros_like(p), np.eye(len(p))
+    # A state without prior and without noise that no other state drives (an error
+    # source declared absent) keeps a zero row and column, which the doubling's solves
+    # would fill with rounding.
+    fixed = ((np.diag(p) == 0.0) & np.all(np.diagonal(qd, axis1=1, axis2=2) == 0.0, axis=0)
+             & ~np.any((phi != 0.0) & (eye == 0.0), axis=(0, 2)))
     done = 0
     for a in np.flatnonzero(repeat > 1):
         if done < a:
@@ -511,7 +516,10 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
         done = a + 1
     if done < len(repeat):
         p = riccati(p, phi[done:], qd[done:], h, r, measured[done:])[0][-1]
+    p[fixed, :] = 0.0
+    p[:, fixed] = 0.0
     return p
+
 
 def _products_loop(phi, out):
     """``out[k] = phi[k] @ out[k - 1]`` from ``out[-1] = I``, in place (compiled by numba)."""

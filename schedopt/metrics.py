@@ -29,16 +29,30 @@ class Metrics(dict):
     Attributes
     ----------
     covariance : schedopt.covariance.CovarianceHistory
-        The Riccati prediction along the schedule (SI).
+        The Riccati prediction along the schedule at every measurement (SI), made when
+        first asked for (the figures need only its end).
     observability : schedopt.observability.ObservabilityResult
-        Observability analysis on that prediction.
+        Observability analysis of the schedule.
     drift_matrix : ndarray, shape (3, 3)
         ``M = int C_s^n dt`` [s] (rows E, N, U; columns IMU x, y, z).
     """
 
-    covariance = None
     observability = None
     drift_matrix = None
+    #: ``(problem, schedule, states)`` the history is predicted from when asked for.
+    _source = None
+    _covariance = None
+
+    @property
+    def covariance(self):
+        """The prediction along the schedule (:func:`schedopt.covariance.predict`), or None."""
+        if self._covariance is None and self._source is not None:
+            self._covariance = cov.predict(*self._source)
+        return self._covariance
+
+    @covariance.setter
+    def covariance(self, history):
+        self._covariance = history
 
     def to_dict(self):
         """The figures as a plain dictionary (engineering units in the key names).
@@ -105,8 +119,10 @@ def evaluate(problem, schedule, states=None):
             numbers cannot be trusted (``{"code", "message"}``).
     """
     kind = states or problem.alignment.states
-    # One discretisation serves the prediction and the Fisher information.
-    steps = cov.measurement_intervals(problem, schedule, kind)
+    # One discretisation, with each run of identical measurement intervals given once,
+    # serves the final covariance and the Fisher information (the history along the
+    # schedule is predicted when asked for, Metrics.covariance).
+    steps = cov.final_intervals(problem, schedule, kind)
     hist = cov.predict(problem, schedule, kind, steps=steps)
     obs = analyze(problem, schedule, kind, history=hist, steps=steps)
     m = drift_integral_matrix(schedule, problem.attitude.mat_nb)
@@ -130,7 +146,7 @@ def evaluate(problem, schedule, states=None):
         "practically_unobservable": list(obs.practically_unobservable),
         "warnings": validity.check(problem, schedule),
     })
-    out.covariance, out.observability, out.drift_matrix = hist, obs, m
+    out._source, out.observability, out.drift_matrix = (problem, schedule, kind), obs, m
     return out
 
 

@@ -49,7 +49,9 @@ different magnitude (velocity in m/s, drift in rad/s) become comparable:
    with its log-determinant and eigen-decomposition. It is the information about
    the *initial* state ``x(0)``; without process noise the Riccati covariance at the
    end is ``Phi(T, 0) D I^-1 D Phi(T, 0)^T``. The Gramian's rank is taken from the
-   SVD of its square root (the stacked rows) with the same tolerance as the TOM.
+   SVD of its square root with the same tolerance as the TOM: the stacked rows, folded
+   by orthogonal factorisations into a triangular factor (:func:`information_root`;
+   the measurements of a long dwell at a fast rate are folded by doubling).
 
 4. **Covariance degree** (Ham & Brown, 1983) from the Riccati prediction of
    :func:`schedopt.covariance.predict`: the normalised covariance
@@ -403,8 +405,108 @@ def _null_directions(vectors, names):
     return out
 
 
+def _triangular(a):
+    """The triangular factor ``R`` of ``a = Q R`` (``R' R = a' a``), (min(rows, n), n)."""
+    return np.linalg.qr(a, mode="r")
+
+
+def _run_root(phi, rows, length):
+    """Root of the rows of ``length`` identical intervals, and their transition.
+
+    The rows of the run are ``rows Phi^j`` for ``j = 1 .. length``; their triangular
+    factor is built by doubling: the factor ``T_p`` of ``p`` intervals gives that of
+    ``2 p`` as the factor of ``[T_p; T_p Phi^p]``, and the binary digits of ``length``
+    join such blocks (``[T_a; T_p Phi^a]``). ``2 log2(length)`` factorisations of
+    ``2 n x n`` matrices instead of ``length`` row blocks; the factor's product with
+    itself is the rows' Gramian to rounding, and its singular values theirs (the
+    factorisations are orthogonal: nothing is squared).
+
+    Returns
+    -------
+    t : ndarray (<= n, n)
+        ``T' T = sum_j Phi^j' rows' rows Phi^j``.
+    power : ndarray (n, n)
+        ``Phi^length``.
+    """
+    acc_t, acc_p = None, None
+    cur_t, cur_p = _triangular(rows @ phi), phi
+    k = int(length)
+    while True:
+        if k & 1:
+            if acc_t is None:
+                acc_t, acc_p = cur_t, cur_p
+            else:
+                acc_t, acc_p = _triangular(np.vstack([acc_t, cur_t @ acc_p])), cur_p @ acc_p
+        k >>= 1
+        if not k:
+            return acc_t, acc_p
+        cur_t, cur_p = _triangular(np.vstack([cur_t, cur_t @ cur_p])), cur_p @ cur_p
+
+
+#: Stacked rows at which :func:`information_root` folds them into its triangular factor.
+_FOLD_ROWS = 4096
+
+
+def information_root(steps, rows):
+    """Triangular square root of the information of measurements along a schedule.
+
+    ``R' R = sum_k Phi(t_k, 0)' rows' rows Phi(t_k, 0)`` over the intervals ``k`` that end
+    with a measurement, with ``Phi(t_k, 0)`` the transition from the start. Intervals
+    given once stand for themselves, their transitions from the start multiplied out in
+    one compiled loop (:func:`schedopt.kalman.transition_products`); a run of identical
+    intervals (``steps.repeat``, :func:`schedopt.covariance.final_intervals`) by doubling
+    (:func:`_run_root`). The rows are folded into ``R`` by orthogonal factorisations, so
+    that the singular values of ``R`` are those of the stacked rows.
+
+    Parameters
+    ----------
+    steps : Intervals
+        :func:`schedopt.covariance.measurement_intervals` or
+        :func:`schedopt.covariance.final_intervals` of a schedule.
+    rows : ndarray (p, n)
+        Measurement rows of one measurement (e.g. ``H``) [measurement units per state unit].
+
+    Returns
+    -------
+    r : ndarray (<= n, n)
+        The factor [measurement units per state unit at t = 0]; no rows when nothing is
+        measured.
+    transition : ndarray (n, n)
+        ``Phi(T, 0)`` over all the intervals [state units per state unit].
+    """
+    n = rows.shape[1]
+    k_all = len(steps.phi)
+    repeat = np.ones(k_all, dtype=int) if steps.repeat is None else np.asarray(steps.repeat, dtype=int)
+    update = np.asarray(steps.update, dtype=bool)
+    carry = np.eye(n)
+    r, blocks, count = np.zeros((0, n)), [], 0
+    # Pieces: a stretch of intervals given once, or one run.
+    runs = np.flatnonzero(repeat != 1)
+    cuts = np.unique(np.concatenate([[0, k_all], runs, runs + 1]))
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if repeat[a] == 1:
+            carries = kalman.transition_products(steps.phi[a:b]) @ carry
+            block = (rows @ carries[update[a:b]]).reshape(-1, n)
+            carry = carries[-1]
+        elif update[a]:
+            t, power = _run_root(steps.phi[a], rows, repeat[a])
+            block, carry = t @ carry, power @ carry
+        else:
+            block, carry = None, np.linalg.matrix_power(steps.phi[a], int(repeat[a])) @ carry
+        if block is not None and len(block):
+            blocks.append(block)
+            count += len(block)
+        if count >= _FOLD_ROWS:
+            r, blocks, count = _triangular(np.vstack([r] + blocks)), [], 0
+    if blocks:
+        r = _triangular(np.vstack([r] + blocks))
+    return r, carry
+
+
 def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATION_STEP, steps=None):
     """Fisher information of the velocity measurements plus the prior (scaled).
+
+    The Gramian is formed from its triangular square root (:func:`information_root`).
 
     Parameters
     ----------
@@ -414,8 +516,10 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     rotation_step : float
         Largest sub-step inside rotations [s].
     steps : Intervals, optional
-        :func:`schedopt.covariance.measurement_intervals` of the same problem, schedule,
-        states and ``rotation_step``, made already (default: made here).
+        :func:`schedopt.covariance.final_intervals` (or
+        :func:`schedopt.covariance.measurement_intervals`, the same information to
+        rounding) of the same problem, schedule, states and ``rotation_step``, made
+        already (default: :func:`~schedopt.covariance.final_intervals`, made here).
 
     Returns
     -------
@@ -428,10 +532,9 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     scale = np.sqrt(np.diag(p0))[keep]
     w = 1.0 / problem.alignment.velocity_noise ** 2
     if steps is None:
-        steps = cov.measurement_intervals(problem, schedule, states, rotation_step)
-    carry = kalman.transition_products(steps.phi)
-    rows = (em.measurement_matrix(c) @ carry[steps.update])[..., keep].reshape(-1, m)
-    root = rows * (scale * np.sqrt(w))
+        steps = cov.final_intervals(problem, schedule, states, rotation_step)
+    factor, transition = information_root(steps, em.measurement_matrix(c))
+    root = factor[:, keep] * (scale * np.sqrt(w))
     info = np.eye(m) + root.T @ root
     info = 0.5 * (info + info.T)
     ev, evec = np.linalg.eigh(info)
@@ -439,7 +542,6 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     # squares the condition number and drowns directions weaker than ~1e-8 s_max.
     s = np.linalg.svd(root, compute_uv=False) if len(root) else np.zeros(m)
     s = np.concatenate([s, np.zeros(m - s.size)])
-    transition = carry[-1]
     names = tuple(n for n, k in zip(c.states, keep) if k)
     return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), names, s, transition)
 
@@ -473,7 +575,8 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
     history : CovarianceHistory, optional
         A prediction already made for the same problem, schedule and states.
     steps : Intervals, optional
-        :func:`schedopt.covariance.measurement_intervals` of the same problem, schedule
+        :func:`schedopt.covariance.final_intervals` (or
+        :func:`~schedopt.covariance.measurement_intervals`) of the same problem, schedule
         and states, made already, for the Fisher information (default: made there).
 
     Returns

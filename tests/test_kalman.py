@@ -382,3 +382,41 @@ def test_the_grid_knows_the_runs_that_comparing_the_matrices_finds(name):
     phi, qd = grid.transitions(prob.attitude.mat_nb, interval=some)
     np.testing.assert_array_equal(phi, steps.phi[some])
     np.testing.assert_array_equal(qd, steps.qd[some])
+
+
+def test_an_absent_error_source_keeps_an_exact_zero_through_the_doubling():
+    """mems declares three error sources absent (no prior, no noise, nothing drives them):
+    their rows and columns of the final covariance stay exactly zero, as in the prediction
+    at every measurement, where the doubling's solves would leave rounding (2.6e-23 on
+    the reference plan). A state without prior that its noise drives keeps its variance."""
+    from conftest import PROBLEMS
+
+    from schedopt import covariance, errormodel
+    from schedopt.problem import load_problem, reference_schedule
+    prob = load_problem(PROBLEMS / "mems.toml")
+    sch = reference_schedule(prob)
+    absent = np.diag(errormodel.initial_covariance(prob, errormodel.constants(prob))) == 0.0
+    assert absent.sum() == 3
+    end = covariance.predict(prob, sch, final_only=True).final
+    full = covariance.predict(prob, sch).final
+    assert np.all(end[absent] == 0.0) and np.all(end[:, absent] == 0.0) and np.all(full[absent] == 0.0)
+    _assert_same_covariance(end[np.ix_(~absent, ~absent)], full[np.ix_(~absent, ~absent)], 1e-9)
+
+    rng = np.random.default_rng(7)
+    a, q, h, r, p0 = _random_system(rng, n=6)
+    phi = np.eye(7)
+    phi[:6, :6] = a
+    phi[:6, 6] = 0.01 * rng.normal(size=6)
+    qd = np.zeros((7, 7))
+    qd[:6, :6] = q
+    qd[6, 6] = 1e-4
+    p7 = np.zeros((7, 7))
+    p7[:6, :6] = p0
+    h7 = np.hstack([h, np.zeros((h.shape[0], 1))])
+    counts = np.array([1, 700])
+    phis, qds, meas = np.array([phi, phi]), np.array([qd, qd]), np.array([True, True])
+    got = kalman.riccati_final(p7, phis, qds, h7, r, meas, repeat=counts)
+    want = kalman.riccati(p7, np.repeat(phis, counts, axis=0), np.repeat(qds, counts, axis=0), h7, r,
+                          np.repeat(meas, counts))[0][-1]
+    assert got[6, 6] > 0.0
+    _assert_same_covariance(got, want, 1e-9)

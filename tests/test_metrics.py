@@ -98,38 +98,49 @@ def test_metrics_keep_their_analyses():
     # The figures are the kept analyses' own values.
     hist = covariance.predict(p, s)
     assert_allclose(m.covariance.attitude_sigma, hist.attitude_sigma, rtol=1e-12)
-    assert m["predicted_sigma_arcsec"]["heading"] == pytest.approx(m.covariance.attitude_sigma[-1, 2] / units.ARCSEC)
+    assert m["predicted_sigma_arcsec"]["heading"] == pytest.approx(m.covariance.attitude_sigma[-1, 2] / units.ARCSEC,
+                                                                    rel=1e-10)
     assert m["observability_rank"] == m.observability.rank and m.drift_matrix.shape == (3, 3)
     # Pickled (to worker processes) as the figures alone.
     back = pickle.loads(pickle.dumps(m))
     assert back == m and back.covariance is None
 
 
-def test_one_discretisation_serves_prediction_and_fisher_information(monkeypatch):
-    """evaluate discretises the schedule once; the figures are bit for bit those of a
-    prediction and an observability analysis that each discretise on their own."""
+def test_one_discretisation_serves_the_final_covariance_and_fisher_information(monkeypatch):
+    """evaluate discretises the schedule once, giving each run of identical measurement
+    intervals once (covariance.final_intervals); its figures are bit for bit those of a
+    final-only prediction and an observability analysis that each discretise on their
+    own, and agree with the prediction at every measurement to rounding."""
     import numpy as np
 
     from schedopt import observability
     from schedopt.problem import load_problem, reference_schedule
     from conftest import PROBLEMS
-    p = load_problem(PROBLEMS / "paper_two_position.toml")
-    s = reference_schedule(p)
-    alone_hist = cov.predict(p, s)
-    alone_obs = observability.analyze(p, s, history=alone_hist)
-    made = []
-    real = cov.intervals
+    for name in ("paper_two_position.toml", "psins_matched.toml", "mems_north_finder.toml"):
+        p = load_problem(PROBLEMS / name)
+        s = reference_schedule(p)
+        alone_hist = cov.predict(p, s, final_only=True)
+        alone_obs = observability.analyze(p, s, history=alone_hist)
+        made = []
+        real = cov.final_intervals
 
-    def counted(*a, **k):
-        made.append(k.get("times") is None and (len(a) < 6 or a[5] is None))
-        return real(*a, **k)
-    monkeypatch.setattr(cov, "intervals", counted)
-    m = evaluate(p, s)
-    # The observability matrices cut the schedule at its segments (explicit times); the
-    # measurement-rate discretisation is made once.
-    assert made.count(True) == 1
-    assert np.array_equal(m.covariance.covariance, alone_hist.covariance)
-    assert np.array_equal(m.observability.fisher.matrix, alone_obs.fisher.matrix)
-    assert m["fisher_logdet"] == float(alone_obs.fisher.logdet)
+        def counted(*a, **k):
+            made.append(a[:2])
+            return real(*a, **k)
+        monkeypatch.setattr(cov, "final_intervals", counted)
+        m = evaluate(p, s)
+        monkeypatch.undo()
+        assert len(made) == 1
+        assert m["predicted_sigma_arcsec"]["heading"] == alone_hist.attitude_sigma[-1, 2] / units.ARCSEC
+        assert np.array_equal(m.observability.fisher.matrix, alone_obs.fisher.matrix)
+        assert m["fisher_logdet"] == float(alone_obs.fisher.logdet)
+        # The history at every measurement, made when asked for, ends where the figures do.
+        full = cov.predict(p, s)
+        assert np.array_equal(m.covariance.covariance, full.covariance)
+        assert_allclose(m["predicted_sigma_arcsec"]["heading"], full.attitude_sigma[-1, 2] / units.ARCSEC,
+                        rtol=1e-10, atol=0)
+        every = observability.analyze(p, s, history=full, steps=cov.measurement_intervals(p, s))
+        assert_allclose(m["fisher_logdet"], every.fisher.logdet, rtol=1e-8, atol=0)
+        assert m.observability.fisher.gramian_rank == every.fisher.gramian_rank
     with pytest.raises(ValueError, match="final_only"):
         cov.predict(p, s, final_only=True, steps=cov.measurement_intervals(p, s))

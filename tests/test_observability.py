@@ -235,3 +235,63 @@ def test_segment_transitions_match_expm_and_the_measurement_intervals():
     c = em.constants(p)
     f_mid = em.system_matrix(c, p.attitude.mat_nb @ sched.mat_bs(t_mid), sched.rate_bs_s(t_mid))
     assert_allclose(segs[1][0], f_mid, rtol=0, atol=1e-12 * np.max(np.abs(f_mid)))
+
+
+def test_information_root_of_runs_equals_the_rows_written_out():
+    """A run of identical intervals folded by doubling gives the Gramian and the singular
+    values of its rows written out, and the transition over the run; lengths with every
+    binary digit, an unmeasured last interval, and stretches of single intervals."""
+    rng = np.random.default_rng(3)
+    n, p = 7, 3
+    rows = rng.normal(size=(p, n))
+    phis = 0.999 * np.linalg.qr(np.eye(n) + 0.05 * rng.normal(size=(4, n, n)))[0]
+    repeat = np.array([1, 777, 1, 1, 256, 1])
+    update = np.array([True, True, True, True, True, False])
+    index = [0, 1, 2, 3, 1, 2]
+    steps = cov.Intervals(np.arange(6.0), phis[index], np.zeros((6, n, n)), update, repeat)
+    full = np.repeat(phis[index], repeat, axis=0)
+    carry, stacked = np.eye(n), []
+    for k, f in enumerate(full):
+        carry = f @ carry
+        if np.repeat(update, repeat)[k]:
+            stacked.append(rows @ carry)
+    stacked = np.vstack(stacked)
+    r, transition = ob.information_root(steps, rows)
+    gram = stacked.T @ stacked
+    assert_allclose(r.T @ r, gram, rtol=0, atol=1e-11 * np.abs(gram).max())
+    assert_allclose(np.linalg.svd(r, compute_uv=False), np.linalg.svd(stacked, compute_uv=False), rtol=1e-10)
+    assert_allclose(transition, carry, rtol=0, atol=1e-12)
+    # The intervals written out, one each, give the same factor's Gramian.
+    each = cov.Intervals(np.arange(len(full)), full, np.zeros_like(full), np.repeat(update, repeat))
+    r1, t1 = ob.information_root(each, rows)
+    assert_allclose(r1.T @ r1, gram, rtol=0, atol=1e-11 * np.abs(gram).max())
+    assert_allclose(t1, carry, rtol=0, atol=1e-12)
+    # Nothing measured: no rows.
+    none = cov.Intervals(np.arange(2.0), phis[:2], np.zeros((2, n, n)), np.array([False, False]), np.array([1, 300]))
+    r0, t0 = ob.information_root(none, rows)
+    assert r0.shape == (0, n)
+    assert_allclose(t0, np.linalg.matrix_power(phis[1], 300) @ phis[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["paper_two_position", "psins_matched", "mems_north_finder", "tactical_fog"])
+def test_fisher_information_of_runs_equals_that_of_every_measurement(name):
+    """The Fisher information over final_intervals (runs by doubling) against the
+    measurement intervals one by one: the matrix, log-determinant, rank, singular values
+    and the transition over the schedule."""
+    from schedopt.problem import reference_schedule
+    prob = load_problem(PROBLEMS / f"{name}.toml")
+    sched = reference_schedule(prob)
+    runs = cov.final_intervals(prob, sched)
+    every = cov.measurement_intervals(prob, sched)
+    assert runs.repeat.sum() == len(every.phi) and runs.times[-1] == every.times[-1]
+    # At 1 Hz no dwell reaches DOUBLING_RUN measurements; at 50 Hz the dwells are runs.
+    assert (len(runs.phi) < len(every.phi) / 10) == (prob.alignment.measurement_rate >= 10.0)
+    a = ob.fisher_information(prob, sched, steps=runs)
+    b = ob.fisher_information(prob, sched, steps=every)
+    assert_allclose(a.matrix, b.matrix, rtol=0, atol=1e-11 * np.abs(b.matrix).max())
+    assert_allclose(a.logdet, b.logdet, rtol=1e-8)
+    assert a.gramian_rank == b.gramian_rank
+    s = b.gramian_singular_values
+    strong = s > 1e-8 * s[0]
+    assert_allclose(a.gramian_singular_values[strong], s[strong], rtol=1e-9)
+    assert_allclose(a.transition, b.transition, rtol=0, atol=1e-11 * np.abs(b.transition).max())
