@@ -505,8 +505,10 @@ def riccati_final(p0, phi, qd, h, r, measured=None, repeat=None):
     # A state without prior and without noise that no other state drives (an error
     # source declared absent) keeps a zero row and column, which the doubling's solves
     # would fill with rounding.
-    fixed = ((np.diag(p) == 0.0) & np.all(np.diagonal(qd, axis1=1, axis2=2) == 0.0, axis=0)
-             & ~np.any((phi != 0.0) & (eye == 0.0), axis=(0, 2)))
+    fixed = np.flatnonzero(np.diag(p) == 0.0)
+    if len(fixed):
+        driven = (phi[:, fixed, :] != 0.0) & (eye[fixed] == 0.0)
+        fixed = fixed[np.all(qd[:, fixed, fixed] == 0.0, axis=0) & ~np.any(driven, axis=(0, 2))]
     done = 0
     for a in np.flatnonzero(repeat > 1):
         if done < a:
