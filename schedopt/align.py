@@ -657,7 +657,7 @@ def align(data, problem=None, description=None, format=None, schedule_source="au
     linear = None
     try:
         pr = nominal_problem.replace(attitude=Attitude(*body_att))
-        linear = covariance.predict(pr, schedule).attitude_sigma[-1]
+        linear = covariance.predict(pr, schedule, final_only=True).attitude_sigma[-1]
     except (SpecError, ValueError):
         linear = None
     truth_cmp = _compare_truth(rec, imu_mat, sigma, att_cov if converged else None)

@@ -32,7 +32,7 @@ def register(sub):
 
 def report(problem, schedule, states=None, rotations="segment"):
     """The command's result as a JSON-ready dictionary (engineering units)."""
-    hist = covariance.predict(problem, schedule, states)
+    hist = covariance.predict(problem, schedule, states, final_only=True)
     res = analyze(problem, schedule, states, rotations=rotations, history=hist)
     sig = dict(zip(hist.states, hist.sigma[-1]))
     rows = []

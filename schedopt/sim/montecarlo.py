@@ -971,7 +971,7 @@ def _assemble(ctx, parts, runs, seed, record, wall):
         first["stage_heading_sigma_rad"] = float(ctx.stage.heading_sigma[gj])
         assumptions[3] = ("heading-free first stage (body-frame Earth rate and gravity, any heading) until its "
                           "heading 1-sigma is below the small-angle limit, then " + assumptions[3])
-    linear = covariance.predict(ctx.problem, ctx.schedule).attitude_sigma[-1]
+    linear = covariance.predict(ctx.problem, ctx.schedule, final_only=True).attitude_sigma[-1]
     from .. import validity
     checks = validity.check(ctx.problem)
     world = {"differs": bool(ctx.problem.world_differs),
