@@ -101,11 +101,14 @@ class FisherInformation:
     matrix : ndarray (n, n)
         ``I`` [1 / prior-sigma^2].
     eigenvalues : ndarray (n,)
-        Ascending eigenvalues of ``I`` [1 / prior-sigma^2].
+        Ascending eigenvalues of ``I``, ``1 + s_i^2`` with ``s_i`` the
+        ``gramian_singular_values`` [1 / prior-sigma^2].
     eigenvectors : ndarray (n, n)
-        Matching unit eigenvectors (columns) [-].
+        Matching unit eigenvectors (columns): the right-singular vectors of the
+        Gramian's square root [-].
     logdet : float
-        ``log det I`` [-]; 0 when the measurements add nothing to the prior.
+        ``log det I = sum log(1 + s_i^2)`` [-]; 0 when the measurements add nothing to
+        the prior.
     states : tuple of str
         Names of the estimated states, in the order of the rows.
     gramian_singular_values : ndarray (n,)
@@ -136,7 +139,7 @@ class FisherInformation:
     @property
     def posterior_sigma(self):
         """Noise-free posterior 1-sigma of every initial state in prior sigmas, ``sqrt(diag(I^-1))``, (n,)."""
-        return np.sqrt(np.diag(np.linalg.inv(self.matrix)))
+        return np.sqrt((self.eigenvectors ** 2) @ (1.0 / self.eigenvalues))
 
     def to_dict(self):
         """JSON-ready summary.
@@ -537,13 +540,18 @@ def fisher_information(problem, schedule, states=None, rotation_step=cov.ROTATIO
     root = factor[:, keep] * (scale * np.sqrt(w))
     info = np.eye(m) + root.T @ root
     info = 0.5 * (info + info.T)
-    ev, evec = np.linalg.eigh(info)
-    # The Gramian's own spectrum from the SVD of its square root: forming root' root
-    # squares the condition number and drowns directions weaker than ~1e-8 s_max.
-    s = np.linalg.svd(root, compute_uv=False) if len(root) else np.zeros(m)
+    # The spectrum from the SVD of the square root, root = U S V^T: the Gramian is
+    # V S^2 V^T and I = V (1 + S^2) V^T. Decomposing the formed matrices instead squares
+    # the condition number: the Gramian's directions weaker than ~1e-8 s_max drown, and
+    # the eigenvalues of I near the prior's 1 are off by about eps * s_max^2.
+    if len(root):
+        _, s, vt = np.linalg.svd(root, full_matrices=True)
+    else:
+        s, vt = np.zeros(0), np.eye(m)
     s = np.concatenate([s, np.zeros(m - s.size)])
+    ev, evec = (1.0 + s ** 2)[::-1], vt[::-1].T
     names = tuple(n for n, k in zip(c.states, keep) if k)
-    return FisherInformation(info, ev, evec, float(np.sum(np.log(ev))), names, s, transition)
+    return FisherInformation(info, ev, evec, float(np.sum(np.log1p(s ** 2))), names, s, transition)
 
 
 def _svd_degrees(s, v):

@@ -295,3 +295,35 @@ def test_fisher_information_of_runs_equals_that_of_every_measurement(name):
     strong = s > 1e-8 * s[0]
     assert_allclose(a.gramian_singular_values[strong], s[strong], rtol=1e-9)
     assert_allclose(a.transition, b.transition, rtol=0, atol=1e-11 * np.abs(b.transition).max())
+
+
+def test_fisher_spectrum_keeps_its_accuracy_over_sixteen_decades(monkeypatch):
+    """A square root with singular values from 1e-8 to 1e8 (eigenvalues of I from 1 to
+    1e16): the eigenvalues, log-determinant and posterior sigmas come from its SVD, exact
+    to rounding, where decomposing I itself is off by about eps * 1e16 near the prior's 1."""
+    rng = np.random.default_rng(4)
+    m = 6
+    s = np.logspace(8, -8, m)
+    u = np.linalg.qr(rng.normal(size=(9, m)))[0]
+    v = np.linalg.qr(rng.normal(size=(m, m)))[0]
+    rows = (u * s) @ v.T                                   # 9 x 6, singular values s
+    prob = make_problem()
+    c = em.constants(prob)
+    p0 = em.initial_covariance(prob, c)
+    keep = np.flatnonzero(em.estimated(p0))[:m]
+    scale = np.sqrt(np.diag(p0))
+    w = 1.0 / prob.alignment.velocity_noise ** 2
+    # A factor whose kept, scaled columns are the rows above (the other states unseen).
+    factor = np.zeros((9, c.n_states))
+    factor[:, keep] = rows / (scale[keep] * np.sqrt(w))
+    monkeypatch.setattr(ob, "information_root", lambda steps, h: (factor, np.eye(c.n_states)))
+    monkeypatch.setattr(ob.em, "estimated", lambda p: np.isin(np.arange(c.n_states), keep))
+    f = ob.fisher_information(prob, _sched(prob, [0.0], [60.0]))
+    # The SVD's singular values carry an absolute error of about eps * s_max: an
+    # eigenvalue 1 + s^2 is off by about eps s_max s, not eps s_max^2.
+    assert_allclose(f.eigenvalues, np.sort(1.0 + s ** 2), rtol=1e-8)
+    assert_allclose(f.logdet, np.sum(np.log1p(s ** 2)), rtol=1e-10)
+    want = np.sqrt((v ** 2) @ (1.0 / (1.0 + s ** 2)))
+    assert_allclose(f.posterior_sigma, want, rtol=1e-8)
+    strong = s > 1e-6 * s[0]
+    assert_allclose(f.gramian_singular_values[strong], s[strong], rtol=1e-8)
