@@ -579,7 +579,8 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
         Also compute the Fisher information.
     covariance : bool
         Also compute the Ham & Brown covariance degrees (uses the end of ``history`` if
-        given, else of a final-only :func:`schedopt.covariance.predict`).
+        given, else of :func:`schedopt.covariance.predict` on ``steps``, or final-only
+        without them).
     history : CovarianceHistory, optional
         A prediction already made for the same problem, schedule and states.
     steps : Intervals, optional
@@ -611,9 +612,8 @@ def analyze(problem, schedule, states=None, *, rotations="segment", fisher=True,
         res.fisher = fisher_information(problem, schedule, states, steps=steps)
     if covariance:
         if history is None:
-            # Only its end is used: the final-only prediction, on the runs given if they are.
-            runs = steps if steps is not None and steps.repeat is not None else None
-            history = cov.predict(problem, schedule, states, final_only=True, steps=runs)
+            # Only its end is used: on the intervals given, else the final-only prediction.
+            history = cov.predict(problem, schedule, states, final_only=steps is None, steps=steps)
         pn = history.final[np.ix_(keep, keep)] / np.outer(scale, scale)
         res.covariance_degrees = np.clip(1.0 - np.diag(pn), 0.0, 1.0)
         res.normalized_covariance_eigenvalues = np.linalg.eigvalsh(0.5 * (pn + pn.T))
